@@ -1,0 +1,39 @@
+# Flapscope: every target installs from requirements.lock into .venv first.
+PYTHON ?= python3
+VENV   := .venv
+BIN    := $(VENV)/bin
+STAMP  := $(VENV)/.installed
+
+.PHONY: venv demo test lint unit bench lock clean
+
+venv: $(STAMP)
+
+$(STAMP): requirements.lock pyproject.toml
+	$(PYTHON) -m venv $(VENV)
+	$(BIN)/pip install --quiet --disable-pip-version-check -r requirements.lock
+	$(BIN)/pip install --quiet --disable-pip-version-check --no-deps --no-build-isolation -e .
+	touch $(STAMP)
+
+demo: venv
+	$(BIN)/python -m flapscope.demo
+
+lint: venv
+	$(BIN)/ruff check flapscope backend workers tests bench migrations
+	$(BIN)/mypy flapscope
+
+test: lint
+	$(BIN)/python -m pytest
+
+bench: venv
+	$(BIN)/python -m bench
+
+# Re-resolve the pinned versions from the ranges in pyproject.toml.
+lock:
+	rm -rf /tmp/flapscope-lock && $(PYTHON) -m venv /tmp/flapscope-lock
+	/tmp/flapscope-lock/bin/pip install --quiet -e '.[dev]' setuptools wheel
+	/tmp/flapscope-lock/bin/pip freeze --exclude-editable --all | grep -v '^pip==' > requirements.lock.new
+	{ sed -n '1,3p' requirements.lock; cat requirements.lock.new; } > requirements.lock.tmp
+	mv requirements.lock.tmp requirements.lock && rm requirements.lock.new
+
+clean:
+	rm -rf $(VENV) var .pytest_cache .mypy_cache .ruff_cache

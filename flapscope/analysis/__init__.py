@@ -1,0 +1,1 @@
+"""Flap mode fits, harmonic time laws, cyclic deltas and accuracy figures."""

@@ -1,0 +1,136 @@
+"""A folder or a zip archive holding a spec file and the files it names.
+
+Paths inside a bundle always use ``/``, are relative to the bundle's root and never
+leave it; :func:`check_relative_path` says why a path is refused.
+"""
+
+from __future__ import annotations
+
+import io
+import posixpath
+import zipfile
+from collections.abc import Iterator
+from pathlib import Path, PurePosixPath
+from typing import Protocol
+
+
+def check_relative_path(path: str) -> str | None:
+    """Return why ``path`` may not name a file inside a bundle, or None if it may."""
+    if not path:
+        return "is empty"
+    if "\\" in path:
+        return f"{path!r} uses '\\'; paths use '/'"
+    if path.startswith("/") or PurePosixPath(path).is_absolute() or (len(path) > 1 and path[1] == ":"):
+        return f"{path!r} is an absolute path; paths are relative to the file's folder"
+    parts = PurePosixPath(path).parts
+    if ".." in parts:
+        return f"{path!r} leaves its folder ('..')"
+    if "\x00" in path:
+        return f"{path!r} contains a NUL character"
+    return None
+
+
+class Bundle(Protocol):
+    """Read access to the files of a folder or an archive, by relative ``/`` path."""
+
+    name: str
+
+    def exists(self, path: str) -> bool: ...
+
+    def read_bytes(self, path: str) -> bytes: ...
+
+    def files(self) -> Iterator[str]: ...
+
+    def sub(self, prefix: str) -> Bundle: ...
+
+
+class FolderBundle:
+    """The files under one folder on disk."""
+
+    def __init__(self, root: Path | str, name: str | None = None) -> None:
+        self.root = Path(root)
+        self.name = name if name is not None else str(self.root)
+
+    def _path(self, path: str) -> Path:
+        reason = check_relative_path(path)
+        if reason is not None:
+            raise ValueError(f"{self.name}: {reason}")
+        return self.root / path
+
+    def exists(self, path: str) -> bool:
+        if check_relative_path(path) is not None:
+            return False
+        p = self.root / path
+        # A symlink could point outside the folder: only regular files inside count.
+        return p.is_file() and not p.is_symlink()
+
+    def read_bytes(self, path: str) -> bytes:
+        return self._path(path).read_bytes()
+
+    def files(self) -> Iterator[str]:
+        for p in sorted(self.root.rglob("*")):
+            if p.is_file():
+                yield p.relative_to(self.root).as_posix()
+
+    def sub(self, prefix: str) -> FolderBundle:
+        return FolderBundle(self._path(prefix), name=posixpath.join(self.name, prefix))
+
+
+class ZipBundle:
+    """The files of a zip archive, optionally under a prefix inside it."""
+
+    def __init__(self, archive: zipfile.ZipFile, name: str, prefix: str = "") -> None:
+        self.archive = archive
+        self.name = name
+        self.prefix = prefix
+        self._names = {n for n in archive.namelist() if not n.endswith("/")}
+
+    @classmethod
+    def open(cls, source: Path | str | bytes, name: str | None = None) -> ZipBundle:
+        if isinstance(source, bytes):
+            return cls(zipfile.ZipFile(io.BytesIO(source)), name or "upload.zip")
+        return cls(zipfile.ZipFile(source), name or str(source))
+
+    def exists(self, path: str) -> bool:
+        if check_relative_path(path) is not None:
+            return False
+        return self.prefix + path in self._names
+
+    def read_bytes(self, path: str) -> bytes:
+        reason = check_relative_path(path)
+        if reason is not None:
+            raise ValueError(f"{self.name}: {reason}")
+        return self.archive.read(self.prefix + path)
+
+    def files(self) -> Iterator[str]:
+        for n in sorted(self._names):
+            if n.startswith(self.prefix):
+                yield n[len(self.prefix) :]
+
+    def sub(self, prefix: str) -> ZipBundle:
+        reason = check_relative_path(prefix)
+        if reason is not None:
+            raise ValueError(f"{self.name}: {reason}")
+        return ZipBundle(
+            self.archive, posixpath.join(self.name, prefix), self.prefix + prefix.rstrip("/") + "/"
+        )
+
+
+def open_bundle(source: Path | str) -> FolderBundle | ZipBundle:
+    """Open a folder or a zip archive; a zip whose files all lie in one top folder is entered."""
+    path = Path(source)
+    if path.is_dir():
+        return FolderBundle(path)
+    if zipfile.is_zipfile(path):
+        return enter_single_root(ZipBundle.open(path))
+    raise FileNotFoundError(f"{path}: is neither a folder nor a zip archive")
+
+
+def enter_single_root(bundle: ZipBundle) -> ZipBundle:
+    """Return the bundle inside the archive's single top-level folder, if it has exactly one."""
+    tops = {n.split("/", 1)[0] for n in bundle.files()}
+    if len(tops) == 1:
+        top = next(iter(tops))
+        if any("/" in n for n in bundle.files()) and all(n.startswith(top + "/") for n in bundle.files()):
+            return bundle.sub(top)
+    return bundle

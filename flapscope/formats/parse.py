@@ -1,0 +1,253 @@
+"""Parse and validate the JSON of each spec file into its typed object.
+
+Each ``parse_*`` takes the decoded JSON object and the file's name (used in messages)
+and returns the object, or raises :class:`FormatError` listing every problem found.
+"""
+
+from __future__ import annotations
+
+from typing import Any, cast
+
+import numpy as np
+
+from flapscope.formats.errors import FormatError
+from flapscope.formats.fields import Fields
+from flapscope.formats.models import (
+    CALIBRATION_FORMAT,
+    CALIBRATION_IMAGES_FORMAT,
+    CAMPAIGN_FORMAT,
+    SESSION_FORMAT,
+    Approach,
+    Calibration,
+    CalibrationImages,
+    CameraModel,
+    Campaign,
+    Frame,
+    ImagePair,
+    MarkerSpec,
+    Matrix3,
+    Role,
+    Rotation,
+    Rotor,
+    Session,
+    Target,
+    TargetType,
+)
+
+DIST_LENGTHS = (4, 5, 8, 12, 14)
+
+
+def parse_campaign(obj: dict[str, Any], file: str) -> Campaign:
+    f = Fields(file)
+    f.format_tag(obj, CAMPAIGN_FORMAT)
+    name = f.string(obj, "name")
+    rotor_obj = f.object(obj, "rotor")
+    rotor = None
+    if rotor_obj is not None:
+        tip = f.number(rotor_obj, "tip_radius_mm", "rotor", exclusive_minimum=0.0)
+        hinge = f.number(rotor_obj, "hinge_offset_mm", "rotor", minimum=0.0)
+        blades = f.integer(rotor_obj, "blade_count", "rotor", minimum=1)
+        rotation = f.string(rotor_obj, "rotation", "rotor", choices=("ccw", "cw"))
+        if tip is not None and hinge is not None and hinge >= tip:
+            f.problem("rotor.hinge_offset_mm", f"{hinge:g} must be less than tip_radius_mm ({tip:g})")
+        if None not in (tip, hinge, blades, rotation):
+            rotor = Rotor(
+                tip_radius_mm=cast(float, tip),
+                hinge_offset_mm=cast(float, hinge),
+                blade_count=cast(int, blades),
+                rotation=cast(Rotation, rotation),
+            )
+    markers: list[MarkerSpec] = []
+    marker_list = f.array(obj, "markers")
+    if marker_list is not None:
+        if not marker_list:
+            f.problem("markers", "must list at least one marker")
+        seen: dict[int, int] = {}
+        for i, m in enumerate(marker_list):
+            where = f"markers[{i}]"
+            if not isinstance(m, dict):
+                f.problem(where, "must be an object")
+                continue
+            mid = f.integer(m, "id", where)
+            blade = f.integer(m, "blade", where, minimum=0)
+            radius = f.number(m, "radius_mm", where, exclusive_minimum=0.0)
+            diameter = f.number(m, "diameter_mm", where, exclusive_minimum=0.0)
+            if mid is not None:
+                if mid in seen:
+                    f.problem(f"{where}.id", f"{mid} is already the id of markers[{seen[mid]}]")
+                seen[mid] = i
+            if rotor is not None and blade is not None and blade >= rotor.blade_count:
+                f.problem(f"{where}.blade", f"{blade} is not a blade of a {rotor.blade_count}-blade rotor")
+            if rotor is not None and radius is not None and radius > rotor.tip_radius_mm:
+                f.problem(
+                    f"{where}.radius_mm", f"{radius:g} is beyond the tip radius {rotor.tip_radius_mm:g}"
+                )
+            if None not in (mid, blade, radius, diameter):
+                markers.append(
+                    MarkerSpec(cast(int, mid), cast(int, blade), cast(float, radius), cast(float, diameter))
+                )
+    azimuths = f.integer(obj, "azimuths_per_rev", minimum=1)
+    azimuth0 = f.number(obj, "azimuth0_deg")
+    calibration = f.path(obj, "calibration")
+    f.raise_if_any()
+    return Campaign(
+        name=cast(str, name),
+        rotor=cast(Rotor, rotor),
+        markers=tuple(markers),
+        azimuths_per_rev=cast(int, azimuths),
+        azimuth0_deg=cast(float, azimuth0),
+        calibration=cast(str, calibration),
+    )
+
+
+def _image_size(f: Fields, obj: dict[str, Any]) -> tuple[int, int] | None:
+    value = obj.get("image_size")
+    if "image_size" not in obj:
+        f.problem("image_size", "is required but missing")
+        return None
+    ok = (
+        isinstance(value, list)
+        and len(value) == 2
+        and all(isinstance(v, int) and not isinstance(v, bool) and v > 0 for v in value)
+    )
+    if not ok or not isinstance(value, list):
+        f.problem("image_size", f"must be [width, height] in whole pixels, not {value!r}")
+        return None
+    return (int(value[0]), int(value[1]))
+
+
+def _camera(f: Fields, obj: dict[str, Any], key: str) -> CameraModel | None:
+    cam = f.object(obj, key)
+    if cam is None:
+        return None
+    K = f.matrix(cam, "K", key, 3, 3)
+    dist = f.vector(cam, "dist", key, DIST_LENGTHS)
+    if K is not None:
+        k = np.array(K)
+        if not (
+            k[0, 0] > 0 and k[1, 1] > 0 and k[2, 2] == 1.0 and k[1, 0] == 0 and k[2, 0] == 0 and k[2, 1] == 0
+        ):
+            f.problem(f"{key}.K", "must be an upper-triangular camera matrix with fx, fy > 0 and K[2][2] = 1")
+            return None
+    if K is None or dist is None:
+        return None
+    return CameraModel(K=cast(Matrix3, K), dist=dist)
+
+
+def parse_calibration(obj: dict[str, Any], file: str) -> Calibration:
+    f = Fields(file)
+    f.format_tag(obj, CALIBRATION_FORMAT)
+    size = _image_size(f, obj)
+    left = _camera(f, obj, "left")
+    right = _camera(f, obj, "right")
+    R = f.matrix(obj, "R", "", 3, 3)
+    if R is not None:
+        r = np.array(R)
+        if not np.allclose(r @ r.T, np.eye(3), atol=1e-6) or np.linalg.det(r) < 0:
+            f.problem("R", "must be a rotation matrix (orthonormal, determinant +1)")
+    T = f.vector(obj, "T", "", (3,))
+    if T is not None and np.linalg.norm(T) == 0:
+        f.problem("T", "must not be zero: the two cameras cannot be at the same place")
+    rms = f.number(obj, "rms_px", required=False, minimum=0.0)
+    f.raise_if_any()
+    return Calibration(
+        image_size=cast(tuple[int, int], size),
+        left=cast(CameraModel, left),
+        right=cast(CameraModel, right),
+        R=cast(Matrix3, R),
+        T=cast(tuple[float, float, float], T),
+        rms_px=rms,
+    )
+
+
+def parse_calibration_images(obj: dict[str, Any], file: str) -> CalibrationImages:
+    f = Fields(file)
+    f.format_tag(obj, CALIBRATION_IMAGES_FORMAT)
+    size = _image_size(f, obj)
+    target = None
+    t = f.object(obj, "target")
+    if t is not None:
+        ttype = f.string(t, "type", "target", choices=("chessboard", "circles", "acircles"))
+        cols = f.integer(t, "columns", "target", minimum=2)
+        rows = f.integer(t, "rows", "target", minimum=2)
+        pitch = f.number(t, "pitch_mm", "target", exclusive_minimum=0.0)
+        if None not in (ttype, cols, rows, pitch):
+            target = Target(cast(TargetType, ttype), cast(int, cols), cast(int, rows), cast(float, pitch))
+    pairs: list[ImagePair] = []
+    plist = f.array(obj, "pairs")
+    if plist is not None:
+        if not plist:
+            f.problem("pairs", "must list at least one image pair")
+        for i, p in enumerate(plist):
+            where = f"pairs[{i}]"
+            if not isinstance(p, dict):
+                f.problem(where, "must be an object")
+                continue
+            left = f.path(p, "left", where)
+            right = f.path(p, "right", where)
+            if left is not None and right is not None:
+                pairs.append(ImagePair(left, right))
+    f.raise_if_any()
+    return CalibrationImages(
+        image_size=cast(tuple[int, int], size), target=cast(Target, target), pairs=tuple(pairs)
+    )
+
+
+def parse_session(obj: dict[str, Any], file: str) -> Session:
+    f = Fields(file)
+    f.format_tag(obj, SESSION_FORMAT)
+    campaign = f.string(obj, "campaign")
+    label = f.string(obj, "label")
+    if label is not None and (not label or "/" in label or "\\" in label or label in (".", "..")):
+        f.problem("label", f"{label!r} must be a non-empty name without '/' or '\\'")
+    role = f.string(obj, "role", choices=("reference", "measurement"))
+    speed = f.number(obj, "rotor_speed_rpm", exclusive_minimum=0.0)
+    collective = f.number(obj, "collective_deg")
+    approach = f.string(obj, "collective_approach", required=False, choices=("up", "down"))
+    cyclic = f.number(obj, "cyclic_deg")
+    azimuths = f.integer(obj, "azimuths_per_rev", minimum=1)
+    frames: list[Frame] = []
+    flist = f.array(obj, "frames")
+    if flist is not None:
+        seen: dict[tuple[int, int], int] = {}
+        for i, fr in enumerate(flist):
+            where = f"frames[{i}]"
+            if not isinstance(fr, dict):
+                f.problem(where, "must be an object")
+                continue
+            rev = f.integer(fr, "revolution", where, minimum=0)
+            az = f.integer(fr, "azimuth_index", where, minimum=0)
+            left = f.path(fr, "left", where)
+            right = f.path(fr, "right", where)
+            t = f.number(fr, "time_s", where, required=False)
+            if az is not None and azimuths is not None and az >= azimuths:
+                f.problem(f"{where}.azimuth_index", f"{az} is not below azimuths_per_rev ({azimuths})")
+            if rev is not None and az is not None:
+                key = (rev, az)
+                if key in seen:
+                    f.problem(
+                        where,
+                        f"revolution {rev}, azimuth_index {az} is already frames[{seen[key]}]",
+                    )
+                else:
+                    seen[key] = i
+            if None not in (rev, az, left, right):
+                frames.append(Frame(cast(int, rev), cast(int, az), cast(str, left), cast(str, right), t))
+    f.raise_if_any()
+    return Session(
+        campaign=cast(str, campaign),
+        label=cast(str, label),
+        role=cast(Role, role),
+        rotor_speed_rpm=cast(float, speed),
+        collective_deg=cast(float, collective),
+        cyclic_deg=cast(float, cyclic),
+        azimuths_per_rev=cast(int, azimuths),
+        frames=tuple(frames),
+        collective_approach=cast(Approach | None, approach),
+    )
+
+
+def ensure(cond: bool, file: str, field: str, message: str) -> None:
+    """Raise a single-issue FormatError unless ``cond``."""
+    if not cond:
+        raise FormatError.single(file, field, message)

@@ -1,0 +1,1 @@
+"""The hub frame, flap and lead-lag from 3D marker points."""

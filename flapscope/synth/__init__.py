@@ -1,0 +1,1 @@
+"""The synthetic rig: renders campaigns of stereo images with their ground truth."""

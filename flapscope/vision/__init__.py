@@ -1,0 +1,1 @@
+"""Calibration, marker detection, stereo matching and triangulation."""
