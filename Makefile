@@ -15,7 +15,7 @@ $(STAMP): requirements.lock pyproject.toml
 	touch $(STAMP)
 
 demo: venv
-	$(BIN)/python -m flapscope.demo
+	$(BIN)/python -m backend.demo
 
 lint: venv
 	$(BIN)/ruff check flapscope backend workers tests bench migrations

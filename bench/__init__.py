@@ -1,0 +1,1 @@
+"""Benchmarks that print figures; they never pass or fail on time."""
