@@ -10,22 +10,23 @@ import argparse
 import importlib
 import sys
 from collections.abc import Callable, Sequence
+from importlib.metadata import entry_points
 from pathlib import Path
 
 from flapscope.formats import CalibrationImages, FormatError, read_campaign
 
 Handler = Callable[[argparse.Namespace], int]
 
-# Subcommands provided by other modules: (module, register function name). Each module's
-# function adds its subparser and sets ``handler``; a module that is not there yet is
-# skipped so that the command keeps working while the platform grows.
+# Subcommands of the library's own modules: (module, register function name). Each
+# function adds its subparser and sets ``handler``. The platform (serve, worker, token)
+# adds its commands through the "flapscope.commands" entry-point group, so that this
+# library never imports the web or queue layers.
 _EXTENSIONS: tuple[tuple[str, str], ...] = (
     ("flapscope.synth.cli", "register"),
     ("flapscope.vision.cli", "register"),
     ("flapscope.pipeline_cli", "register"),
-    ("backend.cli", "register"),
-    ("workers.cli", "register"),
 )
+ENTRY_POINT_GROUP = "flapscope.commands"
 
 
 def _cmd_validate(args: argparse.Namespace) -> int:
@@ -106,6 +107,15 @@ def build_parser() -> argparse.ArgumentParser:
                 continue
             raise
         getattr(module, func)(sub)
+    for ep in sorted(entry_points(group=ENTRY_POINT_GROUP), key=lambda e: e.name):
+        try:
+            register = ep.load()
+        except ModuleNotFoundError as exc:
+            # The library installed without the platform's packages: its commands are absent.
+            if exc.name is not None and ep.module.startswith(exc.name):
+                continue
+            raise
+        register(sub)
     return parser
 
 
