@@ -1,0 +1,221 @@
+"""One camera's intrinsics and distortion from its views of a target (Zhang's method).
+
+``cv2.calibrateCamera`` with OpenCV's 5-coefficient distortion model by default. Every
+view's RMS reprojection error is kept. A view is dropped, with the reason, when its target
+was not found or when it stands out: its RMS is more than ``outlier_factor`` (3) times the
+median and more than ``outlier_min_px`` (0.5 px); the worst such view goes first and the
+solve is redone, as long as ``min_views`` remain.
+
+A calibration that cannot serve is refused with :class:`CalibrationError`:
+
+- fewer than ``min_views`` usable views (default :data:`MIN_VIEWS` = 6: below that
+  Zhang's method with 5 distortion coefficients is barely determined and one bad view
+  cannot be told from a good one);
+- an RMS reprojection error above ``max_rms_px`` (default :data:`MAX_RMS_PX` = 1.0 px: a
+  sharp target found well gives 0.1 to 0.5 px; more than a pixel means a wrong target size,
+  a target that is not flat, blur or wrong matches, and markers measured with it would
+  carry errors of the same order).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass, replace
+from typing import Literal
+
+import cv2
+import numpy as np
+from numpy.typing import NDArray
+
+from flapscope.formats import CameraModel
+from flapscope.vision.calibration_report import CalibrationError, CameraReport, DroppedView, ViewResidual
+from flapscope.vision.targets import Detection, TargetMiss, TargetPoints
+
+MIN_VIEWS = 6
+MAX_RMS_PX = 1.0
+OUTLIER_FACTOR = 3.0
+OUTLIER_MIN_PX = 0.5
+
+DistortionModel = Literal["k1k2", "k1k2p1p2", "k1k2p1p2k3", "rational"]
+DIST_FLAGS: dict[str, int] = {
+    "k1k2": cv2.CALIB_FIX_K3 | cv2.CALIB_ZERO_TANGENT_DIST,
+    "k1k2p1p2": cv2.CALIB_FIX_K3,
+    "k1k2p1p2k3": 0,
+    "rational": cv2.CALIB_RATIONAL_MODEL,
+}
+"""OpenCV flags of each distortion model: k1 k2 only; k1 k2 p1 p2; OpenCV's default 5
+coefficients k1 k2 p1 p2 k3; the rational model's 8."""
+CRITERIA = (cv2.TERM_CRITERIA_COUNT + cv2.TERM_CRITERIA_EPS, 100, 1e-12)
+
+
+@dataclass(frozen=True)
+class View:
+    """One image of the target in one camera: its name and what the detector found."""
+
+    name: str
+    detection: Detection
+
+
+@dataclass(frozen=True)
+class CameraCalibration:
+    """One camera solved: its model, RMS reprojection error (px) and the report."""
+
+    model: CameraModel
+    image_size: tuple[int, int]
+    rms_px: float
+    report: CameraReport
+
+
+def f32(a: NDArray[np.float64]) -> NDArray[np.float32]:
+    """Points as the contiguous float32 arrays OpenCV's calibration takes."""
+    return np.ascontiguousarray(a, dtype=np.float32)
+
+
+def find_outlier(errors: Sequence[float], factor: float, min_px: float) -> tuple[int, float] | None:
+    """Index of the view that stands out most (> factor x median and > min_px) and the median."""
+    med = float(np.median(errors))
+    worst = int(np.argmax(errors))
+    if errors[worst] > factor * med and errors[worst] > min_px:
+        return worst, med
+    return None
+
+
+def rms_problem(what: str, rms: float, max_rms_px: float) -> str | None:
+    """Why an RMS over the bound cannot serve, and what to do; None if within it."""
+    if rms <= max_rms_px:
+        return None
+    return (
+        f"{what}: RMS reprojection error {rms:.3f} px is over the bound of {max_rms_px:g} px: check that "
+        "the target's columns, rows and pitch match the printed target, that it is flat and sharp "
+        "in every image, and take more views; or raise max_rms_px if this accuracy will do"
+    )
+
+
+def too_few(what: str, found: int, min_views: int, dropped: Sequence[DroppedView]) -> str:
+    """Why too few views cannot serve, what was dropped, and what to do."""
+    reasons = "; ".join(f"{d.name}: {d.reason}" for d in dropped[:5])
+    more = f" (and {len(dropped) - 5} more)" if len(dropped) > 5 else ""
+    return (
+        f"{what}: only {found} usable view(s), at least {min_views} are needed: take more views "
+        "with the whole target in the image, tilted in different directions and covering the "
+        "field, and check the target's type, columns and rows"
+        + (f". Dropped: {reasons}{more}" if dropped else "")
+    )
+
+
+@dataclass(frozen=True)
+class _Solved:
+    K: NDArray[np.float64]
+    dist: NDArray[np.float64]
+    rms_px: float
+    used: list[int]
+    per_view_px: list[float]
+    outliers: list[DroppedView]
+
+
+def _solve_camera(
+    points: list[TargetPoints],
+    names: list[str],
+    image_size: tuple[int, int],
+    *,
+    flags: int,
+    min_views: int,
+    outlier_factor: float,
+    outlier_min_px: float,
+    camera: str,
+) -> _Solved | None:
+    """Calibrate from the given views, dropping standouts one by one; None if too few."""
+    active = list(range(len(points)))
+    outliers: list[DroppedView] = []
+    while len(active) >= min_views:
+        obj = [f32(points[i].object_points) for i in active]
+        img = [f32(points[i].image_points) for i in active]
+        try:
+            rms, K, dist, _, _, _, _, per_view = cv2.calibrateCameraExtended(
+                obj,
+                img,
+                image_size,
+                np.zeros((3, 3)),
+                np.zeros((1, 8 if flags & cv2.CALIB_RATIONAL_MODEL else 5)),
+                flags=flags,
+                criteria=CRITERIA,
+            )
+        except cv2.error as exc:
+            raise CalibrationError(
+                f"{camera} camera: OpenCV cannot solve these {len(active)} views ({exc.msg.strip()}): "
+                "take views with the target tilted in different directions, not all face-on"
+            ) from exc
+        errors = [float(e) for e in np.asarray(per_view).ravel()]
+        standout = find_outlier(errors, outlier_factor, outlier_min_px) if len(active) > min_views else None
+        if standout is None:
+            return _Solved(
+                np.asarray(K, dtype=np.float64),
+                np.asarray(dist, dtype=np.float64).ravel(),
+                float(rms),
+                active,
+                errors,
+                outliers,
+            )
+        k, med = standout
+        outliers.append(
+            DroppedView(
+                names[active[k]],
+                f"view stands out: RMS {errors[k]:.3f} px > {outlier_factor:g} x the median "
+                f"{med:.3f} px and > {outlier_min_px:g} px (blur, a moving or bent target, wrong corners)",
+            )
+        )
+        del active[k]
+    return None
+
+
+def calibrate_camera(
+    views: Sequence[View],
+    image_size: tuple[int, int],
+    *,
+    camera: str = "camera",
+    distortion: DistortionModel = "k1k2p1p2k3",
+    min_views: int = MIN_VIEWS,
+    max_rms_px: float = MAX_RMS_PX,
+    outlier_factor: float = OUTLIER_FACTOR,
+    outlier_min_px: float = OUTLIER_MIN_PX,
+) -> CameraCalibration:
+    """One camera's intrinsics and distortion from its views of a target.
+
+    ``image_size`` is (width, height) px. Views whose target was not found are dropped with
+    the detector's reason. Raises CalibrationError when too few views remain or the RMS
+    reprojection error is over ``max_rms_px``.
+    """
+    min_views = max(int(min_views), 3)
+    dropped = [DroppedView(v.name, v.detection.reason) for v in views if isinstance(v.detection, TargetMiss)]
+    found = [v for v in views if isinstance(v.detection, TargetPoints)]
+    points = [v.detection for v in found if isinstance(v.detection, TargetPoints)]
+    names = [v.name for v in found]
+    solved = _solve_camera(
+        points,
+        names,
+        image_size,
+        flags=DIST_FLAGS[distortion],
+        min_views=min_views,
+        outlier_factor=outlier_factor,
+        outlier_min_px=outlier_min_px,
+        camera=camera,
+    )
+    if solved is None:
+        report = CameraReport(camera, image_size, None, (), tuple(dropped), None)
+        raise CalibrationError(too_few(f"{camera} camera", len(points), min_views, dropped), report)
+    model = CameraModel.from_arrays(solved.K, solved.dist)
+    report = CameraReport(
+        camera,
+        image_size,
+        solved.rms_px,
+        tuple(
+            ViewResidual(names[i], e, len(points[i].image_points))
+            for i, e in zip(solved.used, solved.per_view_px, strict=True)
+        ),
+        tuple(dropped + solved.outliers),
+        model,
+    )
+    problem = rms_problem(f"{camera} camera", solved.rms_px, max_rms_px)
+    if problem is not None:
+        raise CalibrationError(problem, replace(report, error=problem))
+    return CameraCalibration(model, image_size, solved.rms_px, report)
