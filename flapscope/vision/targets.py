@@ -7,13 +7,16 @@ target (mm, target frame, z = 0) and :func:`find_target` their images (pixels, (
 point for point in the same order.
 
 Chessboard corners come from ``cv2.findChessboardCorners`` refined by ``cv2.cornerSubPix``
-with a window scaled to the corner spacing in the image. On OpenCV's 13 stereo pairs
-(../shared/data) that gives per-camera RMS reprojection errors of 0.18 / 0.19 px against
-0.41 / 0.46 px for the fixed 11 px half-window of OpenCV's stereo sample, and 0.26 / 0.25 px
-for ``findChessboardCornersSB`` (which also misses right09): a half-window larger than about
-0.35 of the corner spacing lets edges of neighbouring squares pull the corner off, a much
-smaller one averages too little. ``findChessboardCornersSB`` is kept as the fallback for
-boards the classic detector misses.
+with a half-window of 0.3 x the smallest corner spacing in the image. On OpenCV's 13
+stereo pairs (../shared/data) that gives per-camera RMS reprojection errors of 0.178 /
+0.185 px, against 0.41 / 0.46 px with the fixed 11 px half-window of OpenCV's stereo sample and
+0.26 / 0.25 px with ``findChessboardCornersSB`` (which also misses right09). A window that
+reaches towards the neighbouring corners takes in the target's outer edge and print
+defects: with the 11 px window the border corners of those photos are off by 0.53 px RMS
+(0.21 px with 6 px), and past about 0.35 x the spacing the RMS climbs steeply (0.29 / 0.56
+px at 0.4). On rendered boards with an ideal white margin the 0.3 window finds corners as
+well as the 11 px one, within a few hundredths of a pixel of the truth.
+``findChessboardCornersSB`` is kept as the fallback for boards the classic detector misses.
 
 Circle centres come from ``cv2.findCirclesGrid``; a caller may pass ``refine`` to replace
 its blob centres with a better sub-pixel estimator.
@@ -33,7 +36,7 @@ from flapscope.formats.images import Image
 
 # Half-window of cornerSubPix as a fraction of the smallest corner spacing in the image
 # (see the module docstring for the measurement behind it), and its bounds in pixels.
-SUBPIX_WINDOW_FRACTION = 0.25
+SUBPIX_WINDOW_FRACTION = 0.3
 SUBPIX_WINDOW_MIN_PX = 2
 SUBPIX_WINDOW_MAX_PX = 25
 _SUBPIX_CRITERIA = (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_MAX_ITER, 50, 0.001)
