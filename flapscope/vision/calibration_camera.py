@@ -122,7 +122,7 @@ def _solve_camera(
     min_views: int,
     outlier_factor: float,
     outlier_min_px: float,
-    camera: str,
+    label: str,
 ) -> _Solved | None:
     """Calibrate from the given views, dropping standouts one by one; None if too few."""
     active = list(range(len(points)))
@@ -142,7 +142,7 @@ def _solve_camera(
             )
         except cv2.error as exc:
             raise CalibrationError(
-                f"{camera} camera: OpenCV cannot solve these {len(active)} views ({exc.msg.strip()}): "
+                f"{label}: OpenCV cannot solve these {len(active)} views ({exc.msg.strip()}): "
                 "take views with the target tilted in different directions, not all face-on"
             ) from exc
         errors = [float(e) for e in np.asarray(per_view).ravel()]
@@ -186,6 +186,7 @@ def calibrate_camera(
     reprojection error is over ``max_rms_px``.
     """
     min_views = max(int(min_views), 3)
+    label = f"{camera} camera" if camera in ("left", "right") else camera
     dropped = [DroppedView(v.name, v.detection.reason) for v in views if isinstance(v.detection, TargetMiss)]
     found = [v for v in views if isinstance(v.detection, TargetPoints)]
     points = [v.detection for v in found if isinstance(v.detection, TargetPoints)]
@@ -198,11 +199,12 @@ def calibrate_camera(
         min_views=min_views,
         outlier_factor=outlier_factor,
         outlier_min_px=outlier_min_px,
-        camera=camera,
+        label=label,
     )
     if solved is None:
-        report = CameraReport(camera, image_size, None, (), tuple(dropped), None)
-        raise CalibrationError(too_few(f"{camera} camera", len(points), min_views, dropped), report)
+        message = too_few(label, len(points), min_views, dropped)
+        report = CameraReport(camera, image_size, None, (), tuple(dropped), None, error=message)
+        raise CalibrationError(message, report)
     model = CameraModel.from_arrays(solved.K, solved.dist)
     report = CameraReport(
         camera,
@@ -215,7 +217,7 @@ def calibrate_camera(
         tuple(dropped + solved.outliers),
         model,
     )
-    problem = rms_problem(f"{camera} camera", solved.rms_px, max_rms_px)
+    problem = rms_problem(label, solved.rms_px, max_rms_px)
     if problem is not None:
         raise CalibrationError(problem, replace(report, error=problem))
     return CameraCalibration(model, image_size, solved.rms_px, report)

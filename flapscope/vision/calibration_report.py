@@ -80,6 +80,7 @@ class CameraReport:
 
     def to_dict(self) -> dict[str, Any]:
         out: dict[str, Any] = {
+            "status": "refused" if self.error is not None else "ok",
             "camera": self.camera,
             "image_size": list(self.image_size),
             "rms_px": _round(self.rms_px),
