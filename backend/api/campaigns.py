@@ -1,0 +1,123 @@
+"""Campaigns: upload, list, read, delete; sessions uploaded or opened as streams; cyclic deltas."""
+
+from __future__ import annotations
+
+from typing import Annotated, Any
+
+from fastapi import APIRouter, Body, Request, Response, status
+
+from backend.api.common import CSV_RESPONSE, ZIP_BODY, csv_response, errors, in_transaction, zip_upload
+from backend.deps import PlatformDep, ReadToken, WriteToken
+from backend.schemas import CampaignCreated, CampaignOut, CampaignSummary, SessionCreated, StreamOpened
+from backend.services import ingest, manage, results, streaming
+
+router = APIRouter(prefix="/api/v1/campaigns", tags=["campaigns"])
+
+
+@router.post(
+    "",
+    status_code=status.HTTP_201_CREATED,
+    response_model=CampaignCreated,
+    responses=errors(400, 401, 413, 415, 422),
+    openapi_extra=ZIP_BODY,
+    summary="Upload a campaign (a zip of a campaign folder; sessions/ optional)",
+)
+async def create_campaign(request: Request, platform: PlatformDep, _token: WriteToken) -> CampaignCreated:
+    data = await zip_upload(request, platform)
+    created = await in_transaction(
+        platform, lambda db: ingest.register_campaign(db, platform.storage, platform.settings, data)
+    )
+    return CampaignCreated(
+        id=created.id,
+        name=created.name,
+        sessions=[SessionCreated(id=s.id, label=s.label, job_id=s.job_id) for s in created.sessions],
+    )
+
+
+@router.get("", response_model=list[CampaignSummary], responses=errors(401), summary="The campaigns")
+def list_campaigns(platform: PlatformDep, _token: ReadToken) -> list[CampaignSummary]:
+    with platform.database.transaction() as db:
+        return results.list_campaigns(db)
+
+
+@router.get(
+    "/{campaign_id}",
+    response_model=CampaignOut,
+    responses=errors(401, 404),
+    summary="One campaign: its calibration and its sessions with their state and status",
+)
+def get_campaign(campaign_id: str, platform: PlatformDep, _token: ReadToken) -> CampaignOut:
+    with platform.database.transaction() as db:
+        return results.campaign_out(db, campaign_id)
+
+
+@router.delete(
+    "/{campaign_id}",
+    status_code=status.HTTP_204_NO_CONTENT,
+    responses=errors(401, 404),
+    summary="Delete a campaign, its sessions, results and stored files",
+)
+def delete_campaign(campaign_id: str, platform: PlatformDep, _token: WriteToken) -> Response:
+    with platform.database.transaction() as db:
+        manage.delete_campaign(db, platform.storage, campaign_id)
+    return Response(status_code=status.HTTP_204_NO_CONTENT)
+
+
+@router.post(
+    "/{campaign_id}/sessions",
+    status_code=status.HTTP_202_ACCEPTED,
+    response_model=SessionCreated,
+    responses=errors(400, 401, 404, 409, 413, 415, 422),
+    openapi_extra=ZIP_BODY,
+    summary="Upload one session bundle (session.json and its images, zipped)",
+)
+async def create_session(
+    campaign_id: str, request: Request, platform: PlatformDep, _token: WriteToken
+) -> SessionCreated:
+    data = await zip_upload(request, platform)
+    created = await in_transaction(
+        platform,
+        lambda db: ingest.register_session(db, platform.storage, platform.settings, campaign_id, data),
+    )
+    return SessionCreated(id=created.id, label=created.label, job_id=created.job_id)
+
+
+@router.post(
+    "/{campaign_id}/streams",
+    status_code=status.HTTP_201_CREATED,
+    response_model=StreamOpened,
+    responses=errors(401, 404, 409, 422),
+    summary="Open a session for streaming: a session.json whose frames is empty",
+)
+def open_stream(
+    campaign_id: str,
+    platform: PlatformDep,
+    _token: WriteToken,
+    session_json: Annotated[dict[str, Any], Body(description='session.json (formats.md) with "frames": []')],
+) -> StreamOpened:
+    with platform.database.transaction() as db:
+        session, _job = streaming.open_stream(db, campaign_id, session_json)
+        return StreamOpened(id=session.id, label=session.label)
+
+
+@router.get(
+    "/{campaign_id}/cyclic",
+    response_model=list[dict[str, Any]],
+    responses=errors(401, 404),
+    summary="Cyclic-pitch deltas: per cyclic session, flap minus its 0-cyclic base, and the sine fit",
+)
+def get_cyclic(campaign_id: str, platform: PlatformDep, _token: ReadToken) -> list[dict[str, Any]]:
+    with platform.database.transaction() as db:
+        return results.cyclic(db, campaign_id)
+
+
+@router.get(
+    "/{campaign_id}/cyclic.csv",
+    response_class=Response,
+    responses={**CSV_RESPONSE, **errors(401, 404)},
+    summary="Cyclic-pitch deltas as CSV (one row per cyclic session and azimuth)",
+)
+def get_cyclic_csv(campaign_id: str, platform: PlatformDep, _token: ReadToken) -> Response:
+    with platform.database.transaction() as db:
+        rows = results.cyclic(db, campaign_id)
+    return csv_response(results.to_csv(results.tabulate(rows, "deltas")), "cyclic.csv")

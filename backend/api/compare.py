@@ -1,0 +1,29 @@
+"""Comparison of sessions from any campaigns."""
+
+from __future__ import annotations
+
+from typing import Annotated
+
+from fastapi import APIRouter, Query
+
+from backend.api.common import errors, join_ids
+from backend.deps import PlatformDep, ReadToken
+from backend.schemas import CompareOut
+from backend.services import results
+
+router = APIRouter(prefix="/api/v1", tags=["compare"])
+
+
+@router.get(
+    "/compare",
+    response_model=CompareOut,
+    responses=errors(401, 404, 422),
+    summary="Sessions side by side (any campaigns): state, flap, modes, laws, summary",
+)
+def compare(
+    platform: PlatformDep,
+    _token: ReadToken,
+    sessions: Annotated[list[str], Query(description="session ids, comma separated or repeated")],
+) -> CompareOut:
+    with platform.database.transaction() as db:
+        return results.compare(db, join_ids(sessions))

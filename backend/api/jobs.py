@@ -1,0 +1,39 @@
+"""Jobs: progress of a session's or a calibration's processing, and retry."""
+
+from __future__ import annotations
+
+from typing import Annotated
+
+from fastapi import APIRouter, Path, status
+
+from backend.api.common import errors
+from backend.deps import PlatformDep, ReadToken, WriteToken
+from backend.schemas import JobOut
+from backend.services import manage, results
+
+router = APIRouter(prefix="/api/v1/jobs", tags=["jobs"])
+
+JobId = Annotated[str, Path(description="a job id")]
+
+
+@router.get(
+    "/{job_id}",
+    response_model=JobOut,
+    responses=errors(401, 404),
+    summary="A job: status (queued, running, succeeded, failed), progress 0-1, stage, error",
+)
+def get_job(job_id: JobId, platform: PlatformDep, _token: ReadToken) -> JobOut:
+    with platform.database.transaction() as db:
+        return results.get_job(db, job_id)
+
+
+@router.post(
+    "/{job_id}/retry",
+    status_code=status.HTTP_202_ACCEPTED,
+    response_model=JobOut,
+    responses=errors(401, 404, 409),
+    summary="Run a failed job again (failed frames are measured again)",
+)
+def retry_job(job_id: JobId, platform: PlatformDep, _token: WriteToken) -> JobOut:
+    with platform.database.transaction() as db:
+        return results.job_out(manage.retry_job(db, job_id))

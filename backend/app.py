@@ -1,0 +1,55 @@
+"""The FastAPI application: its routers, error handlers, health check and dashboard pages."""
+
+from __future__ import annotations
+
+from fastapi import FastAPI
+from sqlalchemy import text
+
+from backend.api import campaigns, compare, jobs, pages, sessions
+from backend.db import Database, Sender
+from backend.deps import Platform, PlatformDep
+from backend.errors import install_handlers
+from backend.schemas import Health
+from backend.settings import Settings, get_settings
+from backend.storage import Storage
+
+DESCRIPTION = """Stereo-vision measurement of rotor blade flap, as a service.
+
+Upload a campaign (or a session) as a zip, or stream a session's frame pairs as the rig
+takes them; workers measure and fit them; read back flap tables, mode fits, time laws,
+spectra, lead-lag, cyclic deltas and 3D points, as JSON or CSV. Writes need
+`Authorization: Bearer <token>` (`flapscope token create NAME`). Errors are
+`{"detail": "..."}` with a 4xx status.
+"""
+
+
+def celery_sender(settings: Settings) -> Sender:
+    """Send tasks to the Celery broker of ``settings`` (the app is built on first use)."""
+    from workers.celery_app import send
+
+    return lambda message: send(settings, message)
+
+
+def create_app(settings: Settings | None = None, *, sender: Sender | None = None) -> FastAPI:
+    """The API; ``sender`` replaces the Celery broker (tests record what would be sent)."""
+    settings = settings or get_settings()
+    database = Database.from_url(settings.resolved_database_url, sender or celery_sender(settings))
+    platform = Platform(settings=settings, database=database, storage=Storage(settings.resolved_storage_url))
+    app = FastAPI(title="Flapscope", version="1", description=DESCRIPTION)
+    app.state.platform = platform
+    install_handlers(app)
+    for module in (campaigns, sessions, jobs, compare):
+        app.include_router(module.router)
+
+    @app.get("/api/v1/health", response_model=Health, tags=["health"], summary="Liveness and the database")
+    def health(p: PlatformDep) -> Health:
+        with p.database.transaction() as db:
+            db.execute(text("SELECT 1"))
+        return Health(
+            status="ok",
+            database=p.database.engine.url.get_backend_name(),
+            broker=p.settings.resolved_broker_url.split(":")[0],
+        )
+
+    pages.mount(app)
+    return app

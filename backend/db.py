@@ -1,0 +1,151 @@
+"""Engines and the unit of work: the one place where a transaction commits or rolls back.
+
+SQLite (the embedded default) runs in WAL mode with a busy timeout and foreign keys on,
+and every transaction starts with ``BEGIN IMMEDIATE``: a transaction that reads and then
+writes cannot then fail on a snapshot another process moved on, and writers queue on the
+busy timeout instead. PostgreSQL needs none of this.
+
+Tasks to send after the commit are collected on the ORM session (:func:`enqueue_after_commit`)
+and sent by the after-commit hook only; a rollback drops them. A worker therefore never
+looks for a row that is not committed yet.
+"""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from sqlalchemy import Engine, create_engine, event
+from sqlalchemy.engine import make_url
+from sqlalchemy.orm import Session, sessionmaker
+
+log = logging.getLogger(__name__)
+
+_OUTBOX = "flapscope_outbox"
+_UNDO = "flapscope_undo"
+_DONE = "flapscope_done"
+
+
+@dataclass(frozen=True)
+class TaskMessage:
+    """A task to send: its registered name, its arguments, an optional delay."""
+
+    name: str
+    args: tuple[Any, ...] = ()
+    countdown: float | None = None
+
+
+Sender = Callable[[TaskMessage], None]
+
+
+def make_engine(url: str) -> Engine:
+    """An engine for ``url``; a SQLite file's folder is created."""
+    u = make_url(url)
+    if u.get_backend_name() == "sqlite":
+        if u.database:
+            Path(u.database).parent.mkdir(parents=True, exist_ok=True)
+        engine = create_engine(url, connect_args={"timeout": 30.0, "check_same_thread": False})
+
+        @event.listens_for(engine, "connect")
+        def _sqlite_pragmas(dbapi_conn: Any, _record: Any) -> None:
+            dbapi_conn.isolation_level = None  # SQLAlchemy's "begin" event emits BEGIN itself
+            cur = dbapi_conn.cursor()
+            cur.execute("PRAGMA journal_mode=WAL")
+            cur.execute("PRAGMA busy_timeout=30000")
+            cur.execute("PRAGMA foreign_keys=ON")
+            cur.execute("PRAGMA synchronous=NORMAL")
+            cur.close()
+
+        @event.listens_for(engine, "begin")
+        def _sqlite_begin(conn: Any) -> None:
+            conn.exec_driver_sql("BEGIN IMMEDIATE")
+
+        return engine
+    return create_engine(url, pool_pre_ping=True)
+
+
+@dataclass
+class Database:
+    """An engine, its session factory, and where after-commit tasks go."""
+
+    engine: Engine
+    sender: Sender | None = None
+    factory: sessionmaker[Session] = field(init=False)
+
+    def __post_init__(self) -> None:
+        self.factory = sessionmaker(self.engine, expire_on_commit=False)
+
+    @classmethod
+    def from_url(cls, url: str, sender: Sender | None = None) -> Database:
+        return cls(make_engine(url), sender)
+
+    @contextmanager
+    def transaction(self) -> Iterator[Session]:
+        """A session in one transaction: committed on success, rolled back on any error."""
+        s = self.factory()
+        s.info["sender"] = self.sender
+        try:
+            yield s
+            s.commit()
+        except BaseException:
+            s.rollback()
+            raise
+        finally:
+            s.close()
+
+    def dispose(self) -> None:
+        self.engine.dispose()
+
+
+def enqueue_after_commit(db: Session, name: str, *args: Any, countdown: float | None = None) -> None:
+    """Send task ``name`` once this session's transaction has committed (never before)."""
+    db.info.setdefault(_OUTBOX, []).append(TaskMessage(name, args, countdown))
+
+
+@event.listens_for(Session, "after_commit")
+def _send_outbox(s: Session) -> None:
+    messages: list[TaskMessage] = s.info.pop(_OUTBOX, [])
+    sender: Sender | None = s.info.get("sender")
+    for m in messages:
+        if sender is None:
+            log.warning("no task sender configured; dropped %s%r", m.name, m.args)
+            continue
+        try:
+            sender(m)
+        except Exception:  # the rows are committed: a lost message is re-sent by a job retry
+            log.exception("could not send %s%r; POST /api/v1/jobs/{id}/retry re-sends it", m.name, m.args)
+
+
+def on_rollback(db: Session, callback: Callable[[], None]) -> None:
+    """Run ``callback`` if this session's transaction rolls back (undo writes outside the DB)."""
+    db.info.setdefault(_UNDO, []).append(callback)
+
+
+def on_commit(db: Session, callback: Callable[[], None]) -> None:
+    """Run ``callback`` once this session's transaction has committed (e.g. drop replaced files)."""
+    db.info.setdefault(_DONE, []).append(callback)
+
+
+@event.listens_for(Session, "after_commit")
+def _after_commit_callbacks(s: Session) -> None:
+    s.info.pop(_UNDO, None)
+    for callback in s.info.pop(_DONE, []):
+        try:
+            callback()
+        except Exception:
+            log.exception("an after-commit clean-up failed")
+
+
+@event.listens_for(Session, "after_rollback")
+def _drop_outbox(s: Session) -> None:
+    s.info.pop(_OUTBOX, None)
+    s.info.pop(_DONE, None)
+    for callback in reversed(s.info.pop(_UNDO, [])):
+        try:
+            callback()
+        except Exception:
+            log.exception("could not undo a write outside the database after a rollback")

@@ -1,0 +1,223 @@
+"""The database tables: campaigns, calibrations, sessions, frames, results, jobs, tokens.
+
+Ids are 32-character hex UUIDs, made here so that a row's id is known before it is
+flushed (the storage keys use it). Every foreign key cascades on delete, so deleting a
+campaign removes all it holds in one statement. Constraint names follow one convention
+so that Alembic's batch mode (SQLite) can find them again.
+"""
+
+from __future__ import annotations
+
+import uuid
+from datetime import UTC, datetime
+from typing import Any
+
+from sqlalchemy import (
+    JSON,
+    Boolean,
+    DateTime,
+    Float,
+    ForeignKey,
+    Index,
+    Integer,
+    MetaData,
+    String,
+    Text,
+    UniqueConstraint,
+)
+from sqlalchemy.orm import DeclarativeBase, Mapped, mapped_column
+
+NAMING_CONVENTION = {
+    "ix": "ix_%(column_0_label)s",
+    "uq": "uq_%(table_name)s_%(column_0_name)s",
+    "ck": "ck_%(table_name)s_%(constraint_name)s",
+    "fk": "fk_%(table_name)s_%(column_0_name)s_%(referred_table_name)s",
+    "pk": "pk_%(table_name)s",
+}
+
+# Statuses of api.md.
+SESSION_STATUSES = ("pending", "processing", "succeeded", "failed")
+JOB_STATUSES = ("queued", "running", "succeeded", "failed")
+
+
+def new_id() -> str:
+    return uuid.uuid4().hex
+
+
+def utcnow() -> datetime:
+    return datetime.now(UTC)
+
+
+class Base(DeclarativeBase):
+    metadata = MetaData(naming_convention=NAMING_CONVENTION)
+    type_annotation_map = {dict[str, Any]: JSON, list[Any]: JSON, datetime: DateTime(timezone=True)}  # noqa: RUF012
+
+
+class Campaign(Base):
+    __tablename__ = "campaigns"
+
+    id: Mapped[str] = mapped_column(String(32), primary_key=True, default=new_id)
+    name: Mapped[str] = mapped_column(String(200))
+    spec: Mapped[dict[str, Any]] = mapped_column(comment="campaign.json as uploaded")
+    archive_key: Mapped[str | None] = mapped_column(String(500))
+    archive_sha256: Mapped[str | None] = mapped_column(String(64))
+    created_at: Mapped[datetime] = mapped_column(default=utcnow)
+
+
+class Calibration(Base):
+    """The campaign's calibration: solved as uploaded, or images still to solve."""
+
+    __tablename__ = "calibrations"
+
+    id: Mapped[str] = mapped_column(String(32), primary_key=True, default=new_id)
+    campaign_id: Mapped[str] = mapped_column(ForeignKey("campaigns.id", ondelete="CASCADE"), unique=True)
+    kind: Mapped[str] = mapped_column(String(20), comment="'solved' or 'images'")
+    path: Mapped[str] = mapped_column(String(500), comment="the file's path in the campaign")
+    spec: Mapped[dict[str, Any]] = mapped_column(comment="the calibration file as uploaded")
+    files: Mapped[list[Any]] = mapped_column(default=list, comment="[{path, key, sha256}] of its images")
+    image_width: Mapped[int] = mapped_column(Integer)
+    image_height: Mapped[int] = mapped_column(Integer)
+    status: Mapped[str] = mapped_column(String(20), comment="pending, succeeded or failed")
+    solved: Mapped[dict[str, Any] | None] = mapped_column(comment="calibration.json once solved")
+    report: Mapped[dict[str, Any] | None] = mapped_column()
+    error: Mapped[str | None] = mapped_column(Text)
+
+
+class Session(Base):
+    """One run state of the rotor (formats.md session.json) and its processing status."""
+
+    __tablename__ = "sessions"
+    __table_args__ = (UniqueConstraint("campaign_id", "label", name="uq_sessions_campaign_id_label"),)
+
+    id: Mapped[str] = mapped_column(String(32), primary_key=True, default=new_id)
+    campaign_id: Mapped[str] = mapped_column(ForeignKey("campaigns.id", ondelete="CASCADE"), index=True)
+    label: Mapped[str] = mapped_column(String(200))
+    role: Mapped[str] = mapped_column(String(20))
+    rotor_speed_rpm: Mapped[float] = mapped_column(Float)
+    collective_deg: Mapped[float] = mapped_column(Float)
+    collective_approach: Mapped[str | None] = mapped_column(String(10))
+    cyclic_deg: Mapped[float] = mapped_column(Float)
+    azimuths_per_rev: Mapped[int] = mapped_column(Integer)
+    status: Mapped[str] = mapped_column(String(20), default="pending")
+    streaming: Mapped[bool] = mapped_column(Boolean, default=False)
+    open: Mapped[bool] = mapped_column(Boolean, default=False, comment="a stream still taking frames")
+    spec: Mapped[dict[str, Any]] = mapped_column(comment="session.json as uploaded or opened")
+    archive_key: Mapped[str | None] = mapped_column(String(500))
+    archive_sha256: Mapped[str | None] = mapped_column(String(64))
+    created_at: Mapped[datetime] = mapped_column(default=utcnow)
+    updated_at: Mapped[datetime] = mapped_column(default=utcnow, onupdate=utcnow)
+
+
+class Frame(Base):
+    """One stereo pair of a session, its raw images in storage, and its stage-1 status."""
+
+    __tablename__ = "frames"
+    __table_args__ = (
+        UniqueConstraint("session_id", "revolution", "azimuth_index", name="uq_frames_session_id_rev_az"),
+    )
+
+    id: Mapped[str] = mapped_column(String(32), primary_key=True, default=new_id)
+    session_id: Mapped[str] = mapped_column(ForeignKey("sessions.id", ondelete="CASCADE"), index=True)
+    revolution: Mapped[int] = mapped_column(Integer)
+    azimuth_index: Mapped[int] = mapped_column(Integer)
+    time_s: Mapped[float | None] = mapped_column(Float)
+    left_path: Mapped[str] = mapped_column(String(500))
+    right_path: Mapped[str] = mapped_column(String(500))
+    left_key: Mapped[str] = mapped_column(String(500))
+    right_key: Mapped[str] = mapped_column(String(500))
+    left_sha256: Mapped[str] = mapped_column(String(64))
+    right_sha256: Mapped[str] = mapped_column(String(64))
+    status: Mapped[str] = mapped_column(String(20), default="pending", comment="pending, measured, failed")
+    error: Mapped[str | None] = mapped_column(Text)
+    n_points: Mapped[int | None] = mapped_column(Integer)
+
+
+class FramePoints(Base):
+    """Stage 1 of one frame: flapscope.pipeline.FramePoints.to_dict()."""
+
+    __tablename__ = "frame_points"
+
+    frame_id: Mapped[str] = mapped_column(ForeignKey("frames.id", ondelete="CASCADE"), primary_key=True)
+    session_id: Mapped[str] = mapped_column(ForeignKey("sessions.id", ondelete="CASCADE"), index=True)
+    data: Mapped[dict[str, Any]] = mapped_column()
+
+
+class FlapRow(Base):
+    """One row of a session's flap table: exactly the columns of formats.md flap.csv."""
+
+    __tablename__ = "flap_rows"
+
+    id: Mapped[int] = mapped_column(Integer, primary_key=True, autoincrement=True)
+    session_id: Mapped[str] = mapped_column(ForeignKey("sessions.id", ondelete="CASCADE"), index=True)
+    azimuth_index: Mapped[int] = mapped_column(Integer)
+    azimuth_deg: Mapped[float] = mapped_column(Float)
+    marker_id: Mapped[int] = mapped_column(Integer)
+    r_mm: Mapped[float] = mapped_column(Float)
+    r_over_R: Mapped[float] = mapped_column(Float)
+    flap_mm: Mapped[float] = mapped_column(Float)
+    flap_std_mm: Mapped[float] = mapped_column(Float)
+    n_used: Mapped[int] = mapped_column(Integer)
+    n_rejected: Mapped[int] = mapped_column(Integer)
+
+
+class Point(Base):
+    """A marker's 3D point in the hub frame, per revolution and azimuth (stage 2)."""
+
+    __tablename__ = "points"
+
+    id: Mapped[int] = mapped_column(Integer, primary_key=True, autoincrement=True)
+    session_id: Mapped[str] = mapped_column(ForeignKey("sessions.id", ondelete="CASCADE"), index=True)
+    revolution: Mapped[int] = mapped_column(Integer)
+    azimuth_index: Mapped[int] = mapped_column(Integer)
+    marker_id: Mapped[int] = mapped_column(Integer)
+    x_mm: Mapped[float] = mapped_column(Float)
+    y_mm: Mapped[float] = mapped_column(Float)
+    z_mm: Mapped[float] = mapped_column(Float)
+    residual_px: Mapped[float | None] = mapped_column(Float)
+
+
+class Fit(Base):
+    """A stage-2 result of a session as JSON: 'result', 'modes', 'laws', 'leadlag', 'summary'."""
+
+    __tablename__ = "fits"
+    __table_args__ = (UniqueConstraint("session_id", "kind", name="uq_fits_session_id_kind"),)
+
+    id: Mapped[int] = mapped_column(Integer, primary_key=True, autoincrement=True)
+    session_id: Mapped[str] = mapped_column(ForeignKey("sessions.id", ondelete="CASCADE"), index=True)
+    kind: Mapped[str] = mapped_column(String(20))
+    provisional: Mapped[bool] = mapped_column(Boolean, default=False)
+    data: Mapped[Any] = mapped_column(JSON)
+    created_at: Mapped[datetime] = mapped_column(default=utcnow)
+
+
+class Job(Base):
+    """Processing of a session or a calibration; its progress lives here, not in the broker."""
+
+    __tablename__ = "jobs"
+    __table_args__ = (Index("ix_jobs_campaign_id_stage", "campaign_id", "stage"),)
+
+    id: Mapped[str] = mapped_column(String(32), primary_key=True, default=new_id)
+    kind: Mapped[str] = mapped_column(String(20), comment="'session' or 'calibration'")
+    campaign_id: Mapped[str] = mapped_column(ForeignKey("campaigns.id", ondelete="CASCADE"))
+    session_id: Mapped[str | None] = mapped_column(ForeignKey("sessions.id", ondelete="CASCADE"), index=True)
+    status: Mapped[str] = mapped_column(String(20), default="queued")
+    stage: Mapped[str] = mapped_column(String(40), default="queued")
+    progress: Mapped[float] = mapped_column(Float, default=0.0)
+    attempts: Mapped[int] = mapped_column(Integer, default=0)
+    error: Mapped[str | None] = mapped_column(Text)
+    created_at: Mapped[datetime] = mapped_column(default=utcnow)
+    started_at: Mapped[datetime | None] = mapped_column()
+    finished_at: Mapped[datetime | None] = mapped_column()
+    updated_at: Mapped[datetime] = mapped_column(default=utcnow, onupdate=utcnow)
+
+
+class ApiToken(Base):
+    """A named API token; only the SHA-256 of the token is kept."""
+
+    __tablename__ = "api_tokens"
+
+    id: Mapped[str] = mapped_column(String(32), primary_key=True, default=new_id)
+    name: Mapped[str] = mapped_column(String(200))
+    token_sha256: Mapped[str] = mapped_column(String(64), unique=True)
+    created_at: Mapped[datetime] = mapped_column(default=utcnow)
+    last_used_at: Mapped[datetime | None] = mapped_column()

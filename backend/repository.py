@@ -1,0 +1,323 @@
+"""Every database query of the platform; the services call these and never write SQL.
+
+Functions take an ORM session inside a transaction and never commit: the caller's unit of
+work (:meth:`backend.db.Database.transaction`) does. ``lock_*`` functions take the row's
+write lock (``SELECT ... FOR UPDATE`` on PostgreSQL; SQLite transactions are ``BEGIN
+IMMEDIATE`` and hold the database's write lock already), so that decisions made on counts
+read after them cannot race another worker's.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable, Sequence
+from typing import Any, TypeVar
+
+from sqlalchemy import delete, func, insert, select, update
+from sqlalchemy.orm import Session as DB
+
+from backend.models import (
+    ApiToken,
+    Calibration,
+    Campaign,
+    Fit,
+    FlapRow,
+    Frame,
+    FramePoints,
+    Job,
+    Point,
+    Session,
+    utcnow,
+)
+
+T = TypeVar("T")
+
+FLAP_FIELDS = (
+    "azimuth_index",
+    "azimuth_deg",
+    "marker_id",
+    "r_mm",
+    "r_over_R",
+    "flap_mm",
+    "flap_std_mm",
+    "n_used",
+    "n_rejected",
+)
+POINT_FIELDS = ("revolution", "azimuth_index", "marker_id", "x_mm", "y_mm", "z_mm", "residual_px")
+
+
+def add(db: DB, *rows: object) -> None:
+    """Insert rows in the order given (parents first: the models declare no relationships)."""
+    for row in rows:
+        db.add(row)
+        db.flush()
+
+
+# Campaigns and calibrations ----------------------------------------------------------
+
+
+def get_campaign(db: DB, campaign_id: str) -> Campaign | None:
+    return db.get(Campaign, campaign_id)
+
+
+def list_campaigns(db: DB) -> list[tuple[Campaign, int]]:
+    counts = select(Session.campaign_id, func.count().label("n")).group_by(Session.campaign_id).subquery()
+    stmt = (
+        select(Campaign, func.coalesce(counts.c.n, 0))
+        .outerjoin(counts, counts.c.campaign_id == Campaign.id)
+        .order_by(Campaign.created_at, Campaign.id)
+    )
+    return [(c, int(n)) for c, n in db.execute(stmt).all()]
+
+
+def delete_campaign(db: DB, campaign_id: str) -> None:
+    db.execute(delete(Campaign).where(Campaign.id == campaign_id))
+
+
+def get_calibration(db: DB, campaign_id: str, *, lock: bool = False) -> Calibration | None:
+    stmt = select(Calibration).where(Calibration.campaign_id == campaign_id)
+    if lock:
+        stmt = stmt.with_for_update()
+    return db.scalars(stmt.execution_options(populate_existing=True)).first()
+
+
+# Sessions and frames --------------------------------------------------------------
+
+
+def get_session(db: DB, session_id: str, *, lock: bool = False) -> Session | None:
+    return db.get(Session, session_id, with_for_update=lock, populate_existing=lock)
+
+
+def list_sessions(db: DB, campaign_id: str) -> list[Session]:
+    stmt = (
+        select(Session).where(Session.campaign_id == campaign_id).order_by(Session.created_at, Session.label)
+    )
+    return list(db.scalars(stmt))
+
+
+def sessions_by_ids(db: DB, ids: Sequence[str]) -> list[Session]:
+    found = {s.id: s for s in db.scalars(select(Session).where(Session.id.in_(list(ids))))}
+    return [found[i] for i in ids if i in found]
+
+
+def session_by_label(db: DB, campaign_id: str, label: str) -> Session | None:
+    stmt = select(Session).where(Session.campaign_id == campaign_id, Session.label == label)
+    return db.scalars(stmt).first()
+
+
+def reference_session(db: DB, campaign_id: str) -> Session | None:
+    stmt = select(Session).where(Session.campaign_id == campaign_id, Session.role == "reference")
+    return db.scalars(stmt).first()
+
+
+def delete_session(db: DB, session_id: str) -> None:
+    db.execute(delete(Session).where(Session.id == session_id))
+
+
+def insert_frames(db: DB, rows: Sequence[dict[str, Any]]) -> None:
+    if rows:
+        db.execute(insert(Frame), list(rows))
+
+
+def get_frame(db: DB, session_id: str, revolution: int, azimuth_index: int) -> Frame | None:
+    stmt = select(Frame).where(
+        Frame.session_id == session_id, Frame.revolution == revolution, Frame.azimuth_index == azimuth_index
+    )
+    return db.scalars(stmt).first()
+
+
+def frames_by_ids(db: DB, frame_ids: Sequence[str]) -> list[Frame]:
+    stmt = select(Frame).where(Frame.id.in_(list(frame_ids))).order_by(Frame.revolution, Frame.azimuth_index)
+    return list(db.scalars(stmt))
+
+
+def list_frames(db: DB, session_id: str) -> list[Frame]:
+    stmt = select(Frame).where(Frame.session_id == session_id).order_by(Frame.revolution, Frame.azimuth_index)
+    return list(db.scalars(stmt))
+
+
+def frame_ids(db: DB, session_id: str, statuses: Iterable[str]) -> list[str]:
+    stmt = (
+        select(Frame.id)
+        .where(Frame.session_id == session_id, Frame.status.in_(list(statuses)))
+        .order_by(Frame.revolution, Frame.azimuth_index)
+    )
+    return list(db.scalars(stmt))
+
+
+def frame_counts(db: DB, session_id: str) -> dict[str, int]:
+    """Frames of a session by status: pending, measured, failed (all present, maybe 0)."""
+    stmt = select(Frame.status, func.count()).where(Frame.session_id == session_id).group_by(Frame.status)
+    counts = {"pending": 0, "measured": 0, "failed": 0}
+    counts.update({status: int(n) for status, n in db.execute(stmt).all()})
+    return counts
+
+
+def revolution_done(db: DB, session_id: str, revolution: int) -> int:
+    """How many frames of one revolution are no longer pending."""
+    stmt = select(func.count()).where(
+        Frame.session_id == session_id, Frame.revolution == revolution, Frame.status != "pending"
+    )
+    return int(db.scalar(stmt) or 0)
+
+
+def reset_frames(db: DB, session_id: str, statuses: Iterable[str]) -> None:
+    """Mark frames pending again and drop their stage-1 results."""
+    ids = select(Frame.id).where(Frame.session_id == session_id, Frame.status.in_(list(statuses)))
+    db.execute(delete(FramePoints).where(FramePoints.frame_id.in_(ids)))
+    db.execute(
+        update(Frame)
+        .where(Frame.session_id == session_id, Frame.status.in_(list(statuses)))
+        .values(status="pending", error=None, n_points=None)
+    )
+
+
+def save_frame_result(
+    db: DB, frame: Frame, data: dict[str, Any] | None, n_points: int | None, error: str | None
+) -> None:
+    """Replace one frame's stage-1 result (delete then insert: running it twice leaves one)."""
+    db.execute(delete(FramePoints).where(FramePoints.frame_id == frame.id))
+    if data is not None:
+        db.execute(
+            insert(FramePoints), [{"frame_id": frame.id, "session_id": frame.session_id, "data": data}]
+        )
+    frame.status = "measured" if error is None else "failed"
+    frame.error = error
+    frame.n_points = n_points
+
+
+def frame_points(db: DB, session_id: str) -> list[dict[str, Any]]:
+    """Stage-1 results of a session's measured frames, in revolution and azimuth order."""
+    stmt = (
+        select(FramePoints.data)
+        .join(Frame, Frame.id == FramePoints.frame_id)
+        .where(FramePoints.session_id == session_id, Frame.status == "measured")
+        .order_by(Frame.revolution, Frame.azimuth_index)
+    )
+    return list(db.scalars(stmt))
+
+
+# Results -----------------------------------------------------------------------------
+
+
+def delete_results(db: DB, session_id: str) -> None:
+    for model in (FlapRow, Point, Fit):
+        db.execute(delete(model).where(model.session_id == session_id))  # type: ignore[attr-defined]
+
+
+def replace_results(
+    db: DB,
+    session_id: str,
+    *,
+    flap: Sequence[dict[str, Any]],
+    points: Sequence[dict[str, Any]],
+    fits: dict[str, Any],
+    provisional: bool,
+) -> None:
+    """Replace a session's stage-2 results, rows in bulk."""
+    delete_results(db, session_id)
+    if flap:
+        db.execute(
+            insert(FlapRow), [{"session_id": session_id, **{k: r[k] for k in FLAP_FIELDS}} for r in flap]
+        )
+    if points:
+        db.execute(
+            insert(Point),
+            [{"session_id": session_id, **{k: r.get(k) for k in POINT_FIELDS}} for r in points],
+        )
+    if fits:
+        db.execute(
+            insert(Fit),
+            [
+                {
+                    "session_id": session_id,
+                    "kind": kind,
+                    "data": data,
+                    "provisional": provisional,
+                    "created_at": utcnow(),
+                }
+                for kind, data in fits.items()
+            ],
+        )
+
+
+def flap_rows(db: DB, session_id: str) -> list[dict[str, Any]]:
+    cols = [getattr(FlapRow, k) for k in FLAP_FIELDS]
+    stmt = (
+        select(*cols)
+        .where(FlapRow.session_id == session_id)
+        .order_by(FlapRow.azimuth_index, FlapRow.marker_id)
+    )
+    return [dict(zip(FLAP_FIELDS, row, strict=True)) for row in db.execute(stmt).all()]
+
+
+def point_rows(db: DB, session_id: str) -> list[dict[str, Any]]:
+    cols = [getattr(Point, k) for k in POINT_FIELDS]
+    stmt = (
+        select(*cols)
+        .where(Point.session_id == session_id)
+        .order_by(Point.revolution, Point.azimuth_index, Point.marker_id)
+    )
+    return [dict(zip(POINT_FIELDS, row, strict=True)) for row in db.execute(stmt).all()]
+
+
+def get_fit(db: DB, session_id: str, kind: str) -> Fit | None:
+    return db.scalars(select(Fit).where(Fit.session_id == session_id, Fit.kind == kind)).first()
+
+
+def fits_of_kind(db: DB, session_ids: Sequence[str], kind: str) -> dict[str, Fit]:
+    stmt = select(Fit).where(Fit.session_id.in_(list(session_ids)), Fit.kind == kind)
+    return {f.session_id: f for f in db.scalars(stmt)}
+
+
+# Jobs ----------------------------------------------------------------------------------
+
+
+def get_job(db: DB, job_id: str, *, lock: bool = False) -> Job | None:
+    return db.get(Job, job_id, with_for_update=lock, populate_existing=lock)
+
+
+def latest_job(db: DB, session_id: str) -> Job | None:
+    stmt = select(Job).where(Job.session_id == session_id).order_by(Job.created_at.desc(), Job.id).limit(1)
+    return db.scalars(stmt).first()
+
+
+def latest_jobs(db: DB, session_ids: Sequence[str]) -> dict[str, Job]:
+    stmt = select(Job).where(Job.session_id.in_(list(session_ids))).order_by(Job.created_at)
+    return {j.session_id: j for j in db.scalars(stmt) if j.session_id is not None}
+
+
+def calibration_job(db: DB, campaign_id: str) -> Job | None:
+    stmt = (
+        select(Job)
+        .where(Job.campaign_id == campaign_id, Job.kind == "calibration")
+        .order_by(Job.created_at.desc())
+        .limit(1)
+    )
+    return db.scalars(stmt).first()
+
+
+def jobs_in_stage(db: DB, campaign_id: str, stage: str) -> list[Job]:
+    stmt = select(Job).where(
+        Job.campaign_id == campaign_id, Job.kind == "session", Job.stage == stage, Job.status != "failed"
+    )
+    return list(db.scalars(stmt))
+
+
+# Tokens --------------------------------------------------------------------------------
+
+
+def token_by_hash(db: DB, token_sha256: str) -> ApiToken | None:
+    return db.scalars(select(ApiToken).where(ApiToken.token_sha256 == token_sha256)).first()
+
+
+def list_tokens(db: DB) -> list[ApiToken]:
+    return list(db.scalars(select(ApiToken).order_by(ApiToken.created_at)))
+
+
+def delete_tokens_named(db: DB, name: str) -> int:
+    result = db.execute(delete(ApiToken).where(ApiToken.name == name))
+    return int(getattr(result, "rowcount", 0) or 0)
+
+
+def first(items: Sequence[T]) -> T | None:
+    return items[0] if items else None

@@ -1,0 +1,176 @@
+"""The JSON bodies of the REST API (../shared/spec/api.md and what Flapscope adds)."""
+
+from __future__ import annotations
+
+from datetime import datetime
+from typing import Any, Literal
+
+from pydantic import BaseModel, Field
+
+SessionStatus = Literal["pending", "processing", "succeeded", "failed"]
+JobStatus = Literal["queued", "running", "succeeded", "failed"]
+
+
+class ErrorOut(BaseModel):
+    detail: str = Field(description="what is wrong, and what to do about it")
+    issues: list[str] | None = Field(default=None, description="every problem, when there are several")
+
+
+class SessionCreated(BaseModel):
+    id: str
+    label: str
+    job_id: str | None
+
+
+class CampaignCreated(BaseModel):
+    id: str
+    name: str
+    sessions: list[SessionCreated]
+
+
+class StreamOpened(BaseModel):
+    id: str
+    label: str
+
+
+class JobRef(BaseModel):
+    job_id: str
+
+
+class JobOut(BaseModel):
+    id: str
+    kind: Literal["session", "calibration"]
+    status: JobStatus
+    progress: float = Field(ge=0.0, le=1.0)
+    stage: str
+    error: str | None
+    attempts: int
+    campaign_id: str
+    session_id: str | None
+    created_at: datetime
+    started_at: datetime | None
+    finished_at: datetime | None
+
+
+class FrameCounts(BaseModel):
+    total: int
+    pending: int
+    measured: int
+    failed: int
+    revolutions: int
+
+
+class SessionOut(BaseModel):
+    """A session: its state (formats.md session.json), its status and frame counts."""
+
+    id: str
+    campaign_id: str
+    label: str
+    role: Literal["reference", "measurement"]
+    status: SessionStatus
+    rotor_speed_rpm: float
+    collective_deg: float
+    collective_approach: Literal["up", "down"] | None
+    cyclic_deg: float
+    azimuths_per_rev: int
+    streaming: bool
+    open: bool
+    provisional: bool = Field(description="results so far are provisional (a stream still running)")
+    frames: FrameCounts
+    job: JobOut | None
+    created_at: datetime
+
+
+class CalibrationOut(BaseModel):
+    kind: Literal["solved", "images"]
+    status: Literal["pending", "succeeded", "failed"]
+    image_size: list[int]
+    rms_px: float | None
+    error: str | None
+    report: dict[str, Any] | None
+    job_id: str | None
+
+
+class CampaignSummary(BaseModel):
+    id: str
+    name: str
+    session_count: int
+    created_at: datetime
+
+
+class CampaignOut(BaseModel):
+    id: str
+    name: str
+    created_at: datetime
+    spec: dict[str, Any] = Field(description="campaign.json as uploaded")
+    calibration: CalibrationOut
+    sessions: list[SessionOut]
+
+
+class FlapRow(BaseModel):
+    """One row of flap.csv (formats.md): per azimuth and marker."""
+
+    azimuth_index: int
+    azimuth_deg: float
+    marker_id: int
+    r_mm: float
+    r_over_R: float
+    flap_mm: float
+    flap_std_mm: float
+    n_used: int
+    n_rejected: int
+
+
+class PointRow(BaseModel):
+    """A marker's 3D point in the hub frame (mm), per revolution and azimuth."""
+
+    revolution: int
+    azimuth_index: int
+    marker_id: int
+    x_mm: float
+    y_mm: float
+    z_mm: float
+    residual_px: float | None
+
+
+class FrameOut(BaseModel):
+    revolution: int
+    azimuth_index: int
+    status: Literal["pending", "measured", "failed"]
+    error: str | None
+    n_points: int | None
+    left_sha256: str
+    right_sha256: str
+
+
+class FrameAccepted(BaseModel):
+    session_id: str
+    revolution: int
+    azimuth_index: int
+    replaced: bool = Field(description="a pair was already stored for this revolution and azimuth")
+    status: Literal["pending", "measured", "failed"]
+
+
+class CompareSession(BaseModel):
+    session: SessionOut
+    campaign_name: str
+    flap: list[FlapRow]
+    modes: list[dict[str, Any]]
+    laws: list[dict[str, Any]]
+    summary: dict[str, Any] | None
+
+
+class CompareOut(BaseModel):
+    sessions: list[CompareSession]
+
+
+class TokenInfo(BaseModel):
+    name: str
+    created_at: datetime
+    last_used_at: datetime | None
+
+
+class Health(BaseModel):
+    status: Literal["ok"]
+    database: str
+    broker: str

@@ -1,0 +1,92 @@
+"""Deleting, reprocessing and retrying: each a state change plus the tasks it queues."""
+
+from __future__ import annotations
+
+from sqlalchemy.orm import Session as DB
+
+from backend import repository as repo
+from backend.db import enqueue_after_commit, on_commit
+from backend.errors import Conflict, NotFound
+from backend.models import Job, Session
+from backend.services.ingest import TASK_SOLVE, TASK_START, WAITING_CALIBRATION
+from backend.storage import Storage
+
+
+def _session(db: DB, session_id: str) -> Session:
+    session = repo.get_session(db, session_id, lock=True)
+    if session is None:
+        raise NotFound(f"no session {session_id!r}")
+    return session
+
+
+def delete_campaign(db: DB, storage: Storage, campaign_id: str) -> None:
+    """Remove a campaign, everything it holds, and its files (once the delete has committed)."""
+    if repo.get_campaign(db, campaign_id) is None:
+        raise NotFound(f"no campaign {campaign_id!r}")
+    repo.delete_campaign(db, campaign_id)
+    on_commit(db, lambda: storage.delete_prefix(f"campaigns/{campaign_id}"))
+
+
+def delete_session(db: DB, storage: Storage, session_id: str) -> None:
+    session = _session(db, session_id)
+    prefix = f"campaigns/{session.campaign_id}/sessions/{session.id}"
+    repo.delete_session(db, session.id)
+    on_commit(db, lambda: storage.delete_prefix(prefix))
+
+
+def _start(db: DB, job: Job) -> None:
+    calibration = repo.get_calibration(db, job.campaign_id, lock=True)
+    if calibration is not None and calibration.status == "pending":
+        job.stage = WAITING_CALIBRATION
+    else:
+        enqueue_after_commit(db, TASK_START, job.id)
+
+
+def reprocess_session(db: DB, session_id: str) -> Job:
+    """Measure and fit a session again from its stored images, as a new job."""
+    session = _session(db, session_id)
+    if session.streaming and session.open:
+        raise Conflict(f"session {session.label!r} is still streaming; close it before reprocessing")
+    previous = repo.latest_job(db, session.id)
+    job = Job(kind="session", campaign_id=session.campaign_id, session_id=session.id)
+    repo.add(db, job)
+    if previous is not None and previous.status in ("queued", "running"):
+        previous = repo.get_job(db, previous.id, lock=True) or previous
+        previous.status, previous.error = "failed", f"superseded by job {job.id} (reprocess)"
+    repo.reset_frames(db, session.id, ["measured", "failed", "pending"])
+    repo.delete_results(db, session.id)
+    session.status = "pending"
+    _start(db, job)
+    return job
+
+
+def retry_job(db: DB, job_id: str) -> Job:
+    """Run a failed job again (a queued one is sent again); failed frames are measured again."""
+    job = repo.get_job(db, job_id)
+    if job is None:
+        raise NotFound(f"no job {job_id!r}")
+    session = _session(db, job.session_id) if job.session_id else None
+    job = repo.get_job(db, job_id, lock=True) or job
+    if job.status not in ("failed", "queued"):
+        raise Conflict(f"job {job.id} is {job.status}; only a failed (or a queued) job can be retried")
+    if session is not None:
+        latest = repo.latest_job(db, session.id)
+        if latest is not None and latest.id != job.id:
+            raise Conflict(f"job {job.id} was superseded by job {latest.id}; retry that one")
+    job.status, job.stage, job.error, job.progress = "queued", "queued", None, 0.0
+    if job.kind == "calibration":
+        calibration = repo.get_calibration(db, job.campaign_id, lock=True)
+        if calibration is not None:
+            calibration.status, calibration.error = "pending", None
+        for s in repo.list_sessions(db, job.campaign_id):
+            sj = repo.latest_job(db, s.id)
+            if sj is not None and sj.status == "failed":
+                sj.status, sj.stage, sj.error = "queued", WAITING_CALIBRATION, None
+                s.status = "pending"
+        enqueue_after_commit(db, TASK_SOLVE, job.id)
+        return job
+    if session is not None:
+        repo.reset_frames(db, session.id, ["failed"])
+        session.status = "pending"
+    _start(db, job)
+    return job

@@ -1,0 +1,406 @@
+"""What the workers do, one function per task: load by id, call flapscope.pipeline, save.
+
+Every step is safe to run twice. Results of a frame are replaced, never added; the step
+that moves a job on (last frame measured -> fit; reference fitted -> waiting sessions
+fitted) decides under the session's and the job's row locks, so that two workers finishing
+at once queue the next step once. Rows are locked in one order everywhere (the reference
+session, then the session, then its job) so that no two steps can deadlock.
+
+Long work (decoding, detection, fitting) runs outside any transaction: a step reads in one
+short transaction, computes, and writes in another.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import logging
+from collections import OrderedDict
+from dataclasses import dataclass
+from typing import Any
+
+from sqlalchemy.orm import Session as DB
+
+from backend import repository as repo
+from backend.db import Database, enqueue_after_commit
+from backend.models import Job, Session, utcnow
+from backend.services.ingest import TASK_START, WAITING_CALIBRATION
+from backend.services.streaming import STAGE_FITTING, STAGE_MEASURING, STAGE_STREAMING, TASK_FIT, TASK_MEASURE
+from backend.settings import Settings
+from backend.storage import Storage, StorageError, StoredBundle
+from flapscope.formats import (
+    Frame as FrameSpec,
+)
+from flapscope.formats import (
+    Session as SessionSpec,
+)
+from flapscope.formats import (
+    parse_calibration,
+    parse_calibration_images,
+    parse_campaign,
+)
+
+log = logging.getLogger(__name__)
+
+WAITING_REFERENCE = "waiting for reference session"
+STAGE_SOLVING = "solving calibration"
+STAGE_DONE = "done"
+MEASURED_SHARE = 0.9  # of a job's progress; the fit is the rest
+
+
+class JobGone(LookupError):
+    """The job (or its session or campaign) was deleted: the task has nothing to do."""
+
+
+@dataclass
+class Context:
+    """What a task needs: the database, the storage and the settings of this process."""
+
+    database: Database
+    storage: Storage
+    settings: Settings
+
+
+_MEASURERS: OrderedDict[tuple[str, str], Any] = OrderedDict()
+
+
+def _measurer(campaign_spec: dict[str, Any], solved: dict[str, Any]) -> Any:
+    """A flapscope Measurer for this campaign and calibration, built once per process."""
+    from flapscope.pipeline import Measurer
+
+    key = (
+        hashlib.sha256(json.dumps(campaign_spec, sort_keys=True).encode()).hexdigest(),
+        hashlib.sha256(json.dumps(solved, sort_keys=True).encode()).hexdigest(),
+    )
+    if key not in _MEASURERS:
+        campaign = parse_campaign(campaign_spec, "campaign.json")
+        calibration = parse_calibration(solved, "calibration.json")
+        _MEASURERS[key] = Measurer(campaign, calibration)
+        while len(_MEASURERS) > 4:
+            _MEASURERS.popitem(last=False)
+    _MEASURERS.move_to_end(key)
+    return _MEASURERS[key]
+
+
+def _job(db: DB, job_id: str) -> Job:
+    job = repo.get_job(db, job_id, lock=True)
+    if job is None:
+        raise JobGone(f"job {job_id} no longer exists")
+    return job
+
+
+def _locked(db: DB, job_id: str) -> tuple[Session | None, Job]:
+    """The job's session then the job, both locked, in the one order used everywhere."""
+    job = repo.get_job(db, job_id)
+    if job is None:
+        raise JobGone(f"job {job_id} no longer exists")
+    session = repo.get_session(db, job.session_id, lock=True) if job.session_id else None
+    if job.session_id and session is None:
+        raise JobGone(f"the session of job {job_id} no longer exists")
+    return session, _job(db, job_id)
+
+
+def _fail(job: Job, session: Session | None, reason: str) -> None:
+    job.status = "failed"
+    job.error = reason
+    job.finished_at = utcnow()
+    if session is not None:
+        session.status = "failed"
+
+
+def fail_job(ctx: Context, job_id: str, reason: str) -> None:
+    """Record that a job failed, with a reason a person can act on."""
+    with ctx.database.transaction() as db:
+        try:
+            session, job = _locked(db, job_id)
+        except JobGone:
+            return
+        if job.status != "succeeded":
+            _fail(job, session, reason)
+
+
+# Calibration -------------------------------------------------------------------------
+
+
+def solve_calibration(ctx: Context, job_id: str) -> None:
+    """Solve a campaign's calibration from its images, then start its waiting sessions."""
+    from flapscope.pipeline import solve_calibration as solve
+
+    with ctx.database.transaction() as db:
+        job = _job(db, job_id)
+        if job.status in ("succeeded", "failed"):
+            return
+        calibration = repo.get_calibration(db, job.campaign_id, lock=True)
+        if calibration is None:
+            raise JobGone(f"campaign {job.campaign_id} no longer exists")
+        job.status, job.stage, job.started_at = "running", STAGE_SOLVING, utcnow()
+        job.attempts += 1
+        images = parse_calibration_images(calibration.spec, calibration.path)
+        base = calibration.path.rsplit("/", 1)[0] + "/" if "/" in calibration.path else ""
+        files = {f["path"]: (f["key"], f["sha256"]) for f in calibration.files}
+        name = base.rstrip("/")
+    try:
+        solved, report = solve(images, StoredBundle(ctx.storage, files, name))
+        error = None
+    except (ValueError, StorageError) as exc:
+        solved, report, error = None, None, str(exc)
+    with ctx.database.transaction() as db:
+        job = _job(db, job_id)
+        calibration = repo.get_calibration(db, job.campaign_id, lock=True)
+        if calibration is None:
+            raise JobGone(f"campaign {job.campaign_id} no longer exists")
+        waiting = repo.jobs_in_stage(db, job.campaign_id, WAITING_CALIBRATION)
+        if solved is None:
+            reason = f"the calibration could not be solved: {error}"
+            calibration.status, calibration.error = "failed", reason
+            _fail(job, None, reason)
+            for j in waiting:
+                s = repo.get_session(db, j.session_id) if j.session_id else None
+                _fail(j, s, f"the campaign's calibration failed: {error}")
+            return
+        calibration.solved, calibration.report, calibration.status = solved.to_dict(), report, "succeeded"
+        job.status, job.stage, job.progress, job.finished_at = "succeeded", STAGE_DONE, 1.0, utcnow()
+        for j in waiting:
+            j.stage = "queued"
+            enqueue_after_commit(db, TASK_START, j.id)
+
+
+# Sessions: start, measure, fit ------------------------------------------------------
+
+
+def start_session(ctx: Context, job_id: str) -> None:
+    """Queue detection of a session's pending frames in chunks (or its fit, if none are left)."""
+    with ctx.database.transaction() as db:
+        session, job = _locked(db, job_id)
+        if session is None or job.status in ("succeeded", "failed"):
+            return
+        if job.status == "running" and job.stage != "queued":
+            return  # started already: this is a redelivered message
+        calibration = repo.get_calibration(db, job.campaign_id, lock=True)
+        if calibration is None or calibration.status == "pending":
+            job.stage = WAITING_CALIBRATION
+            return
+        if calibration.status == "failed":
+            _fail(job, session, f"the campaign's calibration failed: {calibration.error}")
+            return
+        job.status, job.stage, job.started_at = "running", STAGE_MEASURING, utcnow()
+        job.attempts += 1
+        session.status = "processing"
+        pending = repo.frame_ids(db, session.id, ["pending"])
+        n = ctx.settings.chunk_frames
+        for i in range(0, len(pending), n):
+            enqueue_after_commit(db, TASK_MEASURE, job.id, pending[i : i + n])
+        if not pending:
+            job.stage = STAGE_FITTING
+            enqueue_after_commit(db, TASK_FIT, job.id, True)
+        _progress(db, job, session)
+
+
+def _progress(db: DB, job: Job, session: Session) -> dict[str, int]:
+    counts = repo.frame_counts(db, session.id)
+    total = sum(counts.values())
+    if total and job.status == "running":
+        job.progress = round(MEASURED_SHARE * (counts["measured"] + counts["failed"]) / total, 4)
+    return counts
+
+
+def measure_frames(ctx: Context, job_id: str, frame_ids: list[str]) -> None:
+    """Detect, match and triangulate each frame (stage 1); move the job on when all are done."""
+    from flapscope.pipeline import FrameError
+
+    with ctx.database.transaction() as db:
+        job = repo.get_job(db, job_id)
+        if job is None:
+            raise JobGone(f"job {job_id} no longer exists")
+        if job.status != "running":
+            return  # superseded, failed or already finished
+        campaign = repo.get_campaign(db, job.campaign_id)
+        calibration = repo.get_calibration(db, job.campaign_id)
+        if campaign is None or calibration is None:
+            raise JobGone(f"campaign {job.campaign_id} no longer exists")
+        if calibration.solved is None:
+            return
+        frames = [
+            (f.id, f.revolution, f.azimuth_index, f.left_key, f.left_sha256, f.right_key, f.right_sha256)
+            for f in repo.frames_by_ids(db, frame_ids)
+        ]
+        campaign_spec, solved = campaign.spec, calibration.solved
+    measurer = _measurer(campaign_spec, solved)
+    results: list[tuple[str, str, dict[str, Any] | None, int | None, str | None]] = []
+    for fid, rev, az, lkey, lsha, rkey, rsha in frames:
+        name = f"revolution {rev}, azimuth {az}"
+        try:
+            left = ctx.storage.get(lkey, sha=lsha)
+            right = ctx.storage.get(rkey, sha=rsha)
+            fp = measurer.measure_bytes(left, right, revolution=rev, azimuth_index=az, name=name)
+            results.append((fid, lsha + rsha, fp.to_dict(), int(fp.n_points), None))
+        except (FrameError, StorageError) as exc:
+            results.append((fid, lsha + rsha, None, None, str(exc)))
+    with ctx.database.transaction() as db:
+        session, job = _locked(db, job_id)
+        if session is None or job.status != "running":
+            return
+        revolutions = set()
+        current = {f.id: f for f in repo.frames_by_ids(db, [r[0] for r in results])}
+        for fid, shas, data, n_points, error in results:
+            frame = current.get(fid)
+            if frame is None:
+                continue
+            if frame.left_sha256 + frame.right_sha256 != shas:
+                continue  # replaced by a newer PUT while measured: its own task measures it
+            repo.save_frame_result(db, frame, data, n_points, error)
+            revolutions.add(frame.revolution)
+        counts = _progress(db, job, session)
+        if session.streaming and session.open:
+            every = ctx.settings.provisional_every_revolutions
+            for rev in sorted(revolutions):
+                complete = repo.revolution_done(db, session.id, rev) >= session.azimuths_per_rev
+                if complete and (rev + 1) % every == 0:
+                    enqueue_after_commit(db, TASK_FIT, job.id, False)
+                    break
+        elif job.stage == STAGE_MEASURING and counts["pending"] == 0:
+            job.stage = STAGE_FITTING
+            enqueue_after_commit(db, TASK_FIT, job.id, True)
+
+
+def _session_spec(session: Session, frames: list[Any]) -> SessionSpec:
+    return SessionSpec(
+        campaign=str(session.spec.get("campaign", "")),
+        label=session.label,
+        role="reference" if session.role == "reference" else "measurement",
+        rotor_speed_rpm=session.rotor_speed_rpm,
+        collective_deg=session.collective_deg,
+        cyclic_deg=session.cyclic_deg,
+        azimuths_per_rev=session.azimuths_per_rev,
+        frames=tuple(
+            FrameSpec(f.revolution, f.azimuth_index, f.left_path, f.right_path, f.time_s)
+            for f in frames
+            if f.status == "measured"
+        ),
+        collective_approach="up"
+        if session.collective_approach == "up"
+        else ("down" if session.collective_approach == "down" else None),
+    )
+
+
+def fit_session(ctx: Context, job_id: str, final: bool) -> None:
+    """Stage 2: flap, fits and points from the measured frames; final, or provisional (a stream)."""
+    from flapscope import pipeline
+
+    with ctx.database.transaction() as db:
+        job = repo.get_job(db, job_id)
+        if job is None or job.session_id is None:
+            raise JobGone(f"job {job_id} no longer exists")
+        session = repo.get_session(db, job.session_id)
+        campaign = repo.get_campaign(db, job.campaign_id)
+        if session is None or campaign is None:
+            raise JobGone(f"the session of job {job_id} no longer exists")
+        if job.status != "running" or (final and job.stage not in (STAGE_FITTING, WAITING_REFERENCE)):
+            return
+        if not final and not (session.streaming and session.open):
+            return
+        reference = None
+        ref_id = None
+        if session.role == "measurement":
+            ref = repo.reference_session(db, campaign.id)
+            ref_fit = (
+                repo.get_fit(db, ref.id, "result") if ref is not None and ref.status == "succeeded" else None
+            )
+            if ref_fit is None:
+                ready = False
+            else:
+                ready, reference, ref_id = True, ref_fit.data, ref.id if ref else None
+        else:
+            ready = True
+        frames = repo.list_frames(db, session.id)
+        spec = _session_spec(session, frames)
+        points = repo.frame_points(db, session.id)
+        errors = [f"r{f.revolution} a{f.azimuth_index}: {f.error}" for f in frames if f.status == "failed"]
+        campaign_obj = parse_campaign(campaign.spec, "campaign.json")
+    if not ready:
+        if final:
+            _wait_for_reference(ctx, job_id)
+        return
+    outcome: dict[str, Any] | None = None
+    error: str | None = None
+    try:
+        if not points:
+            raise pipeline.ProcessingError(
+                "no frame could be measured"
+                + (f"; first problems: {'; '.join(errors[:3])}" if errors else "")
+            )
+        fps = [pipeline.FramePoints.from_dict(d) for d in points]
+        if session.role == "reference":
+            rr = pipeline.reference_result(campaign_obj, spec, fps)
+            outcome = {
+                "flap": rr.flap_rows(),
+                "points": rr.points_rows(),
+                "fits": {"result": rr.to_dict(), "summary": rr.summary()},
+            }
+        else:
+            ref_result = pipeline.ReferenceResult.from_dict(reference)
+            sr = pipeline.session_result(campaign_obj, spec, fps, ref_result)
+            outcome = {
+                "flap": sr.flap_rows(),
+                "points": sr.points_rows(),
+                "fits": {
+                    "result": sr.to_dict(),
+                    "summary": sr.summary(),
+                    "modes": sr.modes(),
+                    "laws": sr.laws(),
+                    "leadlag": sr.leadlag(),
+                },
+            }
+    except ValueError as exc:  # ProcessingError: a reason a person can act on
+        error = str(exc)
+    with ctx.database.transaction() as db:
+        if ref_id is not None:
+            repo.get_session(db, ref_id, lock=True)
+        session_row, job = _locked(db, job_id)
+        if session_row is None or job.status != "running":
+            return
+        if not final:
+            if session_row.open and outcome is not None:
+                repo.replace_results(db, session_row.id, provisional=True, **outcome)
+            return
+        if outcome is None:
+            _fail(job, session_row, f"session {session_row.label!r} could not be processed: {error}")
+            return
+        repo.replace_results(db, session_row.id, provisional=False, **outcome)
+        job.status, job.stage, job.progress, job.finished_at = "succeeded", STAGE_DONE, 1.0, utcnow()
+        job.error = None
+        session_row.status = "succeeded"
+        if session_row.role == "reference":
+            for waiting in repo.jobs_in_stage(db, session_row.campaign_id, WAITING_REFERENCE):
+                enqueue_after_commit(db, TASK_FIT, waiting.id, True)
+
+
+def _wait_for_reference(ctx: Context, job_id: str) -> None:
+    """Park a measurement session until its campaign's reference is fitted (which wakes it)."""
+    with ctx.database.transaction() as db:
+        job = repo.get_job(db, job_id)
+        if job is None:
+            raise JobGone(f"job {job_id} no longer exists")
+        ref = repo.reference_session(db, job.campaign_id)
+        if ref is not None:
+            ref = repo.get_session(db, ref.id, lock=True)
+        _session, job = _locked(db, job_id)
+        if job.status != "running":
+            return
+        if ref is not None and ref.status == "succeeded":
+            job.stage = STAGE_FITTING  # fitted meanwhile: try again now
+            enqueue_after_commit(db, TASK_FIT, job.id, True)
+            return
+        job.stage = WAITING_REFERENCE
+
+
+__all__ = [
+    "STAGE_STREAMING",
+    "Context",
+    "JobGone",
+    "fail_job",
+    "fit_session",
+    "measure_frames",
+    "solve_calibration",
+    "start_session",
+]

@@ -1,0 +1,272 @@
+"""Reading back: campaigns, sessions, jobs and every kind of result, as JSON rows or CSV.
+
+Result rows come from the tables (flap, points) or the stored fits (modes, time laws,
+spectra, lead-lag); CSV flattens nested values into columns (``a.b``, ``c[0]``) and
+expands lists of objects into one row each, so that any result opens in a spreadsheet.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+from collections.abc import Sequence
+from typing import Any
+
+from sqlalchemy.orm import Session as DB
+
+from backend import repository as repo
+from backend.errors import Conflict, InvalidContent, NotFound
+from backend.models import Campaign, Job, Session
+from backend.schemas import (
+    CalibrationOut,
+    CampaignOut,
+    CampaignSummary,
+    CompareOut,
+    CompareSession,
+    FlapRow,
+    FrameCounts,
+    JobOut,
+    SessionOut,
+)
+from flapscope.formats import parse_campaign
+
+FIT_KINDS = ("modes", "laws", "leadlag", "summary")
+MAX_COMPARE = 20
+
+
+def job_out(job: Job) -> JobOut:
+    return JobOut.model_validate(job, from_attributes=True)
+
+
+def session_out(db: DB, session: Session, job: Job | None = None) -> SessionOut:
+    counts = repo.frame_counts(db, session.id)
+    revolutions = len({f.revolution for f in repo.list_frames(db, session.id)})
+    job = job if job is not None else repo.latest_job(db, session.id)
+    result = repo.get_fit(db, session.id, "result")
+    return SessionOut(
+        id=session.id,
+        campaign_id=session.campaign_id,
+        label=session.label,
+        role="reference" if session.role == "reference" else "measurement",
+        status=session.status,  # type: ignore[arg-type]
+        rotor_speed_rpm=session.rotor_speed_rpm,
+        collective_deg=session.collective_deg,
+        collective_approach=session.collective_approach,  # type: ignore[arg-type]
+        cyclic_deg=session.cyclic_deg,
+        azimuths_per_rev=session.azimuths_per_rev,
+        streaming=session.streaming,
+        open=session.open,
+        provisional=bool(result is not None and result.provisional),
+        frames=FrameCounts(total=sum(counts.values()), revolutions=revolutions, **counts),
+        job=job_out(job) if job is not None else None,
+        created_at=session.created_at,
+    )
+
+
+def get_session(db: DB, session_id: str) -> Session:
+    session = repo.get_session(db, session_id)
+    if session is None:
+        raise NotFound(f"no session {session_id!r}")
+    return session
+
+
+def get_campaign(db: DB, campaign_id: str) -> Campaign:
+    campaign = repo.get_campaign(db, campaign_id)
+    if campaign is None:
+        raise NotFound(f"no campaign {campaign_id!r}")
+    return campaign
+
+
+def get_job(db: DB, job_id: str) -> JobOut:
+    job = repo.get_job(db, job_id)
+    if job is None:
+        raise NotFound(f"no job {job_id!r}")
+    return job_out(job)
+
+
+def list_campaigns(db: DB) -> list[CampaignSummary]:
+    return [
+        CampaignSummary(id=c.id, name=c.name, session_count=n, created_at=c.created_at)
+        for c, n in repo.list_campaigns(db)
+    ]
+
+
+def campaign_out(db: DB, campaign_id: str) -> CampaignOut:
+    campaign = get_campaign(db, campaign_id)
+    cal = repo.get_calibration(db, campaign.id)
+    if cal is None:  # pragma: no cover - added with its campaign
+        raise NotFound(f"campaign {campaign_id!r} has no calibration")
+    cal_job = repo.calibration_job(db, campaign.id)
+    rms = (cal.solved or {}).get("rms_px")
+    sessions = repo.list_sessions(db, campaign.id)
+    jobs = repo.latest_jobs(db, [s.id for s in sessions])
+    return CampaignOut(
+        id=campaign.id,
+        name=campaign.name,
+        created_at=campaign.created_at,
+        spec=campaign.spec,
+        calibration=CalibrationOut(
+            kind="images" if cal.kind == "images" else "solved",
+            status=cal.status,  # type: ignore[arg-type]
+            image_size=[cal.image_width, cal.image_height],
+            rms_px=float(rms) if isinstance(rms, int | float) else None,
+            error=cal.error,
+            report=cal.report,
+            job_id=cal_job.id if cal_job is not None else None,
+        ),
+        sessions=[session_out(db, s, jobs.get(s.id)) for s in sessions],
+    )
+
+
+def flap(db: DB, session_id: str) -> list[dict[str, Any]]:
+    return repo.flap_rows(db, get_session(db, session_id).id)
+
+
+def points(db: DB, session_id: str) -> list[dict[str, Any]]:
+    return repo.point_rows(db, get_session(db, session_id).id)
+
+
+def fit(db: DB, session_id: str, kind: str) -> Any:
+    """A stored fit of a session; 409 while there is none yet, saying why."""
+    session = get_session(db, session_id)
+    row = repo.get_fit(db, session.id, kind)
+    if row is None:
+        if session.role == "reference" and kind in ("modes", "laws", "leadlag"):
+            raise Conflict(f"{session.label!r} is the reference session: it has no {kind} (its flap is zero)")
+        raise Conflict(f"session {session.label!r} has no {kind} yet (status {session.status})")
+    return row.data
+
+
+def spectra(db: DB, session_id: str) -> list[dict[str, Any]]:
+    """The FFT spectrum of each marker's time law: taken from the laws."""
+    laws = fit(db, session_id, "laws")
+    out = []
+    for law in laws if isinstance(laws, list) else []:
+        if isinstance(law, dict) and "spectrum" in law:
+            keys = {k: v for k, v in law.items() if not isinstance(v, list | dict)}
+            out.append({**keys, "spectrum": law["spectrum"]})
+    return out
+
+
+def cyclic(db: DB, campaign_id: str) -> list[dict[str, Any]]:
+    """Cyclic-pitch deltas of a campaign, from its fitted measurement sessions."""
+    from flapscope import pipeline
+
+    campaign = get_campaign(db, campaign_id)
+    sessions = [
+        s for s in repo.list_sessions(db, campaign.id) if s.role == "measurement" and s.status == "succeeded"
+    ]
+    fits = repo.fits_of_kind(db, [s.id for s in sessions], "result")
+    pairs = []
+    from backend.services.processing import _session_spec
+
+    for s in sessions:
+        if s.id in fits:
+            pairs.append((_session_spec(s, []), pipeline.SessionResult.from_dict(fits[s.id].data)))
+    if not pairs:
+        return []
+    return list(pipeline.cyclic_results(parse_campaign(campaign.spec, "campaign.json"), pairs))
+
+
+def compare(db: DB, ids: Sequence[str]) -> CompareOut:
+    """Results of sessions from any campaigns, side by side."""
+    ids = [i for i in dict.fromkeys(x.strip() for x in ids) if i]
+    if not ids:
+        raise InvalidContent("sessions: give one or more session ids, comma separated (?sessions=ID,ID)")
+    if len(ids) > MAX_COMPARE:
+        raise InvalidContent(
+            f"sessions: at most {MAX_COMPARE} sessions can be compared at once, not {len(ids)}"
+        )
+    found = repo.sessions_by_ids(db, ids)
+    missing = sorted(set(ids) - {s.id for s in found})
+    if missing:
+        raise NotFound(f"no session {', '.join(repr(m) for m in missing)}")
+    out = []
+    names = {c.id: c.name for c, _n in repo.list_campaigns(db)}
+    for s in found:
+        fits = {k: repo.get_fit(db, s.id, k) for k in ("modes", "laws", "summary")}
+        out.append(
+            CompareSession(
+                session=session_out(db, s),
+                campaign_name=names.get(s.campaign_id, ""),
+                flap=[FlapRow(**r) for r in repo.flap_rows(db, s.id)],
+                modes=_list(fits["modes"].data if fits["modes"] else []),
+                laws=_list(fits["laws"].data if fits["laws"] else []),
+                summary=fits["summary"].data if fits["summary"] else None,
+            )
+        )
+    return CompareOut(sessions=out)
+
+
+def _list(value: Any) -> list[dict[str, Any]]:
+    return [v for v in value if isinstance(v, dict)] if isinstance(value, list) else []
+
+
+# CSV ------------------------------------------------------------------------------------
+
+
+def _flatten(value: Any, prefix: str, out: dict[str, Any]) -> None:
+    if isinstance(value, dict):
+        for k, v in value.items():
+            _flatten(v, f"{prefix}.{k}" if prefix else str(k), out)
+    elif isinstance(value, list) and not any(isinstance(v, dict | list) for v in value):
+        for i, v in enumerate(value):
+            out[f"{prefix}[{i}]"] = v
+    elif isinstance(value, list):
+        out[prefix] = repr(value)
+    else:
+        out[prefix] = value
+
+
+def tabulate(rows: Any, explode: str | None = None) -> list[dict[str, Any]]:
+    """Flat rows of a result: nested keys joined, and ``explode`` (a list of objects) one row each."""
+    if isinstance(rows, dict):
+        rows = [rows]
+    flat: list[dict[str, Any]] = []
+    for row in rows if isinstance(rows, list) else []:
+        if not isinstance(row, dict):
+            continue
+        inner = row.get(explode) if explode else None
+        base = {k: v for k, v in row.items() if k != explode}
+        if isinstance(inner, list) and inner and all(isinstance(i, dict) for i in inner):
+            for item in inner:
+                out: dict[str, Any] = {}
+                _flatten(base, "", out)
+                _flatten(item, explode or "", out)
+                flat.append(out)
+        elif isinstance(inner, dict) and inner and all(isinstance(v, list) for v in inner.values()):
+            # Columns of equal length (a spectrum: frequencies, amplitudes): one row per index.
+            n = max(len(v) for v in inner.values())
+            for i in range(n):
+                out = {}
+                _flatten(base, "", out)
+                for k, v in inner.items():
+                    out[f"{explode}.{k}"] = v[i] if i < len(v) else None
+                flat.append(out)
+        else:
+            out = {}
+            _flatten(row, "", out)
+            flat.append(out)
+    return flat
+
+
+def to_csv(rows: Sequence[dict[str, Any]], columns: Sequence[str] | None = None) -> str:
+    """CSV text of rows; columns in first-seen order unless given."""
+    if columns is None:
+        seen: dict[str, None] = {}
+        for r in rows:
+            for k in r:
+                seen.setdefault(k, None)
+        columns = list(seen)
+    buf = io.StringIO()
+    w = csv.DictWriter(buf, fieldnames=list(columns), extrasaction="ignore", lineterminator="\n")
+    w.writeheader()
+    for r in rows:
+        w.writerow({k: _cell(r.get(k)) for k in columns})
+    return buf.getvalue()
+
+
+def _cell(v: Any) -> Any:
+    if isinstance(v, float):
+        return repr(v)
+    return "" if v is None else v

@@ -1,0 +1,175 @@
+"""Streamed sessions: opened with a session.json without frames, fed pair by pair, closed.
+
+Each pair is checked (decodable, one size, the calibration's size, revolution and azimuth
+in range), kept in storage and queued for detection at once; a pair sent again for the
+same revolution and azimuth replaces the first (same keys, its result dropped and
+measured again), so a rig may repeat a PUT it is unsure of. Provisional flap tables are
+fitted as revolutions complete (:mod:`backend.services.processing`); closing queues the
+final fit once every pair is measured.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+from sqlalchemy.orm import Session as DB
+
+from backend import repository as repo
+from backend.db import enqueue_after_commit, on_commit, on_rollback
+from backend.errors import Conflict, InvalidContent, NotFound
+from backend.models import Frame, Job, Session, new_id, utcnow
+from backend.services.ingest import _format_error, _session_row, campaign_calibration, check_new_session
+from backend.settings import Settings
+from backend.storage import Storage, sha256
+from backend.uploads import PairCheck, check_pair
+from flapscope.formats import FormatError, parse_session
+
+TASK_MEASURE = "flapscope.measure_frames"
+TASK_FIT = "flapscope.fit_session"
+STAGE_STREAMING = "streaming"
+STAGE_MEASURING = "measuring"
+STAGE_FITTING = "fitting"
+
+_EXTENSIONS = ((b"\x89PNG", ".png"), (b"II*\x00", ".tif"), (b"MM\x00*", ".tif"), (b"\xff\xd8\xff", ".jpg"))
+
+
+@dataclass(frozen=True)
+class FrameAccepted:
+    session_id: str
+    revolution: int
+    azimuth_index: int
+    replaced: bool
+    status: str
+
+
+def open_stream(db: DB, campaign_id: str, obj: Any) -> tuple[Session, Job]:
+    """A session open for streaming, from a session.json whose ``frames`` is empty."""
+    campaign, _calibration = campaign_calibration(db, campaign_id)
+    if not isinstance(obj, dict):
+        raise InvalidContent("the body must be a session.json object")
+    try:
+        spec = parse_session(obj, "session.json")
+    except FormatError as exc:
+        raise _format_error("the session", exc) from exc
+    if spec.frames:
+        raise InvalidContent(
+            f"session.json: frames: has {len(spec.frames)} frame(s); a stream opens with none: "
+            "PUT each pair to /api/v1/sessions/{id}/frames/{revolution}/{azimuth_index}"
+        )
+    check_new_session(db, campaign, spec, "session.json")
+    row = _session_row(new_id(), campaign.id, spec, status="processing")
+    row.streaming = True
+    row.open = True
+    job = Job(
+        kind="session",
+        campaign_id=campaign.id,
+        session_id=row.id,
+        status="running",
+        stage=STAGE_STREAMING,
+        attempts=1,
+        started_at=utcnow(),
+    )
+    repo.add(db, row, job)
+    return row, job
+
+
+def _extension(data: bytes) -> str:
+    for magic, ext in _EXTENSIONS:
+        if data.startswith(magic):
+            return ext
+    return ".img"
+
+
+def _open_stream_session(db: DB, session_id: str) -> Session:
+    session = repo.get_session(db, session_id, lock=True)
+    if session is None:
+        raise NotFound(f"no session {session_id!r}")
+    if not session.streaming:
+        raise Conflict(f"session {session.label!r} was uploaded whole, not opened as a stream")
+    return session
+
+
+def put_frame(
+    db: DB,
+    storage: Storage,
+    settings: Settings,
+    session_id: str,
+    revolution: int,
+    azimuth_index: int,
+    left: bytes,
+    right: bytes,
+) -> FrameAccepted:
+    """Keep one pair of a streamed session and queue its detection."""
+    session = _open_stream_session(db, session_id)
+    if not session.open:
+        raise Conflict(f"session {session.label!r} is closed; it takes no more frames")
+    if not 0 <= azimuth_index < session.azimuths_per_rev:
+        raise InvalidContent(
+            f"azimuth_index {azimuth_index} is out of range: 0 to {session.azimuths_per_rev - 1} "
+            f"({session.azimuths_per_rev} azimuths a revolution)"
+        )
+    if not 0 <= revolution <= settings.max_revolution:
+        raise InvalidContent(
+            f"revolution {revolution} is out of range: 0 to {settings.max_revolution} (FLAPSCOPE_MAX_REVOLUTION)"
+        )
+    calibration = repo.get_calibration(db, session.campaign_id)
+    size = None if calibration is None else (calibration.image_width, calibration.image_height)
+    reason = check_pair(left, right, f"revolution {revolution}, azimuth {azimuth_index}", PairCheck(size))
+    if reason is not None:
+        raise InvalidContent(reason)
+    frame = repo.get_frame(db, session.id, revolution, azimuth_index)
+    shas = {"left": sha256(left), "right": sha256(right)}
+    if frame is not None and (frame.left_sha256, frame.right_sha256) == (shas["left"], shas["right"]):
+        # The same pair again: nothing changes, nothing is measured twice.
+        return FrameAccepted(session.id, revolution, azimuth_index, True, frame.status)
+    # Keys carry the checksum, so a replacement never overwrites what the committed row names:
+    # a rollback drops the new files, a commit drops the old ones.
+    prefix = (
+        f"campaigns/{session.campaign_id}/sessions/{session.id}/frames/r{revolution:06d}_a{azimuth_index:03d}"
+    )
+    keys = {}
+    for side, data in (("left", left), ("right", right)):
+        keys[side] = f"{prefix}_{side}_{shas[side][:16]}{_extension(data)}"
+        storage.put(keys[side], data)
+        on_rollback(db, lambda k=keys[side]: storage.delete(k))
+    replaced = frame is not None
+    if frame is None:
+        frame = Frame(id=new_id(), session_id=session.id, revolution=revolution, azimuth_index=azimuth_index)
+        db.add(frame)
+    else:
+        for old in {frame.left_key, frame.right_key} - set(keys.values()):
+            on_commit(db, lambda k=old: storage.delete(k))
+    frame.left_path = keys["left"].rsplit("/", 1)[1]
+    frame.right_path = keys["right"].rsplit("/", 1)[1]
+    frame.left_key, frame.right_key = keys["left"], keys["right"]
+    frame.left_sha256, frame.right_sha256 = shas["left"], shas["right"]
+    frame.status = "pending"
+    frame.error = None
+    db.flush()
+    repo.save_frame_result(db, frame, None, None, None)
+    frame.status = "pending"
+    job = repo.latest_job(db, session.id)
+    if job is not None:
+        enqueue_after_commit(db, TASK_MEASURE, job.id, [frame.id])
+    return FrameAccepted(session.id, revolution, azimuth_index, replaced, "pending")
+
+
+def close_stream(db: DB, session_id: str) -> Job:
+    """No more frames: measure what is left, then fit for good. Closing twice is harmless."""
+    session = _open_stream_session(db, session_id)
+    job = repo.latest_job(db, session.id)
+    if job is None:  # pragma: no cover - every stream has its job
+        raise NotFound(f"session {session.label!r} has no job")
+    if not session.open:
+        return job
+    counts = repo.frame_counts(db, session.id)
+    if sum(counts.values()) == 0:
+        raise Conflict(f"session {session.label!r} has no frames yet; PUT some before closing it")
+    job = repo.get_job(db, job.id, lock=True) or job
+    session.open = False
+    job.stage = STAGE_MEASURING
+    if counts["pending"] == 0:
+        job.stage = STAGE_FITTING
+        enqueue_after_commit(db, TASK_FIT, job.id, True)
+    return job

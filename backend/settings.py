@@ -1,0 +1,130 @@
+"""One validated settings object for the API, the workers and the commands.
+
+Every value comes from a ``FLAPSCOPE_*`` environment variable or the ``.env`` file of the
+current folder; defaults give the embedded setup (SQLite, a broker that needs no server,
+a storage folder), all under ``var/`` of ``FLAPSCOPE_HOME`` (default: the current folder).
+Settings that could not work (an in-memory database the workers cannot see, a broker that
+does not cross processes, limits that are not positive) are refused at start with a message
+that says which variable to change.
+"""
+
+from __future__ import annotations
+
+import functools
+from pathlib import Path
+from typing import Any, Literal
+
+from pydantic import Field, model_validator
+from pydantic_settings import BaseSettings, SettingsConfigDict
+
+MiB = 1024 * 1024
+GiB = 1024 * MiB
+
+
+class Settings(BaseSettings):
+    """The platform's configuration (``FLAPSCOPE_`` + the upper-case field name)."""
+
+    model_config = SettingsConfigDict(env_prefix="FLAPSCOPE_", env_file=".env", extra="ignore")
+
+    home: Path = Field(default=Path("."), description="folder that holds var/ (database, broker, storage)")
+    environment: Literal["development", "production"] = "development"
+    database_url: str = Field(default="", description="SQLAlchemy URL; default sqlite under var/")
+    broker_url: str = Field(
+        default="", description="Celery broker URL; default: filesystem broker under var/"
+    )
+    storage_url: str = Field(default="", description="fsspec URL or folder; default var/storage")
+    queue: str = Field(default="flapscope", description="Celery queue the API sends to and workers read")
+    reads_need_token: bool = False
+
+    # Uploads: every limit refuses the whole upload with a 4xx that names it.
+    max_upload_bytes: int = Field(default=4 * GiB, gt=0)
+    max_zip_entries: int = Field(default=200_000, gt=0)
+    max_entry_bytes: int = Field(default=512 * MiB, gt=0)
+    max_uncompressed_bytes: int = Field(default=32 * GiB, gt=0)
+    max_compression_ratio: float = Field(default=200.0, ge=1.0)
+    # Entries smaller than this are not checked for their ratio: a small JSON file may
+    # compress 1000 to 1, and cannot blow up memory.
+    ratio_check_min_bytes: int = Field(default=1 * MiB, ge=0)
+    max_frame_bytes: int = Field(default=256 * MiB, gt=0)
+    max_revolution: int = Field(default=1_000_000, gt=0)
+
+    # Processing.
+    chunk_frames: int = Field(default=50, gt=0, description="frames per detection task")
+    provisional_every_revolutions: int = Field(default=1, gt=0)
+    task_max_retries: int = Field(default=3, ge=0)
+    task_retry_backoff_max_s: int = Field(default=60, gt=0)
+    broker_polling_interval_s: float = Field(default=0.2, gt=0.0)
+
+    @model_validator(mode="after")
+    def _refuse_unsafe(self) -> Settings:
+        problems: list[str] = []
+        db = self.resolved_database_url
+        if db.startswith("sqlite") and (":memory:" in db or db.rstrip("/") in ("sqlite:", "sqlite://")):
+            problems.append(
+                "FLAPSCOPE_DATABASE_URL: an in-memory SQLite database is private to one process; "
+                "the workers could not see it. Use a file (sqlite:///var/flapscope.db) or PostgreSQL."
+            )
+        broker = self.resolved_broker_url
+        if broker.startswith(("memory://", "cache+memory")):
+            problems.append(
+                "FLAPSCOPE_BROKER_URL: the memory transport does not cross processes, so no worker "
+                "would ever see a task. Use redis://... or leave it unset for the filesystem broker."
+            )
+        if self.max_entry_bytes > self.max_uncompressed_bytes:
+            problems.append("FLAPSCOPE_MAX_ENTRY_BYTES must not exceed FLAPSCOPE_MAX_UNCOMPRESSED_BYTES")
+        if self.environment == "production" and db.startswith("sqlite"):
+            problems.append(
+                "FLAPSCOPE_DATABASE_URL: production with SQLite; set a PostgreSQL URL "
+                "(postgresql+psycopg://user@host:5432/flapscope) or FLAPSCOPE_ENVIRONMENT=development."
+            )
+        if self.environment == "production" and broker.startswith("filesystem"):
+            problems.append(
+                "FLAPSCOPE_BROKER_URL: production with the filesystem broker, which only serves "
+                "workers on this machine; set redis://host:6379/0."
+            )
+        if problems:
+            raise ValueError("unsafe settings:\n  " + "\n  ".join(problems))
+        return self
+
+    @property
+    def var_dir(self) -> Path:
+        return (self.home / "var").resolve()
+
+    @property
+    def resolved_database_url(self) -> str:
+        return self.database_url or f"sqlite:///{self.var_dir / 'flapscope.db'}"
+
+    @property
+    def resolved_broker_url(self) -> str:
+        return self.broker_url or "filesystem://"
+
+    @property
+    def resolved_storage_url(self) -> str:
+        return self.storage_url or str(self.var_dir / "storage")
+
+    @property
+    def broker_folder(self) -> Path:
+        return self.var_dir / "broker"
+
+    def broker_transport_options(self) -> dict[str, Any]:
+        """Kombu transport options: the folders of the filesystem broker, or nothing."""
+        if not self.resolved_broker_url.startswith("filesystem"):
+            return {}
+        queue = self.broker_folder / "queue"
+        processed = self.broker_folder / "processed"
+        for folder in (queue, processed):
+            folder.mkdir(parents=True, exist_ok=True)
+        # One folder both ways: what the API writes is what the worker reads.
+        return {
+            "data_folder_in": str(queue),
+            "data_folder_out": str(queue),
+            "processed_folder": str(processed),
+            "store_processed": False,
+            "polling_interval": self.broker_polling_interval_s,
+        }
+
+
+@functools.lru_cache(maxsize=1)
+def get_settings() -> Settings:
+    """The settings of this process, read once from the environment and ``.env``."""
+    return Settings()

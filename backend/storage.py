@@ -1,0 +1,109 @@
+"""Raw uploads and images, kept by key under one fsspec root (a folder by default).
+
+Keys are ``/`` paths such as ``campaigns/<id>/sessions/<id>/files/left/r0000_a00.png``.
+Every write returns the SHA-256 of what was written, which the database keeps so that a
+file can be checked before it is used again.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import posixpath
+from collections.abc import Iterator
+
+import fsspec
+from fsspec.implementations.local import LocalFileSystem
+
+from flapscope.formats import check_relative_path
+
+
+def sha256(data: bytes) -> str:
+    return hashlib.sha256(data).hexdigest()
+
+
+class StorageError(RuntimeError):
+    """A stored file that is missing or whose checksum differs from the one recorded."""
+
+
+class Storage:
+    """Bytes by key under ``url`` (any fsspec URL; a plain path is a local folder)."""
+
+    def __init__(self, url: str) -> None:
+        self.url = url
+        self.fs, root = fsspec.core.url_to_fs(url)
+        self.root = root.rstrip("/")
+        if isinstance(self.fs, LocalFileSystem):
+            self.fs.makedirs(self.root, exist_ok=True)
+
+    def _path(self, key: str) -> str:
+        reason = check_relative_path(key)
+        if reason is not None:
+            raise ValueError(f"storage key {reason}")
+        return posixpath.join(self.root, key)
+
+    def put(self, key: str, data: bytes) -> str:
+        """Write ``data`` at ``key`` (replacing it); return its SHA-256."""
+        path = self._path(key)
+        if isinstance(self.fs, LocalFileSystem):
+            self.fs.makedirs(posixpath.dirname(path), exist_ok=True)
+        self.fs.pipe_file(path, data)
+        return sha256(data)
+
+    def get(self, key: str, *, sha: str | None = None) -> bytes:
+        """The bytes at ``key``; StorageError if missing or if they do not match ``sha``."""
+        try:
+            data = bytes(self.fs.cat_file(self._path(key)))
+        except FileNotFoundError as exc:
+            raise StorageError(f"stored file {key!r} is missing from {self.url}") from exc
+        if sha is not None and sha256(data) != sha:
+            raise StorageError(f"stored file {key!r} does not match its recorded SHA-256; re-upload it")
+        return data
+
+    def exists(self, key: str) -> bool:
+        return bool(self.fs.exists(self._path(key)))
+
+    def delete(self, key: str) -> None:
+        """Remove one file; nothing if it is not there."""
+        path = self._path(key)
+        if self.fs.exists(path):
+            self.fs.rm_file(path)
+
+    def delete_prefix(self, prefix: str) -> None:
+        """Remove every file under ``prefix`` (a key folder); nothing if there is none."""
+        path = self._path(prefix.rstrip("/"))
+        if self.fs.exists(path):
+            self.fs.rm(path, recursive=True)
+
+    def keys(self, prefix: str = "") -> Iterator[str]:
+        """Every key under ``prefix``, sorted."""
+        base = self._path(prefix.rstrip("/")) if prefix else self.root
+        if not self.fs.exists(base):
+            return
+        for p in sorted(self.fs.find(base)):
+            yield posixpath.relpath(p, self.root)
+
+
+class StoredBundle:
+    """A :class:`flapscope.formats.Bundle` over stored files: bundle path -> (key, sha256)."""
+
+    def __init__(self, storage: Storage, files: dict[str, tuple[str, str]], name: str = "") -> None:
+        self.storage = storage
+        self._files = files
+        self.name = name
+
+    def exists(self, path: str) -> bool:
+        return path in self._files
+
+    def read_bytes(self, path: str) -> bytes:
+        if path not in self._files:
+            raise FileNotFoundError(f"{self.name}/{path}: not stored")
+        key, sha = self._files[path]
+        return self.storage.get(key, sha=sha)
+
+    def files(self) -> Iterator[str]:
+        yield from sorted(self._files)
+
+    def sub(self, prefix: str) -> StoredBundle:
+        p = prefix.rstrip("/") + "/"
+        inner = {k[len(p) :]: v for k, v in self._files.items() if k.startswith(p)}
+        return StoredBundle(self.storage, inner, posixpath.join(self.name, prefix))
