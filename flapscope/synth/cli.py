@@ -1,0 +1,67 @@
+"""``flapscope synth``: render synthetic campaigns with their ground truth."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+from typing import Any
+
+from flapscope.synth.config import PRESETS
+
+
+def _cmd_campaign(args: argparse.Namespace) -> int:
+    from flapscope.synth.campaign import write_campaign
+
+    out = Path(args.out)
+    try:
+        write_campaign(
+            out,
+            preset=args.preset,
+            revolutions=args.revolutions,
+            seed=args.seed,
+            workers=args.workers,
+            progress=not args.quiet,
+        )
+    except (FileExistsError, ValueError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    print(f"wrote {out} (preset {args.preset}, seed {args.seed}); truth in {out / 'truth'}")
+    return 0
+
+
+def register(subparsers: Any) -> None:
+    """Add ``synth`` and its ``campaign`` subcommand to the ``flapscope`` parser."""
+    synth = subparsers.add_parser(
+        "synth",
+        help="render synthetic campaigns with ground truth",
+        description=(
+            "The synthetic rig: a stereo pair under a 4-blade rotor that flaps by a physical "
+            "model, rendered by exact ray casting through the lens model, with every true "
+            "position, flap and calibration written beside the images."
+        ),
+    )
+    sub = synth.add_subparsers(dest="synth_command", metavar="SUBCOMMAND")
+    sub.required = True
+    c = sub.add_parser(
+        "campaign",
+        help="write a campaign folder with calibration images, sessions and truth",
+        description=(
+            "Write OUT in the Exports layout of formats.md: campaign.json, "
+            "calibration-images.json with calib/*.png, the true calibration.json beside it, "
+            "sessions/<label>/session.json with left/ and right/ PNGs, and truth/ "
+            "(docs/synth-truth.md). Preset 'paper' is the paper's 15 states of Table 1 at "
+            "2048 x 2048, 100 revolutions each (about 27,000 image pairs: pass --revolutions "
+            "for less); 'small' is 5 states at 1024 x 1024, 2 revolutions, for tests and the "
+            "demo. The same seed gives the same bytes, whatever the number of workers."
+        ),
+    )
+    c.add_argument("out", metavar="OUT", help="folder to create (must not exist or be empty)")
+    c.add_argument("--preset", choices=PRESETS, default="small", help="rig and states (default: small)")
+    c.add_argument(
+        "--revolutions", type=int, default=None, help="revolutions a session (default: the preset's)"
+    )
+    c.add_argument("--seed", type=int, default=0, help="random seed (default: 0)")
+    c.add_argument("--workers", type=int, default=None, help="rendering processes (default: every core)")
+    c.add_argument("--quiet", action="store_true", help="no progress bar")
+    c.set_defaults(handler=_cmd_campaign)

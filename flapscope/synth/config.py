@@ -1,0 +1,266 @@
+"""The synthetic rig's settings: cameras, rotor, flap physics, run states and the two presets.
+
+Lengths are millimetres, angles degrees, intensities 8-bit digital numbers (DN). Every
+default reproduces the paper's rig (Ou et al. 2021, ../shared/METHOD.md): a 4.6 m x 4.6 m
+field at about 5 m, 2048 x 2048 pixels, a 4-blade rotor of tip radius 2100 mm with 17
+markers of 44 mm at 90 mm on the quarter chord of blade 0, 18 azimuths a revolution.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, replace
+from typing import Literal
+
+from flapscope.formats import Target
+
+Rotation = Literal["ccw", "cw"]
+Approach = Literal["up", "down"]
+Role = Literal["reference", "measurement"]
+PresetName = Literal["paper", "small"]
+PRESETS: tuple[PresetName, ...] = ("paper", "small")
+
+Distortion = tuple[float, float, float, float, float]
+
+
+@dataclass(frozen=True)
+class RigConfig:
+    """Two cameras under the rotor, looking up, and how their images are formed.
+
+    The cameras stand ``baseline_mm`` apart along the base x axis, ``distance_mm`` below the
+    hub, each turned inwards by ``toe_in_deg`` (None: aim both optical axes at the hub).
+    The focal length follows from ``field_mm``: the width seen at ``distance_mm``.
+    ``right_roll_deg``/``right_pitch_deg`` are small mounting errors of the right camera.
+    """
+
+    image_size: tuple[int, int] = (2048, 2048)  # (width, height) pixels
+    field_mm: float = 4600.0
+    distance_mm: float = 5000.0
+    baseline_mm: float = 1400.0
+    toe_in_deg: float | None = None
+    right_roll_deg: float = 0.35
+    right_pitch_deg: float = -0.25
+    # Per-camera focal scale and principal-point offset (pixels at 2048 px, scaled with size).
+    left_focal_scale: tuple[float, float] = (1.0, 1.0004)
+    right_focal_scale: tuple[float, float] = (0.9985, 0.9991)
+    left_principal_offset_px: tuple[float, float] = (3.2, -2.7)
+    right_principal_offset_px: tuple[float, float] = (-4.1, 1.9)
+    left_dist: Distortion = (-0.05, 0.012, 0.0002, -0.0004, 0.0)
+    right_dist: Distortion = (-0.047, 0.010, -0.0003, 0.0002, 0.0)
+    # Image formation.
+    sky_dn: float = 110.0  # background level at the image centre
+    sky_gradient_dn: tuple[float, float] = (14.0, -9.0)  # change across the width, the height
+    sky_vignetting: float = 0.12  # fractional fall-off at the image corner
+    blade_dn: float = 28.0
+    marker_dn: float = 218.0
+    underexposed_factor: float = 0.3  # an under-exposed marker's contrast over the blade
+    blur_sigma_px: float = 0.6  # Gaussian PSF
+    read_noise_dn: float = 1.5
+    full_well_e: float = 10000.0  # electrons at 255 DN: shot noise var = DN * 255 / full_well
+    supersample: int = 16  # samples a side in a pixel that an edge crosses
+    # Calibration target (formats.md target; `acircles` uses OpenCV's layout).
+    chessboard: Target = field(default_factory=lambda: Target("chessboard", 9, 6, 180.0))
+    circles: Target = field(default_factory=lambda: Target("circles", 7, 5, 230.0))
+    acircles: Target = field(default_factory=lambda: Target("acircles", 4, 11, 150.0))
+    calibration_target: Literal["chessboard", "circles", "acircles"] = "chessboard"
+    calibration_pairs: int = 20
+    calibration_tilt_max_deg: float = 40.0
+
+    @property
+    def width(self) -> int:
+        return self.image_size[0]
+
+    @property
+    def height(self) -> int:
+        return self.image_size[1]
+
+    @property
+    def focal_px(self) -> float:
+        """Nominal focal length (pixels) that sees ``field_mm`` across at ``distance_mm``."""
+        return (self.width / 2.0) / (self.field_mm / 2.0 / self.distance_mm)
+
+    @property
+    def toe_in(self) -> float:
+        """Each camera's inward turn (degrees)."""
+        if self.toe_in_deg is not None:
+            return self.toe_in_deg
+        return math.degrees(math.atan2(self.baseline_mm / 2.0, self.distance_mm))
+
+    def target(self, kind: str | None = None) -> Target:
+        k = kind or self.calibration_target
+        if k == "chessboard":
+            return self.chessboard
+        if k == "circles":
+            return self.circles
+        if k == "acircles":
+            return self.acircles
+        raise ValueError(f"unknown calibration target type {k!r}")
+
+
+@dataclass(frozen=True)
+class RotorConfig:
+    """The rotor, its marker layout and how its shaft stands against the rig.
+
+    Markers ``1..marker_count`` lie on blade 0's quarter-chord line, the first at
+    ``first_marker_radius_mm`` and the rest ``marker_pitch_mm`` apart. The shaft is tilted
+    by ``shaft_tilt_deg`` from the base z axis towards ``shaft_tilt_heading_deg`` and its
+    hub centre sits ``hub_offset_mm`` (x, y) off the cameras' midline; the hub X axis (blade
+    0 at azimuth 0) is turned ``x_heading_deg`` from the base x axis.
+    """
+
+    tip_radius_mm: float = 2100.0
+    hinge_offset_mm: float = 150.0
+    blade_count: int = 4
+    rotation: Rotation = "ccw"
+    chord_mm: float = 130.0
+    root_radius_mm: float = 280.0  # blade length 1820 mm
+    hub_radius_mm: float = 170.0
+    marker_count: int = 17
+    marker_diameter_mm: float = 44.0
+    marker_pitch_mm: float = 90.0
+    first_marker_radius_mm: float = 600.0
+    azimuths_per_rev: int = 18
+    azimuth0_deg: float = 0.0
+    shaft_tilt_deg: float = 1.4
+    shaft_tilt_heading_deg: float = 35.0
+    hub_offset_mm: tuple[float, float] = (38.0, -24.0)
+    x_heading_deg: float = 25.0
+
+    @property
+    def blade_span_mm(self) -> float:
+        """Hinge to tip (L in the flap model)."""
+        return self.tip_radius_mm - self.hinge_offset_mm
+
+    def marker_radii_mm(self) -> tuple[float, ...]:
+        return tuple(self.first_marker_radius_mm + j * self.marker_pitch_mm for j in range(self.marker_count))
+
+    def azimuth_deg(self, azimuth_index: int) -> float:
+        return self.azimuth0_deg + azimuth_index * 360.0 / self.azimuths_per_rev
+
+
+@dataclass(frozen=True)
+class FlapConfig:
+    """Flap physics, tuned to the paper's magnitudes at the outermost marker (2040 mm).
+
+    Measurement states (all at the design speed): with effective collective
+    c = collective + (+backlash/2 if approached from above, -backlash/2 from below),
+    the mean flap at the tuning radius is ``mean_tip_mm[0] + [1] c + [2] c^2``, split
+    between a rigid rotation about the hinge and an elastic quartic bending shape; a
+    natural 1/rev (``one_per_rev_mm[0] + [1] c``, peak at ``one_per_rev_phase_deg``),
+    2/rev..5/rev harmonics of the elastic shape, and a cyclic response of
+    ``cyclic_gain`` degrees of rigid flap per degree of cyclic, lagging the cyclic pitch
+    (peak at psi = 0) by ``cyclic_lag_deg``. Each revolution's shape is perturbed at
+    random (coning, 1/rev and bending), with ``scatter_tip_mm`` at the tuning radius (more
+    near 0 deg collective, where the paper notes the blade is unsteady).
+    The reference state is a rigid, axisymmetric coning of ``reference_tip_mm``.
+    Lead-lag (positive: behind the nominal azimuth) is ``lag_deg[0] + [1] c`` plus a 1/rev.
+    """
+
+    mean_tip_mm: tuple[float, float, float] = (23.6, 6.35, 0.71)
+    elastic_fraction: float = 0.3
+    one_per_rev_mm: tuple[float, float] = (2.6, 0.72)
+    one_per_rev_phase_deg: float = 10.0
+    harmonics_mm: tuple[float, ...] = (1.1, 0.55, 0.28, 0.14)  # 2/rev..5/rev at the tuning radius
+    harmonic_phases_deg: tuple[float, ...] = (40.0, 110.0, 200.0, 300.0)
+    cyclic_gain: float = 0.5
+    cyclic_lag_deg: float = 80.0
+    backlash_deg: float = 0.2
+    reference_tip_mm: float = 1.2
+    scatter_tip_mm: float = 0.8
+    scatter_low_collective_mm: float = 0.6  # extra scatter, decaying with collective (1/deg)
+    reference_scatter_tip_mm: float = 0.25
+    lag_deg: tuple[float, float] = (0.25, 0.045)
+    lag_one_per_rev_deg: float = 0.03
+    lag_scatter_deg: float = 0.01
+    azimuth_jitter_deg: float = 0.02
+    tuning_radius_mm: float = 2040.0
+
+
+@dataclass(frozen=True)
+class State:
+    """One run state of the rotor (a session)."""
+
+    label: str
+    role: Role
+    rotor_speed_rpm: float
+    collective_deg: float
+    collective_approach: Approach | None
+    cyclic_deg: float
+
+    @staticmethod
+    def make(
+        rotor_speed_rpm: float,
+        collective_deg: float,
+        *,
+        approach: Approach | None = None,
+        cyclic_deg: float = 0.0,
+        role: Role = "measurement",
+    ) -> State:
+        """A state with the conventional label, e.g. ``750rpm-col4-down-cyc1.0``."""
+        label = f"{rotor_speed_rpm:g}rpm-col{collective_deg:g}"
+        if approach is not None:
+            label += f"-{approach}"
+        if cyclic_deg:
+            label += f"-cyc{cyclic_deg:.1f}"
+        return State(label, role, float(rotor_speed_rpm), float(collective_deg), approach, float(cyclic_deg))
+
+
+@dataclass(frozen=True)
+class CampaignOptions:
+    """What a written campaign holds beyond the rig: sizes and optional imperfections."""
+
+    revolutions: int = 100
+    drop_rate: float = 0.002  # fraction of frames missing from a session
+    underexposed_rate: float = 0.005  # fraction of marker images rendered under-exposed
+    glints_per_image: float = 0.5  # mean number of glints (Poisson)
+
+
+def paper_states() -> tuple[State, ...]:
+    """The 15 states of the paper's Table 1."""
+    states = [State.make(50, 0, role="reference")]
+    for col in (0, 1, 2, 3):
+        states.append(State.make(750, col))
+    states.append(State.make(750, 4, approach="up"))
+    states.append(State.make(750, 4, approach="down"))
+    for cyc in (0.5, 1.0, 1.5):
+        states.append(State.make(750, 4, approach="down", cyclic_deg=cyc))
+    for col_hi in (5.0, 6.0, 7.0, 8.0, 8.5):
+        states.append(State.make(750, col_hi))
+    return tuple(states)
+
+
+def small_states() -> tuple[State, ...]:
+    """Five states: the reference, 0 deg, the 4 deg (down) cyclic pair and 8 deg."""
+    return (
+        State.make(50, 0, role="reference"),
+        State.make(750, 0),
+        State.make(750, 4, approach="down"),
+        State.make(750, 4, approach="down", cyclic_deg=1.0),
+        State.make(750, 8),
+    )
+
+
+@dataclass(frozen=True)
+class Preset:
+    name: str
+    rig: RigConfig
+    rotor: RotorConfig
+    flap: FlapConfig
+    states: tuple[State, ...]
+    options: CampaignOptions
+
+
+def preset(name: str) -> Preset:
+    """The ``paper`` or ``small`` preset (docs/synth-truth.md lists their parameters).
+
+    ``small`` keeps the paper's rotor and field but renders 1024 x 1024 images with a
+    2000 mm baseline (the same depth resolution per pixel of disparity as 2048 px at
+    1400 mm within 40 %), 12 calibration pairs, five states and 2 revolutions.
+    """
+    if name == "paper":
+        return Preset("paper", RigConfig(), RotorConfig(), FlapConfig(), paper_states(), CampaignOptions())
+    if name == "small":
+        rig = replace(RigConfig(), image_size=(1024, 1024), baseline_mm=2000.0, calibration_pairs=12)
+        options = CampaignOptions(revolutions=2, drop_rate=0.01, underexposed_rate=0.01, glints_per_image=0.5)
+        return Preset("small", rig, RotorConfig(), FlapConfig(), small_states(), options)
+    raise ValueError(f"unknown preset {name!r}; choose one of {', '.join(PRESETS)}")

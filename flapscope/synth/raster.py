@@ -1,0 +1,226 @@
+"""Image formation: exact ray casting of planar patterns, polygons, glints, blur and noise.
+
+A pattern lies in a plane (centre C, in-plane unit axes e1, e2, camera frame). For each
+pixel we undistort its position to a ray exactly (Newton's method), intersect the plane
+and evaluate the pattern at the in-plane point. Pixels that an edge of the pattern may
+cross (judged at the pixel centre with a conservative pixel-per-millimetre scale) are
+averaged over ``ss x ss`` sub-pixel samples, the rest take their centre sample. All
+images are float DN until :func:`finish` adds blur, noise and quantises to 8 bits.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Protocol
+
+import cv2
+import numpy as np
+from numpy.typing import NDArray
+
+from flapscope.formats import CameraModel
+from flapscope.synth.config import RigConfig
+from flapscope.synth.geometry import pixel_rays
+
+F64 = NDArray[np.float64]
+F32 = NDArray[np.float32]
+
+_CHUNK = 1 << 20  # samples per vectorised batch, to bound memory
+
+
+class Pattern(Protocol):
+    """A planar pattern: DN values (NaN where the plane shows the background) and the
+    in-plane distance (mm) from a point to the pattern's nearest edge."""
+
+    def value(self, u: F64, v: F64) -> F64: ...
+
+    def edge_mm(self, u: F64, v: F64) -> F64: ...
+
+
+@dataclass(frozen=True)
+class DiskPattern:
+    """A uniform disk of ``radius_mm`` at the plane's centre (a marker sticker)."""
+
+    radius_mm: float
+    value_dn: float
+
+    def value(self, u: F64, v: F64) -> F64:
+        return np.where(u * u + v * v <= self.radius_mm**2, self.value_dn, np.nan)
+
+    def edge_mm(self, u: F64, v: F64) -> F64:
+        return np.asarray(np.abs(np.hypot(u, v) - self.radius_mm), dtype=np.float64)
+
+
+@dataclass(frozen=True)
+class Plane:
+    """A plane in a camera frame: ``centre`` (3,) mm, unit in-plane axes ``e1``, ``e2``."""
+
+    centre: F64
+    e1: F64
+    e2: F64
+
+    @property
+    def normal(self) -> F64:
+        n = np.cross(self.e1, self.e2)
+        return np.asarray(n / np.linalg.norm(n), dtype=np.float64)
+
+
+def sky_value(rig: RigConfig, x: F64, y: F64) -> F64:
+    """The background (ceiling) brightness, DN, at pixel positions (x, y)."""
+    w, h = rig.width, rig.height
+    dx = x / (w - 1) - 0.5
+    dy = y / (h - 1) - 0.5
+    rr = (dx * dx + dy * dy) / 0.5
+    return (
+        rig.sky_dn * (1.0 - rig.sky_vignetting * rr)
+        + rig.sky_gradient_dn[0] * dx
+        + rig.sky_gradient_dn[1] * dy
+    )
+
+
+def sky_image(rig: RigConfig) -> F32:
+    """The whole background image (height, width) float32 DN."""
+    y, x = np.mgrid[0 : rig.height, 0 : rig.width].astype(np.float64)
+    return sky_value(rig, x, y).astype(np.float32)
+
+
+def _plane_hits(rx: F64, ry: F64, plane: Plane) -> tuple[F64, F64, F64]:
+    """In-plane (u, v) mm and depth z mm where rays (rx, ry, 1) meet ``plane``; z <= 0
+    marks a miss."""
+    n = plane.normal
+    c = plane.centre
+    denom = n[0] * rx + n[1] * ry + n[2]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        lam = np.where(np.abs(denom) > 1e-12, float(n @ c) / denom, -1.0)
+    px = lam * rx - c[0]
+    py = lam * ry - c[1]
+    pz = lam - c[2]
+    u = px * plane.e1[0] + py * plane.e1[1] + pz * plane.e1[2]
+    v = px * plane.e2[0] + py * plane.e2[1] + pz * plane.e2[2]
+    return u, v, lam
+
+
+def render_plane(
+    camera: CameraModel,
+    background: F64 | F32,
+    origin: tuple[int, int],
+    plane: Plane,
+    pattern: Pattern,
+    *,
+    ss: int,
+) -> F64:
+    """``pattern`` on ``plane`` painted over ``background`` (h, w) DN, whose pixel (0, 0)
+    is image pixel ``origin`` (x0, y0); returns the (h, w) float64 result, anti-aliased.
+
+    Where the pattern is transparent a sub-sample takes its pixel's background value,
+    exact for a background that is linear across a pixel (the sky) or uniform (a blade).
+    """
+    x0, y0 = origin
+    h, w = background.shape
+    bg = np.asarray(background, dtype=np.float64)
+    ys, xs = np.mgrid[y0 : y0 + h, x0 : x0 + w].astype(np.float64)
+    rx, ry = pixel_rays(xs, ys, camera)
+    u, v, z = _plane_hits(rx, ry, plane)
+    val = np.where(z > 0, pattern.value(u, v), np.nan)
+    out = np.where(np.isnan(val), bg, val)
+    # A pixel's farthest point is sqrt(2)/2 px from its centre; 1.3 x the pinhole scale
+    # covers foreshortening and the lens (barrel distortion only shrinks).
+    fmax = max(camera.K[0][0], camera.K[1][1])
+    with np.errstate(divide="ignore", invalid="ignore"):
+        edge_px = pattern.edge_mm(u, v) * 1.3 * fmax / np.where(z > 0, z, np.inf)
+    iy, ix = np.nonzero((edge_px < 0.75) | (z <= 0))
+    if iy.size == 0 or ss <= 1:
+        return out
+    offs = (np.arange(ss, dtype=np.float64) + 0.5) / ss - 0.5
+    grid_y, grid_x = np.meshgrid(offs, offs, indexing="ij")
+    ox = grid_x.ravel()
+    oy = grid_y.ravel()
+    per = max(1, _CHUNK // (ss * ss))
+    for k in range(0, iy.size, per):
+        cy = iy[k : k + per]
+        cx = ix[k : k + per]
+        sx = (cx[:, None] + x0 + ox[None, :]).ravel()
+        sy = (cy[:, None] + y0 + oy[None, :]).ravel()
+        rx, ry = pixel_rays(sx, sy, camera)
+        su, sv, sz = _plane_hits(rx, ry, plane)
+        vals = np.where(sz > 0, pattern.value(su, sv), np.nan).reshape(cy.size, ss * ss)
+        vals = np.where(np.isnan(vals), bg[cy, cx][:, None], vals)
+        out[cy, cx] = vals.mean(axis=1)
+    return out
+
+
+def fill_polygon(image: F32, polygon_px: F64, value: float) -> None:
+    """Paint ``value`` inside a polygon (N, 2) px (x, y) with OpenCV's anti-aliased fill,
+    blending by coverage; clipped to the image. Cheap, approximate: for large dark shapes."""
+    h, w = image.shape
+    pts = np.asarray(polygon_px, dtype=np.float64)
+    x0 = max(math.floor(pts[:, 0].min()) - 2, 0)
+    y0 = max(math.floor(pts[:, 1].min()) - 2, 0)
+    x1 = min(math.ceil(pts[:, 0].max()) + 3, w)
+    y1 = min(math.ceil(pts[:, 1].max()) + 3, h)
+    if x1 <= x0 or y1 <= y0:
+        return
+    shift = 4
+    fixed = np.round((pts - [x0, y0]) * (1 << shift)).astype(np.int32).reshape(-1, 1, 2)
+    mask = np.zeros((y1 - y0, x1 - x0), dtype=np.uint8)
+    cv2.fillPoly(mask, [fixed], 255, lineType=cv2.LINE_AA, shift=shift)
+    cov = mask.astype(np.float32) / np.float32(255.0)
+    sub = image[y0:y1, x0:x1]
+    sub *= 1.0 - cov
+    sub += cov * np.float32(value)
+
+
+def add_glint(image: F32, x: float, y: float, sigma_px: float, peak_dn: float) -> None:
+    """Add a small bright Gaussian speck (a specular reflection) centred at (x, y) px."""
+    h, w = image.shape
+    r = math.ceil(4 * sigma_px)
+    xi, yi = round(x), round(y)
+    x0, x1 = max(xi - r, 0), min(xi + r + 1, w)
+    y0, y1 = max(yi - r, 0), min(yi + r + 1, h)
+    if x1 <= x0 or y1 <= y0:
+        return
+    gy, gx = np.mgrid[y0:y1, x0:x1].astype(np.float64)
+    spot = peak_dn * np.exp(-((gx - x) ** 2 + (gy - y) ** 2) / (2 * sigma_px**2))
+    image[y0:y1, x0:x1] += spot.astype(np.float32)
+
+
+def finish(image: F32, rig: RigConfig, rng: np.random.Generator | None, *, blur: bool) -> NDArray[np.uint8]:
+    """The 8-bit image a camera records: Gaussian PSF, shot and read noise (``rng`` None:
+    none), rounding and clipping to 0..255."""
+    img: F32 = image
+    if blur and rig.blur_sigma_px > 0:
+        img = np.asarray(
+            cv2.GaussianBlur(img, (0, 0), sigmaX=rig.blur_sigma_px, borderType=cv2.BORDER_REFLECT),
+            dtype=np.float32,
+        )
+    if rng is not None:
+        # OpenCV's generator is 5x faster than NumPy's here; it is seeded from ``rng`` on
+        # this thread (OpenCV keeps one generator a thread), so frames stay reproducible.
+        noise = np.empty_like(img)
+        cv2.setRNGSeed(int(rng.integers(1, 2**31 - 1)))
+        cv2.randn(noise, np.zeros(1), np.ones(1))
+        sigma = np.maximum(img, np.float32(0.0))
+        sigma *= np.float32(255.0 / rig.full_well_e)
+        sigma += np.float32(rig.read_noise_dn**2)
+        np.sqrt(sigma, out=sigma)
+        noise *= sigma
+        noise += img
+        img = noise
+    else:
+        img = img.copy()
+    np.rint(img, out=img)
+    np.clip(img, 0, 255, out=img)
+    return img.astype(np.uint8)
+
+
+def polygon_centroid(poly: F64) -> tuple[F64, float]:
+    """Area centroid (2,) and area of a simple polygon (N, 2), by the shoelace formula."""
+    x = poly[:, 0]
+    y = poly[:, 1]
+    xn = np.roll(x, -1)
+    yn = np.roll(y, -1)
+    cross = x * yn - xn * y
+    area = 0.5 * float(cross.sum())
+    cx = float(((x + xn) * cross).sum()) / (6.0 * area)
+    cy = float(((y + yn) * cross).sum()) / (6.0 * area)
+    return np.array([cx, cy]), abs(area)
