@@ -191,27 +191,30 @@ def _to_uint8(image: Image) -> NDArray[np.uint8]:
 
 def _find_chessboard(gray: NDArray[np.uint8], size: tuple[int, int]) -> tuple[NDArray[np.float64], str] | str:
     h, w = gray.shape
-    scale = min(1.0, _CHESSBOARD_SEARCH_MAX_PX / max(h, w))
-    search = (
-        gray if scale == 1.0 else cv2.resize(gray, None, fx=scale, fy=scale, interpolation=cv2.INTER_AREA)
-    )
     flags = cv2.CALIB_CB_ADAPTIVE_THRESH | cv2.CALIB_CB_NORMALIZE_IMAGE
-    ok, corners = cv2.findChessboardCorners(search, size, flags=flags)
-    if ok:
+    scales = [min(1.0, _CHESSBOARD_SEARCH_MAX_PX / max(h, w))]
+    if scales[0] < 1.0:
+        scales.append(1.0)  # squares too small at the reduced scale: search the full image
+    for scale in scales:
+        search = (
+            gray if scale == 1.0 else cv2.resize(gray, None, fx=scale, fy=scale, interpolation=cv2.INTER_AREA)
+        )
+        ok, corners = cv2.findChessboardCorners(search, size, flags=flags)
+        if not ok:
+            continue
         # Pixel centres sit at integer coordinates in both images: x_full = (x + 0.5) / s - 0.5.
         coarse = (corners.reshape(-1, 2).astype(np.float64) + 0.5) / scale - 0.5
         spacing = _min_spacing(coarse, size)
+        if spacing < 2 * SUBPIX_WINDOW_MIN_PX + 1:
+            return f"chessboard {size[0]}x{size[1]} found but its corners are only {spacing:.1f} px apart"
         half = int(
             np.clip(round(SUBPIX_WINDOW_FRACTION * spacing), SUBPIX_WINDOW_MIN_PX, SUBPIX_WINDOW_MAX_PX)
         )
-        if spacing < 2 * SUBPIX_WINDOW_MIN_PX + 1:
-            return f"chessboard {size[0]}x{size[1]} found but its corners are only {spacing:.1f} px apart"
         refined = cv2.cornerSubPix(
             gray, coarse.astype(np.float32).reshape(-1, 1, 2), (half, half), (-1, -1), _SUBPIX_CRITERIA
         )
-        return refined.reshape(-1, 2).astype(
-            np.float64
-        ), f"findChessboardCorners + cornerSubPix (half-window {half} px)"
+        method = f"findChessboardCorners + cornerSubPix (half-window {half} px)"
+        return refined.reshape(-1, 2).astype(np.float64), method
     sb_flags = cv2.CALIB_CB_NORMALIZE_IMAGE | cv2.CALIB_CB_EXHAUSTIVE | cv2.CALIB_CB_ACCURACY
     ok, corners = cv2.findChessboardCornersSB(gray, size, flags=sb_flags)
     if ok:

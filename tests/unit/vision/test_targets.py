@@ -12,6 +12,7 @@ from numpy.typing import NDArray
 
 from flapscope.formats import Target
 from flapscope.formats.images import Image
+from flapscope.vision import targets
 from flapscope.vision.targets import (
     TargetMiss,
     TargetPoints,
@@ -230,3 +231,18 @@ def test_a_refiner_that_fails_makes_a_miss() -> None:
 
     miss = find_target(image, Target("acircles", 5, 5, 1.0), refine=broken)
     assert isinstance(miss, TargetMiss) and "refinement failed" in miss.reason
+
+
+def test_a_large_image_is_searched_at_reduced_scale_and_refined_at_full(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """A photo enlarged 3 times (1920 x 1440, past the 1400 px search size) gives, within
+    0.01 px, the corners that a search of the full image gives: the reduced-scale search only
+    seeds cornerSubPix, which works on the full image."""
+    big = cv2.resize(gray(CHESS / "left03.jpg"), None, fx=3.0, fy=3.0, interpolation=cv2.INTER_CUBIC)
+    target = Target("chessboard", 9, 6, 1.0)
+    reduced = find_target(big, target)
+    monkeypatch.setattr(targets, "_CHESSBOARD_SEARCH_MAX_PX", 10_000)
+    full = find_target(big, target)
+    assert isinstance(reduced, TargetPoints) and isinstance(full, TargetPoints)
+    assert np.abs(reduced.image_points - full.image_points).max() < 0.01
