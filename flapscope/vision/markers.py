@@ -1,0 +1,216 @@
+"""Circular markers in a frame: cheap global candidates, sub-pixel centres in small windows.
+
+1. Candidates: a strided view of the frame (every ``stride``-th pixel, 1/16 of the data at
+   stride 4), a morphological top-hat (bright blobs smaller than its kernel over the local
+   background, whatever that background is), a threshold and external contours. This is
+   the only pass over the whole frame and costs ~0.2 ms at 2048 x 2048.
+2. Centres: windows around the candidates, stacked by size, measured by
+   :func:`flapscope.vision.centres.estimate_centres` (all windows of a size at once).
+3. Refusals: blobs that are not projected disks (too small or large, too elongated, edge
+   points off an ellipse, too little contrast, cut by the image edge) are counted by reason.
+   A blob that fails as one disk but holds two or three (touching markers) is split by a
+   marker-controlled watershed and each part is measured from its own edge points, with
+   RANSAC dropping the points near the contact (the paper's way).
+"""
+
+from __future__ import annotations
+
+from collections import Counter
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+
+import cv2
+import numpy as np
+from numpy.typing import NDArray
+
+from flapscope.vision.centres import (
+    CentreEstimates,
+    Method,
+    estimate_centres,
+    extract_windows,
+)
+from flapscope.vision.touching import split_touching
+
+FloatArray = NDArray[np.float64]
+Image = NDArray[np.uint8] | NDArray[np.uint16]
+
+WINDOW_SIZES = (24, 32, 40, 48, 64, 80, 96, 128)
+
+
+@dataclass(frozen=True)
+class DetectOptions:
+    """Settings of :func:`detect_markers`; the defaults suit the paper's rig (20 px markers)."""
+
+    stride: int = 4
+    min_contrast_dn: float = 25.0  # candidate: top-hat above this, DN
+    min_diameter_px: float = 7.0
+    max_diameter_px: float = 60.0
+    min_axis_ratio: float = 0.55  # minor / major; 0.55 allows 57 deg of tilt
+    max_edge_dev_px: float = 0.15  # largest edge-point distance from the ellipse, floor
+    max_edge_dev_sigmas: float = 6.0  # ... or this many edge-noise sigmas, whichever is larger
+    min_snr: float = 8.0  # contrast / noise
+    blur_hint_px: float = 0.7
+    method: Method = "soft_moments"
+    split_touching: bool = True
+
+
+@dataclass(frozen=True)
+class Detections:
+    """Marker centres of one image and their quality; arrays of length N.
+
+    centres (N, 2) px (x, y); axes (N, 2) px, full major and minor axes; angle_deg (N,),
+    major axis from +x towards +y; contrast (N,) DN; residual (N,) px RMS of edge points
+    about the fitted ellipse; sigma_px (N,) px, standard error of each coordinate of the
+    centre. ``rejected`` counts refused candidates by reason.
+    """
+
+    centres: FloatArray
+    axes: FloatArray
+    angle_deg: FloatArray
+    contrast: FloatArray
+    residual: FloatArray
+    sigma_px: FloatArray
+    rejected: Mapping[str, int] = field(default_factory=dict)
+
+    def __len__(self) -> int:
+        return int(self.centres.shape[0])
+
+    @classmethod
+    def empty(cls, rejected: Mapping[str, int] | None = None) -> Detections:
+        z2 = np.zeros((0, 2))
+        z1 = np.zeros(0)
+        return cls(z2, z2.copy(), z1, z1.copy(), z1.copy(), z1.copy(), dict(rejected or {}))
+
+    def take(self, index: NDArray[np.intp] | NDArray[np.bool_]) -> Detections:
+        """The detections at ``index`` (same rejected counts)."""
+        return Detections(
+            self.centres[index],
+            self.axes[index],
+            self.angle_deg[index],
+            self.contrast[index],
+            self.residual[index],
+            self.sigma_px[index],
+            self.rejected,
+        )
+
+
+@dataclass(frozen=True)
+class Candidates:
+    """Blobs of the global pass: centres (K, 2) px (x, y), sizes (K,) px (largest bbox side)."""
+
+    centres: FloatArray
+    sizes: FloatArray
+
+
+def find_candidates(image: Image, options: DetectOptions) -> Candidates:
+    """Bright blobs of ``image`` (H, W) from its strided view; see the module docstring."""
+    s = options.stride
+    small = np.ascontiguousarray(image[::s, ::s])
+    k = int(np.ceil(options.max_diameter_px / s)) + 2
+    kernel = cv2.getStructuringElement(cv2.MORPH_RECT, (k, k))
+    tophat = cv2.morphologyEx(small, cv2.MORPH_TOPHAT, kernel)  # type: ignore[arg-type]
+    binary = (tophat > options.min_contrast_dn).astype(np.uint8)
+    contours, _ = cv2.findContours(binary, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
+    if not contours:
+        return Candidates(np.zeros((0, 2)), np.zeros(0))
+    boxes = np.array([cv2.boundingRect(c) for c in contours], dtype=np.float64)
+    centres = (boxes[:, :2] + (boxes[:, 2:] - 1) / 2.0) * s
+    sizes = np.maximum(boxes[:, 2], boxes[:, 3]) * s
+    return Candidates(centres, sizes)
+
+
+def _window_size(size_px: float, options: DetectOptions) -> int:
+    need = size_px + options.stride + 2 * (3.0 * options.blur_hint_px + 2.0) + 4
+    for w in WINDOW_SIZES:
+        if w >= need:
+            return w
+    return WINDOW_SIZES[-1]
+
+
+def _judge(est: CentreEstimates, inside: NDArray[np.bool_], options: DetectOptions) -> NDArray[np.object_]:
+    """Reason (M,) each estimate is refused, or '' when it is accepted. The first failed test wins."""
+    reason = np.full(est.ok.shape[0], "", dtype=object)
+    # Edge-point noise expected from the image noise and the edge slope (erf of sigma blur).
+    slope = est.contrast / (options.blur_hint_px * np.sqrt(2.0 * np.pi))
+    edge_sigma = est.noise / np.maximum(slope, 1e-9)
+    dev_limit = np.maximum(options.max_edge_dev_px, options.max_edge_dev_sigmas * edge_sigma)
+    ratio = est.axes[:, 1] / np.maximum(est.axes[:, 0], 1e-9)
+    tests: list[tuple[str, NDArray[np.bool_]]] = [
+        ("image_edge", ~inside),
+        ("low_contrast", est.contrast < options.min_snr * est.noise),
+        ("fit_failed", ~est.ok),
+        ("too_small", est.axes[:, 0] < options.min_diameter_px),
+        ("too_large", est.axes[:, 0] > options.max_diameter_px),
+        ("elongated", ratio < options.min_axis_ratio),
+        ("not_elliptical", est.edge_dev > dev_limit),
+    ]
+    for name, bad in tests:
+        reason[(reason == "") & bad] = name
+    return reason
+
+
+def detect_markers(image: Image, options: DetectOptions | None = None) -> Detections:
+    """Sub-pixel centres of the bright circular markers of one frame, (H, W) uint8 or uint16."""
+    opts = options or DetectOptions()
+    if image.ndim != 2:
+        raise ValueError(f"expected a grayscale image (H, W), got shape {image.shape}")
+    cand = find_candidates(image, opts)
+    rejected: Counter[str] = Counter()
+    too_big = cand.sizes > opts.max_diameter_px + 2 * opts.stride
+    rejected["too_large"] += int(too_big.sum())
+    keep = np.flatnonzero(~too_big)
+    sizes = np.array([_window_size(float(cand.sizes[i]), opts) for i in keep], dtype=np.intp)
+    parts: list[tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray, FloatArray]] = []
+    for size in np.unique(sizes):
+        idx = keep[sizes == size]
+        win, origins, inside = extract_windows(image, cand.centres[idx], int(size))
+        est = estimate_centres(win, origins, method=opts.method, blur_hint_px=opts.blur_hint_px)
+        reason = _judge(est, inside, opts)
+        good = reason == ""
+        parts.append(
+            (
+                est.centres[good],
+                est.axes[good],
+                est.angle_deg[good],
+                est.contrast[good],
+                est.residual[good],
+                est.sigma_px[good],
+            )
+        )
+        for i in np.flatnonzero(~good):
+            r = str(reason[i])
+            if opts.split_touching and inside[i] and r in ("not_elliptical", "elongated", "fit_failed"):
+                split = split_touching(win[i], origins[i], est.contrast[i], est.noise[i], opts)
+                if split is not None:
+                    parts.append(split)
+                    continue
+            rejected[r] += 1
+    if not parts:
+        return Detections.empty(dict(rejected))
+    cols = [np.concatenate([p[k] for p in parts], axis=0) for k in range(6)]
+    det = Detections(cols[0], cols[1], cols[2], cols[3], cols[4], cols[5], {})
+    det, dup = _drop_duplicates(det)
+    if dup:
+        rejected["duplicate"] += dup
+    return Detections(
+        det.centres, det.axes, det.angle_deg, det.contrast, det.residual, det.sigma_px, dict(rejected)
+    )
+
+
+def _drop_duplicates(det: Detections) -> tuple[Detections, int]:
+    """Keep one of detections closer than half a diameter (a blob seen as two candidates)."""
+    n = len(det)
+    if n < 2:
+        return det, 0
+    d = np.hypot(*(det.centres[:, None, :] - det.centres[None, :, :]).transpose(2, 0, 1))
+    close = d < 0.5 * np.maximum(det.axes[:, None, 1], det.axes[None, :, 1])
+    np.fill_diagonal(close, False)
+    if not close.any():
+        return det, 0
+    keep = np.ones(n, dtype=bool)
+    for i in range(n):
+        if keep[i]:
+            others = np.flatnonzero(close[i] & keep)
+            others = others[others > i]
+            keep[others] = False
+    return det.take(np.flatnonzero(keep)), int(n - keep.sum())

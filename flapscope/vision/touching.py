@@ -1,0 +1,129 @@
+"""Touching markers: split one blob into its disks and measure each from its own edge.
+
+The paper segments with a marker-controlled watershed; so do we, but only for the rare
+window whose blob failed as a single disk. Seeds are the maxima of the distance transform
+of the half-contrast mask (one per disk, merged when closer than a radius); the watershed
+(``cv2.watershed``) labels each disk's pixels. Each part's centre comes from half-contrast
+edge points along rays from its seed, keeping only points well away from the other parts
+(the neighbour's blur spills over the contact), with RANSAC on the conic and a least-squares
+fit on its inliers, once more from the fitted centre so that the rays are symmetric.
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+import cv2
+import numpy as np
+from numpy.typing import NDArray
+
+from flapscope.vision.centres import background_planes, edge_points, fit_conics, ransac_edges
+
+if TYPE_CHECKING:
+    from flapscope.vision.markers import DetectOptions
+
+FloatArray = NDArray[np.float64]
+SplitResult = tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray, FloatArray]
+
+N_RAYS_SPLIT = 48
+
+
+def _seeds(mask: NDArray[np.uint8]) -> tuple[FloatArray, float]:
+    """Seeds (k, 2) window px (x, y) at distance-transform maxima of ``mask``; the largest distance."""
+    dist = cv2.distanceTransform(mask, cv2.DIST_L2, 5)
+    r = float(dist.max())
+    if r < 2.0:
+        return np.zeros((0, 2)), r
+    peak = (dist >= cv2.dilate(dist, np.ones((5, 5), np.uint8)) - 1e-3) & (dist > 0.6 * r)
+    n, labels, _stats, cents = cv2.connectedComponentsWithStats(peak.astype(np.uint8), connectivity=8)
+    pts = cents[1:]
+    strength = np.array([dist[labels == i].max() for i in range(1, n)])
+    order = np.argsort(-strength)
+    seeds: list[FloatArray] = []
+    for i in order:
+        if all(np.hypot(*(pts[i] - s)) > r for s in seeds):
+            seeds.append(pts[i])
+    return np.array(seeds, dtype=np.float64).reshape(-1, 2), r
+
+
+def split_touching(
+    window: NDArray[np.float32],
+    origin: NDArray[np.intp],
+    contrast: float,
+    noise: float,
+    options: DetectOptions,
+) -> SplitResult | None:
+    """Centres, axes, angles, contrasts, residuals and sigmas of the 2 or 3 disks of one blob, or None.
+
+    ``window`` (S, S) float32 DN, ``origin`` its pixel (x, y). None when the blob does not
+    split into 2 or 3 disks that each fit an ellipse from at least half their rays.
+    """
+    s = window.shape[0]
+    coef, _ = background_planes(window[None].astype(np.float64))
+    yy, xx = np.mgrid[0:s, 0:s].astype(np.float64) - (s - 1) / 2.0
+    v = window.astype(np.float64) - (coef[0, 0] + coef[0, 1] * xx + coef[0, 2] * yy)
+    mask = (v > 0.5 * contrast).astype(np.uint8)
+    seeds, r = _seeds(mask)
+    if not 2 <= seeds.shape[0] <= 3:
+        return None
+    markers = np.zeros((s, s), dtype=np.int32)
+    markers[v < 0.1 * contrast] = seeds.shape[0] + 1
+    for k, (x, y) in enumerate(seeds):
+        cv2.circle(markers, (round(x), round(y)), 1, k + 1, -1)
+    grey = np.clip(v / max(contrast, 1e-9) * 200.0, 0, 255).astype(np.uint8)
+    labels = cv2.watershed(cv2.cvtColor(grey, cv2.COLOR_GRAY2BGR), markers)
+    mid = (s - 1) / 2.0
+    keep_off = 1.5 + 2.5 * options.blur_hint_px
+    out: list[tuple[float, ...]] = []
+    rng = np.random.default_rng(7)
+    for k in range(seeds.shape[0]):
+        other = ((labels >= 1) & (labels <= seeds.shape[0]) & (labels != k + 1)).astype(np.uint8)
+        far = cv2.distanceTransform(1 - other, cv2.DIST_L2, 5)
+        centre = seeds[k] - mid
+        res = None
+        for _ in range(2):
+            pts, valid = edge_points(
+                v[None],
+                centre[None],
+                np.array([contrast]),
+                np.array([0.4 * r]),
+                np.array([1.8 * r]),
+                n_rays=N_RAYS_SPLIT,
+            )
+            ix = np.clip(np.rint(pts[0, :, 0] + mid).astype(np.intp), 0, s - 1)
+            iy = np.clip(np.rint(pts[0, :, 1] + mid).astype(np.intp), 0, s - 1)
+            valid[0] &= far[iy, ix] > keep_off
+            if valid.sum() < N_RAYS_SPLIT // 2:
+                return None
+            inl = ransac_edges(pts, valid, tol_px=0.15, rng=rng, n_iter=40)
+            cen, axes, ang, resid, _dev, ok = fit_conics(pts, inl.astype(np.float64))
+            if not ok[0] or inl.sum() < N_RAYS_SPLIT // 2:
+                return None
+            centre = cen[0]
+            res = (cen[0], axes[0], float(ang[0]), float(resid[0]), int(inl.sum()))
+        if res is None:
+            return None
+        c, ax, ang_deg, resid_px, n_in = res
+        ratio = ax[1] / max(ax[0], 1e-9)
+        if (
+            not (options.min_diameter_px <= ax[0] <= options.max_diameter_px)
+            or ratio < options.min_axis_ratio
+        ):
+            return None
+        if resid_px > options.max_edge_dev_px:
+            return None
+        sigma = max(resid_px, 1e-3) * np.sqrt(2.0 / n_in)
+        out.append(
+            (
+                c[0] + mid + origin[0],
+                c[1] + mid + origin[1],
+                ax[0],
+                ax[1],
+                ang_deg % 180.0,
+                contrast,
+                resid_px,
+                sigma,
+            )
+        )
+    arr = np.array(out, dtype=np.float64)
+    return arr[:, 0:2], arr[:, 2:4], arr[:, 4], arr[:, 5], arr[:, 6], arr[:, 7]
