@@ -1,0 +1,413 @@
+"""Flap per azimuth and marker: hub-frame Z minus the reference's, averaged over revolutions.
+
+METHOD.md step 6 and formats.md (flap.csv): h = z' - z_ref at the same azimuth index and
+marker, positive up; over the repeated revolutions, samples more than k sigma from the
+mean are dropped (the paper's 2 sigma, section 3.2) and the rest averaged. Every row
+says how many revolutions were used and rejected, and how uncertain its mean is.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from flapscope.rotor._util import float_list, int_list
+from flapscope.rotor.errors import FitError
+from flapscope.rotor.hub import HubFrame
+from flapscope.rotor.points import PointTable
+from flapscope.rotor.stats import sigma_clip
+
+#: The columns of flap.csv, exactly as formats.md (Exports) gives them.
+FLAP_CSV_COLUMNS: tuple[str, ...] = (
+    "azimuth_index",
+    "azimuth_deg",
+    "marker_id",
+    "r_mm",
+    "r_over_R",
+    "flap_mm",
+    "flap_std_mm",
+    "n_used",
+    "n_rejected",
+)
+
+
+def _groups(points: PointTable) -> tuple[NDArray[np.int64], NDArray[np.int64], list[NDArray[np.intp]]]:
+    """Distinct (azimuth_index, marker_id) keys, sorted, and the row indices of each."""
+    keys = np.column_stack([points.azimuth_index, points.marker_id])
+    uniq, inverse = np.unique(keys, axis=0, return_inverse=True)
+    order = np.argsort(inverse, kind="stable")
+    bounds = np.searchsorted(inverse[order], np.arange(uniq.shape[0] + 1))
+    rows = [order[bounds[g] : bounds[g + 1]] for g in range(uniq.shape[0])]
+    return uniq[:, 0].astype(np.int64), uniq[:, 1].astype(np.int64), rows
+
+
+def _radius(xyz: NDArray[np.float64]) -> NDArray[np.float64]:
+    return np.asarray(np.hypot(xyz[:, 0], xyz[:, 1]), dtype=np.float64)
+
+
+@dataclass(frozen=True)
+class ReferenceHeights:
+    """The reference session's hub-frame Z per (azimuth_index, marker_id): (n,) arrays.
+
+    z_mm: mean after k-sigma rejection; z_std_mm: scatter of the kept samples (0 for a
+    single one); z_se_mm: the mean's standard error (:class:`~flapscope.rotor.stats.ClippedMean`
+    ``se``, which accounts for the rejection); z_se_prop_mm: the standard error
+    propagated from the points' covariances, or None without them; r_mm: mean distance
+    from the axis of the kept samples.
+    """
+
+    azimuth_index: NDArray[np.int64]
+    marker_id: NDArray[np.int64]
+    z_mm: NDArray[np.float64]
+    z_std_mm: NDArray[np.float64]
+    z_se_mm: NDArray[np.float64]
+    z_se_prop_mm: NDArray[np.float64] | None
+    r_mm: NDArray[np.float64]
+    n_used: NDArray[np.int64]
+    n_rejected: NDArray[np.int64]
+
+    def index(self) -> dict[tuple[int, int], int]:
+        """Row number by (azimuth_index, marker_id)."""
+        return {
+            (int(a), int(m)): i
+            for i, (a, m) in enumerate(zip(self.azimuth_index, self.marker_id, strict=True))
+        }
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "azimuth_index": int_list(self.azimuth_index),
+            "marker_id": int_list(self.marker_id),
+            "z_mm": float_list(self.z_mm),
+            "z_std_mm": float_list(self.z_std_mm),
+            "z_se_mm": float_list(self.z_se_mm),
+            "z_se_prop_mm": None if self.z_se_prop_mm is None else float_list(self.z_se_prop_mm),
+            "r_mm": float_list(self.r_mm),
+            "n_used": int_list(self.n_used),
+            "n_rejected": int_list(self.n_rejected),
+        }
+
+
+def reference_heights(
+    reference_hub: PointTable, *, k_sigma: float = 2.0, max_iter: int | None = 1
+) -> ReferenceHeights:
+    """The reference session's Z (hub frame, mm) per azimuth and marker, k-sigma clipped.
+
+    reference_hub: the reference session's points in the HUB frame. ``k_sigma`` and
+    ``max_iter`` as :func:`~flapscope.rotor.stats.sigma_clip` (``max_iter=1``, the
+    default: the paper's single pass; None: to convergence, which inflates the mean's
+    variance, see :mod:`flapscope.rotor.stats`).
+    """
+    if len(reference_hub) == 0:
+        raise FitError("too_few_points", "the reference session has no points")
+    az, mid, rows = _groups(reference_hub)
+    n = az.size
+    z = np.empty(n)
+    std = np.empty(n)
+    se = np.empty(n)
+    se_prop = np.empty(n) if reference_hub.cov_mm2 is not None else None
+    r = np.empty(n)
+    used_n = np.empty(n, dtype=np.int64)
+    rej_n = np.empty(n, dtype=np.int64)
+    zz = reference_hub.xyz_mm[:, 2]
+    rr = _radius(reference_hub.xyz_mm)
+    for g, idx in enumerate(rows):
+        c = sigma_clip(zz[idx], k_sigma=k_sigma, max_iter=max_iter)
+        kept = idx[c.used]
+        z[g], std[g], se[g], used_n[g], rej_n[g] = c.mean, c.std, c.se, c.n_used, c.n_rejected
+        r[g] = float(rr[kept].mean())
+        if se_prop is not None and reference_hub.cov_mm2 is not None:
+            inflation = c.se * np.sqrt(c.n_used) / c.std if c.std > 0.0 else 1.0
+            se_prop[g] = float(np.sqrt(reference_hub.cov_mm2[kept, 2, 2].sum())) / c.n_used * inflation
+    return ReferenceHeights(az, mid, z, std, se, se_prop, r, used_n, rej_n)
+
+
+@dataclass(frozen=True)
+class FlapTable:
+    """Flap per (azimuth_index, marker_id), sorted by azimuth index then marker id: (n,) arrays.
+
+    The columns of flap.csv (:data:`FLAP_CSV_COLUMNS`): azimuth_deg = azimuth0_deg +
+    i * 360 / azimuths_per_rev; r_mm the mean distance from the axis of the kept samples;
+    flap_mm the mean flap, flap_std_mm the scatter (ddof 1) of the kept samples (0.0 when
+    one revolution is kept). Beyond the CSV: flap_se_mm, the mean's standard error from
+    the scatter, sqrt(se^2 + se_ref^2) with se the skipped mean's standard error of
+    :mod:`flapscope.rotor.stats` (about 1.16 std / sqrt(n_used) for a 2-sigma single
+    pass on many revolutions; std / sqrt(n_used) would understate it) and se_ref the
+    reference's; flap_se_prop_mm, the same propagated from the points' covariances along
+    hub Z, inflated by the same factor for the rejection (None without covariances).
+    """
+
+    azimuth_index: NDArray[np.int64]
+    azimuth_deg: NDArray[np.float64]
+    marker_id: NDArray[np.int64]
+    r_mm: NDArray[np.float64]
+    r_over_R: NDArray[np.float64]
+    flap_mm: NDArray[np.float64]
+    flap_std_mm: NDArray[np.float64]
+    n_used: NDArray[np.int64]
+    n_rejected: NDArray[np.int64]
+    flap_se_mm: NDArray[np.float64]
+    flap_se_prop_mm: NDArray[np.float64] | None
+    tip_radius_mm: float
+
+    def __len__(self) -> int:
+        return int(self.azimuth_index.size)
+
+    def to_rows(self) -> list[dict[str, Any]]:
+        """One dict a row with exactly the keys of :data:`FLAP_CSV_COLUMNS`, in that order."""
+        return [
+            {
+                "azimuth_index": int(self.azimuth_index[i]),
+                "azimuth_deg": float(self.azimuth_deg[i]),
+                "marker_id": int(self.marker_id[i]),
+                "r_mm": float(self.r_mm[i]),
+                "r_over_R": float(self.r_over_R[i]),
+                "flap_mm": float(self.flap_mm[i]),
+                "flap_std_mm": float(self.flap_std_mm[i]),
+                "n_used": int(self.n_used[i]),
+                "n_rejected": int(self.n_rejected[i]),
+            }
+            for i in range(len(self))
+        ]
+
+    def to_dict(self) -> dict[str, Any]:
+        """Every column as a list, plus the tip radius: JSON-safe."""
+        return {
+            "tip_radius_mm": self.tip_radius_mm,
+            "azimuth_index": int_list(self.azimuth_index),
+            "azimuth_deg": float_list(self.azimuth_deg),
+            "marker_id": int_list(self.marker_id),
+            "r_mm": float_list(self.r_mm),
+            "r_over_R": float_list(self.r_over_R),
+            "flap_mm": float_list(self.flap_mm),
+            "flap_std_mm": float_list(self.flap_std_mm),
+            "n_used": int_list(self.n_used),
+            "n_rejected": int_list(self.n_rejected),
+            "flap_se_mm": float_list(self.flap_se_mm),
+            "flap_se_prop_mm": None if self.flap_se_prop_mm is None else float_list(self.flap_se_prop_mm),
+        }
+
+    @classmethod
+    def from_rows(cls, rows: Sequence[Mapping[str, Any]], *, tip_radius_mm: float) -> FlapTable:
+        """A table from flap.csv rows (the standard errors become flap_std_mm / sqrt(n_used))."""
+        try:
+            cols = {k: [r[k] for r in rows] for k in FLAP_CSV_COLUMNS}
+        except KeyError as exc:
+            raise ValueError(f"FlapTable.from_rows: a row lacks {exc.args[0]!r}") from exc
+        n_used = np.array(cols["n_used"], dtype=np.int64)
+        std = np.array(cols["flap_std_mm"], dtype=np.float64)
+        return cls(
+            azimuth_index=np.array(cols["azimuth_index"], dtype=np.int64),
+            azimuth_deg=np.array(cols["azimuth_deg"], dtype=np.float64),
+            marker_id=np.array(cols["marker_id"], dtype=np.int64),
+            r_mm=np.array(cols["r_mm"], dtype=np.float64),
+            r_over_R=np.array(cols["r_over_R"], dtype=np.float64),
+            flap_mm=np.array(cols["flap_mm"], dtype=np.float64),
+            flap_std_mm=std,
+            n_used=n_used,
+            n_rejected=np.array(cols["n_rejected"], dtype=np.int64),
+            flap_se_mm=std / np.sqrt(np.maximum(n_used, 1)),
+            flap_se_prop_mm=None,
+            tip_radius_mm=float(tip_radius_mm),
+        )
+
+    def at_azimuth(self, azimuth_index: int) -> FlapTable:
+        """The rows of one azimuth index."""
+        return self.select(self.azimuth_index == azimuth_index)
+
+    def at_marker(self, marker_id: int) -> FlapTable:
+        """The rows of one marker."""
+        return self.select(self.marker_id == marker_id)
+
+    def select(self, mask: NDArray[np.bool_]) -> FlapTable:
+        """The rows where the (n,) bool ``mask`` is true."""
+        return FlapTable(
+            self.azimuth_index[mask],
+            self.azimuth_deg[mask],
+            self.marker_id[mask],
+            self.r_mm[mask],
+            self.r_over_R[mask],
+            self.flap_mm[mask],
+            self.flap_std_mm[mask],
+            self.n_used[mask],
+            self.n_rejected[mask],
+            self.flap_se_mm[mask],
+            None if self.flap_se_prop_mm is None else self.flap_se_prop_mm[mask],
+            self.tip_radius_mm,
+        )
+
+
+@dataclass(frozen=True)
+class FlapSamples:
+    """Every revolution's flap sample, for the time-law and bootstrap fits: (K,) arrays.
+
+    used: False for samples dropped by the k-sigma rejection of their (azimuth, marker).
+    r_mm: the sample's own distance from the axis.
+    """
+
+    revolution: NDArray[np.int64]
+    azimuth_index: NDArray[np.int64]
+    marker_id: NDArray[np.int64]
+    r_mm: NDArray[np.float64]
+    flap_mm: NDArray[np.float64]
+    used: NDArray[np.bool_]
+
+    def __len__(self) -> int:
+        return int(self.revolution.size)
+
+    def select(self, mask: NDArray[np.bool_]) -> FlapSamples:
+        """The samples where the (K,) bool ``mask`` is true."""
+        return FlapSamples(
+            self.revolution[mask],
+            self.azimuth_index[mask],
+            self.marker_id[mask],
+            self.r_mm[mask],
+            self.flap_mm[mask],
+            self.used[mask],
+        )
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "revolution": int_list(self.revolution),
+            "azimuth_index": int_list(self.azimuth_index),
+            "marker_id": int_list(self.marker_id),
+            "r_mm": float_list(self.r_mm),
+            "flap_mm": float_list(self.flap_mm),
+            "used": [bool(u) for u in self.used],
+        }
+
+
+@dataclass(frozen=True)
+class FlapResult:
+    """A session's flap: the table, the per-sample flaps, and what had no reference.
+
+    missing_reference: (azimuth_index, marker_id) keys measured but absent from the
+    reference (their samples are left out of the table and the samples).
+    """
+
+    table: FlapTable
+    samples: FlapSamples
+    missing_reference: tuple[tuple[int, int], ...]
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "table": self.table.to_dict(),
+            "samples": self.samples.to_dict(),
+            "missing_reference": [list(k) for k in self.missing_reference],
+        }
+
+
+def compute_flap(
+    measurement_hub: PointTable,
+    reference: ReferenceHeights,
+    *,
+    tip_radius_mm: float,
+    azimuths_per_rev: int,
+    azimuth0_deg: float = 0.0,
+    k_sigma: float = 2.0,
+    max_iter: int | None = 1,
+) -> FlapResult:
+    """A measurement session's flap table and samples from its HUB-frame points.
+
+    Per (azimuth_index, marker_id): samples h = z' - z_ref (z_ref from ``reference``),
+    k-sigma rejection around their mean (iterated as ``max_iter`` says), then mean,
+    scatter, counts, mean radius and its ratio to ``tip_radius_mm``. Raises FitError
+    ``no_reference`` when no measured key has a reference height.
+    """
+    if tip_radius_mm <= 0.0 or azimuths_per_rev < 1:
+        raise ValueError("tip_radius_mm must be positive and azimuths_per_rev >= 1")
+    ref_index = reference.index()
+    az, mid, rows = _groups(measurement_hub)
+    zz = measurement_hub.xyz_mm[:, 2]
+    rr = _radius(measurement_hub.xyz_mm)
+    cov = measurement_hub.cov_mm2
+    out: dict[str, list[float]] = {
+        k: [] for k in ("az", "mid", "r", "flap", "std", "used", "rej", "se", "sep")
+    }
+    sample_rows: list[NDArray[np.intp]] = []
+    sample_flap: list[NDArray[np.float64]] = []
+    sample_used: list[NDArray[np.bool_]] = []
+    missing: list[tuple[int, int]] = []
+    for g, idx in enumerate(rows):
+        key = (int(az[g]), int(mid[g]))
+        j = ref_index.get(key)
+        if j is None:
+            missing.append(key)
+            continue
+        h = zz[idx] - reference.z_mm[j]
+        c = sigma_clip(h, k_sigma=k_sigma, max_iter=max_iter)
+        kept = idx[c.used]
+        out["az"].append(key[0])
+        out["mid"].append(key[1])
+        out["r"].append(float(rr[kept].mean()))
+        out["flap"].append(c.mean)
+        out["std"].append(c.std)
+        out["used"].append(c.n_used)
+        out["rej"].append(c.n_rejected)
+        out["se"].append(float(np.hypot(c.se, reference.z_se_mm[j])))
+        if cov is not None and reference.z_se_prop_mm is not None:
+            # The plain mean's propagated variance, inflated as the scatter's for the rejection.
+            inflation = c.se * np.sqrt(c.n_used) / c.std if c.std > 0.0 else 1.0
+            se_mean = float(np.sqrt(cov[kept, 2, 2].sum())) / c.n_used * inflation
+            out["sep"].append(float(np.hypot(se_mean, reference.z_se_prop_mm[j])))
+        sample_rows.append(idx)
+        sample_flap.append(h)
+        sample_used.append(c.used)
+    if not out["az"]:
+        raise FitError("no_reference", "no measured azimuth and marker has a reference height")
+    az_i = np.array(out["az"], dtype=np.int64)
+    r_mm = np.array(out["r"])
+    table = FlapTable(
+        azimuth_index=az_i,
+        azimuth_deg=(azimuth0_deg + az_i * (360.0 / azimuths_per_rev)).astype(np.float64),
+        marker_id=np.array(out["mid"], dtype=np.int64),
+        r_mm=r_mm,
+        r_over_R=r_mm / tip_radius_mm,
+        flap_mm=np.array(out["flap"]),
+        flap_std_mm=np.array(out["std"]),
+        n_used=np.array(out["used"], dtype=np.int64),
+        n_rejected=np.array(out["rej"], dtype=np.int64),
+        flap_se_mm=np.array(out["se"]),
+        flap_se_prop_mm=np.array(out["sep"]) if len(out["sep"]) == az_i.size else None,
+        tip_radius_mm=float(tip_radius_mm),
+    )
+    all_rows = np.concatenate(sample_rows)
+    order = np.lexsort((measurement_hub.marker_id[all_rows], measurement_hub.azimuth_index[all_rows],
+                        measurement_hub.revolution[all_rows]))  # fmt: skip
+    sel = all_rows[order]
+    samples = FlapSamples(
+        revolution=measurement_hub.revolution[sel],
+        azimuth_index=measurement_hub.azimuth_index[sel],
+        marker_id=measurement_hub.marker_id[sel],
+        r_mm=rr[sel],
+        flap_mm=np.concatenate(sample_flap)[order],
+        used=np.concatenate(sample_used)[order],
+    )
+    return FlapResult(table=table, samples=samples, missing_reference=tuple(missing))
+
+
+def flap_from_rig(
+    hub: HubFrame,
+    reference_rig: PointTable,
+    measurement_rig: PointTable,
+    *,
+    k_sigma: float = 2.0,
+    max_iter: int | None = 1,
+) -> FlapResult:
+    """:func:`compute_flap` for RIG-frame reference and measurement points, through ``hub``.
+
+    Tip radius, azimuths a revolution and azimuth 0 come from the hub frame (the campaign's).
+    """
+    ref = reference_heights(hub.points_to_hub(reference_rig), k_sigma=k_sigma, max_iter=max_iter)
+    return compute_flap(
+        hub.points_to_hub(measurement_rig),
+        ref,
+        tip_radius_mm=hub.tip_radius_mm,
+        azimuths_per_rev=hub.azimuths_per_rev,
+        azimuth0_deg=hub.azimuth0_deg,
+        k_sigma=k_sigma,
+        max_iter=max_iter,
+    )

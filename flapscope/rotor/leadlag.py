@@ -1,0 +1,164 @@
+"""Lead-lag per azimuth: the blade line's in-plane angle against its nominal azimuth.
+
+Beyond the paper (METHOD.md, Beyond the paper): from the same hub-frame points as the
+flap. For each frame (revolution, azimuth index) the blade line is the total-least-
+squares line through the markers' hub XY, pointed outwards; its polar angle theta
+(about +Z, from X) is compared with the nominal theta = +psi (ccw) or -psi (cw). The
+lead-lag angle is positive in the direction of rotation (the blade leads).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from flapscope.rotor._util import float_list, int_list, wrap_deg
+from flapscope.rotor.errors import FitError
+from flapscope.rotor.hub import rotation_sign
+from flapscope.rotor.points import PointTable
+from flapscope.rotor.stats import sigma_clip
+
+
+@dataclass(frozen=True)
+class LeadLagTable:
+    """Lead-lag per azimuth index, and per frame.
+
+    azimuth_index, azimuth_deg, lag_deg (mean after k-sigma rejection over revolutions),
+    lag_std_deg (scatter of the kept, 0 for one), n_used, n_rejected: (A,) arrays.
+    sample_revolution, sample_azimuth_index, sample_lag_deg, sample_used: (F,) arrays,
+    one per frame with enough markers. relative_to_reference: True when a reference
+    session's per-azimuth mean was subtracted.
+    """
+
+    azimuth_index: NDArray[np.int64]
+    azimuth_deg: NDArray[np.float64]
+    lag_deg: NDArray[np.float64]
+    lag_std_deg: NDArray[np.float64]
+    n_used: NDArray[np.int64]
+    n_rejected: NDArray[np.int64]
+    sample_revolution: NDArray[np.int64]
+    sample_azimuth_index: NDArray[np.int64]
+    sample_lag_deg: NDArray[np.float64]
+    sample_used: NDArray[np.bool_]
+    relative_to_reference: bool
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "azimuth_index": int_list(self.azimuth_index),
+            "azimuth_deg": float_list(self.azimuth_deg),
+            "lag_deg": float_list(self.lag_deg),
+            "lag_std_deg": float_list(self.lag_std_deg),
+            "n_used": int_list(self.n_used),
+            "n_rejected": int_list(self.n_rejected),
+            "samples": {
+                "revolution": int_list(self.sample_revolution),
+                "azimuth_index": int_list(self.sample_azimuth_index),
+                "lag_deg": float_list(self.sample_lag_deg),
+                "used": [bool(u) for u in self.sample_used],
+            },
+            "relative_to_reference": self.relative_to_reference,
+        }
+
+
+def blade_line_angle_deg(xy_mm: NDArray[np.float64]) -> float:
+    """The polar angle (deg, about +Z from X) of the outward blade line through (n, 2) hub XY points.
+
+    Total least squares: the principal direction of the centred points, pointed away
+    from the axis (positive dot with their mean). Raises FitError ``degenerate`` for
+    fewer than two distinct points.
+    """
+    p = np.asarray(xy_mm, dtype=np.float64)
+    centred = p - p.mean(axis=0)
+    _, s, vt = np.linalg.svd(centred, full_matrices=False)
+    if p.shape[0] < 2 or s[0] == 0.0:
+        raise FitError("degenerate", "a blade line needs at least two distinct marker positions")
+    d = vt[0]
+    if float(d @ p.mean(axis=0)) < 0.0:
+        d = -d
+    return float(np.degrees(np.arctan2(d[1], d[0])))
+
+
+def lead_lag(
+    points_hub: PointTable,
+    *,
+    azimuths_per_rev: int,
+    azimuth0_deg: float = 0.0,
+    rotation: str = "ccw",
+    marker_ids: Sequence[int] | None = None,
+    reference: LeadLagTable | None = None,
+    min_markers: int = 2,
+    k_sigma: float = 2.0,
+    max_iter: int | None = 1,
+) -> LeadLagTable:
+    """Lead-lag angles (deg) per azimuth from HUB-frame points of one blade's markers.
+
+    marker_ids: the blade's markers (default: all). A frame with fewer than
+    ``min_markers`` markers is skipped. With ``reference`` (the reference session's
+    table), its per-azimuth mean is subtracted from every sample (azimuths missing from
+    it are dropped), so the result is the change of lead-lag from the reference. Raises
+    FitError ``too_few_points`` when no frame has enough markers.
+    """
+    sign = rotation_sign(rotation)
+    pts = (
+        points_hub
+        if marker_ids is None
+        else points_hub.select(np.isin(points_hub.marker_id, list(marker_ids)))
+    )
+    if len(pts) == 0:
+        raise FitError("too_few_points", "no points of the blade's markers")
+    keys = np.column_stack([pts.revolution, pts.azimuth_index])
+    uniq, inverse = np.unique(keys, axis=0, return_inverse=True)
+    ref_mean: dict[int, float] = {}
+    if reference is not None:
+        ref_mean = {int(a): float(v) for a, v in zip(reference.azimuth_index, reference.lag_deg, strict=True)}
+    revs: list[int] = []
+    azs: list[int] = []
+    lags: list[float] = []
+    step = 360.0 / azimuths_per_rev
+    for g in range(uniq.shape[0]):
+        sel = inverse == g
+        if int(sel.sum()) < max(min_markers, 2):
+            continue
+        rev, az = int(uniq[g, 0]), int(uniq[g, 1])
+        if reference is not None and az not in ref_mean:
+            continue
+        theta = blade_line_angle_deg(pts.xyz_mm[sel, :2])
+        lag = float(wrap_deg(sign * theta - (azimuth0_deg + az * step)))
+        if reference is not None:
+            lag = float(wrap_deg(lag - ref_mean[az]))
+        revs.append(rev)
+        azs.append(az)
+        lags.append(lag)
+    if not lags:
+        raise FitError("too_few_points", f"no frame has the {max(min_markers, 2)} markers a blade line needs")
+    s_rev = np.array(revs, dtype=np.int64)
+    s_az = np.array(azs, dtype=np.int64)
+    s_lag = np.array(lags)
+    s_used = np.zeros(s_lag.size, dtype=np.bool_)
+    az_out = np.unique(s_az)
+    mean, std, n_used, n_rej = [], [], [], []
+    for a in az_out:
+        idx = np.flatnonzero(s_az == a)
+        c = sigma_clip(s_lag[idx], k_sigma=k_sigma, max_iter=max_iter)
+        s_used[idx[c.used]] = True
+        mean.append(c.mean)
+        std.append(c.std)
+        n_used.append(c.n_used)
+        n_rej.append(c.n_rejected)
+    return LeadLagTable(
+        azimuth_index=az_out.astype(np.int64),
+        azimuth_deg=(azimuth0_deg + az_out * step).astype(np.float64),
+        lag_deg=np.array(mean),
+        lag_std_deg=np.array(std),
+        n_used=np.array(n_used, dtype=np.int64),
+        n_rejected=np.array(n_rej, dtype=np.int64),
+        sample_revolution=s_rev,
+        sample_azimuth_index=s_az,
+        sample_lag_deg=s_lag,
+        sample_used=s_used,
+        relative_to_reference=reference is not None,
+    )
