@@ -81,3 +81,26 @@ def make_api(home: Path, **overrides: Any) -> Iterator[Api]:
     with TestClient(app) as client:
         yield Api(client, platform, recorder, token)
     platform.database.dispose()
+
+
+def drain(api: Api, *, limit: int = 1000) -> list[str]:
+    """Run every recorded task in this process, in order, until none is left (or ``limit``).
+
+    Returns the names run. Tasks queued by tasks are run too; the order is first in, first
+    out, as one worker would take them from the queue.
+    """
+    from backend.services import processing
+
+    ctx = processing.Context(api.platform.database, api.platform.storage, api.platform.settings)
+    steps = {
+        "flapscope.solve_calibration": processing.solve_calibration,
+        "flapscope.start_session": processing.start_session,
+        "flapscope.measure_frames": processing.measure_frames,
+        "flapscope.fit_session": processing.fit_session,
+    }
+    ran: list[str] = []
+    while api.recorder.sent and len(ran) < limit:
+        message = api.recorder.sent.pop(0)
+        steps[message.name](ctx, *message.args)
+        ran.append(message.name)
+    return ran
