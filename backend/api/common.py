@@ -23,13 +23,17 @@ _REASONS = {
     409: "the request does not fit the resource's current state",
     413: "the body is larger than the configured limit",
     415: "unsupported Content-Type",
-    422: "the content fails the interchange formats or their checks",
+    422: "invalid parameters, or content that fails the interchange formats or their checks",
 }
 
 
 def errors(*codes: int) -> dict[int | str, dict[str, Any]]:
-    """OpenAPI responses for the error statuses a route can answer, all ``{"detail": ...}``."""
-    return {c: {"model": ErrorOut, "description": _REASONS[c]} for c in codes}
+    """OpenAPI responses for the error statuses a route can answer, all ``{"detail": ...}``.
+
+    422 is always among them: invalid parameters are answered in the same shape
+    (:func:`backend.errors.install_handlers`), not FastAPI's default one.
+    """
+    return {c: {"model": ErrorOut, "description": _REASONS[c]} for c in sorted({*codes, 422})}
 
 
 _BINARY = {"schema": {"type": "string", "format": "binary"}}
