@@ -17,7 +17,8 @@ from __future__ import annotations
 
 from collections import Counter
 from collections.abc import Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
+from typing import Any
 
 import cv2
 import numpy as np
@@ -34,7 +35,7 @@ from flapscope.vision.touching import split_touching
 FloatArray = NDArray[np.float64]
 Image = NDArray[np.uint8] | NDArray[np.uint16]
 
-WINDOW_SIZES = (24, 32, 40, 48, 64, 80, 96, 128)
+WINDOW_SIZES = (20, 24, 28, 32, 36, 40, 48, 56, 64, 80, 96, 128)
 
 
 @dataclass(frozen=True)
@@ -43,8 +44,8 @@ class DetectOptions:
 
     stride: int = 4
     min_contrast_dn: float = 25.0  # candidate: top-hat above this, DN
-    min_diameter_px: float = 7.0
-    max_diameter_px: float = 60.0
+    min_diameter_px: float = 12.0
+    max_diameter_px: float = 40.0
     min_axis_ratio: float = 0.55  # minor / major; 0.55 allows 57 deg of tilt
     max_edge_dev_px: float = 0.15  # largest edge-point distance from the ellipse, floor
     max_edge_dev_sigmas: float = 6.0  # ... or this many edge-noise sigmas, whichever is larger
@@ -52,6 +53,13 @@ class DetectOptions:
     blur_hint_px: float = 0.7
     method: Method = "soft_moments"
     split_touching: bool = True
+
+    @classmethod
+    def for_marker_size(cls, diameter_px: float, **changes: Any) -> DetectOptions:
+        """Options for markers about ``diameter_px`` across (stride, size bounds follow)."""
+        stride = int(np.clip(np.floor(diameter_px / 5.0), 1, 4))
+        base = cls(stride=stride, min_diameter_px=0.6 * diameter_px, max_diameter_px=2.0 * diameter_px)
+        return replace(base, **changes)
 
 
 @dataclass(frozen=True)
@@ -106,25 +114,39 @@ def find_candidates(image: Image, options: DetectOptions) -> Candidates:
     """Bright blobs of ``image`` (H, W) from its strided view; see the module docstring."""
     s = options.stride
     small = np.ascontiguousarray(image[::s, ::s])
-    k = int(np.ceil(options.max_diameter_px / s)) + 2
+    # The kernel outgrows the largest marker well, so markers pass whole; larger bright
+    # regions (sky between blades) vanish, smaller ones are refused by size below.
+    k = int(np.ceil(1.8 * options.max_diameter_px / s)) + 2
     kernel = cv2.getStructuringElement(cv2.MORPH_RECT, (k, k))
     tophat = cv2.morphologyEx(small, cv2.MORPH_TOPHAT, kernel)  # type: ignore[arg-type]
+    # Eroding the top-hat drops the one- or two-sample lines it leaves along slanted edges
+    # of large bright regions (a square kernel cannot fit a slanted edge's corner).
+    e = int(np.clip(np.floor(options.min_diameter_px / s), 1, 3))
+    if e > 1:
+        tophat = cv2.erode(tophat, np.ones((e, e), np.uint8))
     binary = (tophat > options.min_contrast_dn).astype(np.uint8)
     contours, _ = cv2.findContours(binary, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
     if not contours:
         return Candidates(np.zeros((0, 2)), np.zeros(0))
     boxes = np.array([cv2.boundingRect(c) for c in contours], dtype=np.float64)
-    centres = (boxes[:, :2] + (boxes[:, 2:] - 1) / 2.0) * s
-    sizes = np.maximum(boxes[:, 2], boxes[:, 3]) * s
+    centres = (boxes[:, :2] + (boxes[:, 2:] - 1) / 2.0) * s  # a centred odd kernel shifts nothing
+    sizes = (np.maximum(boxes[:, 2], boxes[:, 3]) + e - 1) * s  # undo the erosion
     return Candidates(centres, sizes)
 
 
 def _window_size(size_px: float, options: DetectOptions) -> int:
-    need = size_px + options.stride + 2 * (3.0 * options.blur_hint_px + 2.0) + 4
+    """The smallest stock window holding a blob of ``size_px``, its ring and the seed's error."""
+    need = size_px + 2 * (2.5 * options.blur_hint_px + 2.3) + options.stride / 2 + 1
     for w in WINDOW_SIZES:
         if w >= need:
             return w
     return WINDOW_SIZES[-1]
+
+
+def _buckets(sizes: NDArray[np.intp]) -> NDArray[np.intp]:
+    """Window size per candidate: one size for all that the median's fits (one batched call), the rest their own."""
+    main = int(np.median(sizes))
+    return np.where(sizes <= main, main, sizes)
 
 
 def _judge(est: CentreEstimates, inside: NDArray[np.bool_], options: DetectOptions) -> NDArray[np.object_]:
@@ -159,7 +181,7 @@ def detect_markers(image: Image, options: DetectOptions | None = None) -> Detect
     too_big = cand.sizes > opts.max_diameter_px + 2 * opts.stride
     rejected["too_large"] += int(too_big.sum())
     keep = np.flatnonzero(~too_big)
-    sizes = np.array([_window_size(float(cand.sizes[i]), opts) for i in keep], dtype=np.intp)
+    sizes = _buckets(np.array([_window_size(float(cand.sizes[i]), opts) for i in keep], dtype=np.intp))
     parts: list[tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray, FloatArray]] = []
     for size in np.unique(sizes):
         idx = keep[sizes == size]
@@ -179,7 +201,12 @@ def detect_markers(image: Image, options: DetectOptions | None = None) -> Detect
         )
         for i in np.flatnonzero(~good):
             r = str(reason[i])
-            if opts.split_touching and inside[i] and r in ("not_elliptical", "elongated", "fit_failed"):
+            plausible = (
+                est.contrast[i] >= opts.min_snr * est.noise[i]
+                and opts.min_diameter_px <= est.axes[i, 1] <= opts.max_diameter_px
+                and est.axes[i, 0] <= 3.5 * est.axes[i, 1]
+            )
+            if opts.split_touching and inside[i] and plausible and r in ("not_elliptical", "elongated"):
                 split = split_touching(win[i], origins[i], est.contrast[i], est.noise[i], opts)
                 if split is not None:
                     parts.append(split)

@@ -1,0 +1,211 @@
+"""One stereo frame to 3D marker points: detection, matching, triangulation.
+
+``StereoRig.from_calibration(calibration)`` is built once per calibration (rectification,
+cameras); :func:`measure_pair` runs per frame and returns a :class:`FrameMeasurement`
+holding the matched points ordered along the blade line (which end is the hub is not
+known here: :mod:`flapscope.vision.ids` decides from the shaft axis). A frame without a
+usable marker pair raises :class:`FrameError` with the reason.
+"""
+
+from __future__ import annotations
+
+from collections import Counter
+from dataclasses import dataclass, field
+from typing import Any, Literal
+
+import numpy as np
+from numpy.typing import NDArray
+
+from flapscope.formats import Calibration
+from flapscope.vision.bias import correct_bias
+from flapscope.vision.disks import Camera
+from flapscope.vision.markers import Detections, DetectOptions, Image, detect_markers
+from flapscope.vision.stereo import MatchOptions, Rectification, match_markers
+from flapscope.vision.triangulate import reprojection_residuals, triangulate_points, triangulate_q
+
+FloatArray = NDArray[np.float64]
+
+
+class FrameError(ValueError):
+    """A frame that gives no usable points; ``reason`` is a short code, the message says more."""
+
+    def __init__(self, reason: str, message: str) -> None:
+        super().__init__(message)
+        self.reason = reason
+
+
+@dataclass(frozen=True)
+class MeasureOptions:
+    detect: DetectOptions = field(default_factory=DetectOptions)
+    match: MatchOptions = field(default_factory=MatchOptions)
+    triangulation: Literal["points", "q"] = "points"
+    min_points: int = 1
+    max_residual_px: float = 1.0  # a pair reprojecting worse than this is dropped
+
+
+@dataclass(frozen=True)
+class StereoRig:
+    """What every frame of one calibration shares: the calibration, its rectification, both cameras."""
+
+    calibration: Calibration
+    rectification: Rectification
+    left: Camera
+    right: Camera
+
+    @classmethod
+    def from_calibration(cls, calibration: Calibration) -> StereoRig:
+        rect = Rectification.from_calibration(calibration)
+        left = Camera(calibration.left.K_array, calibration.left.dist_array, np.eye(3), np.zeros(3))
+        right = Camera(
+            calibration.right.K_array, calibration.right.dist_array, calibration.R_array, calibration.T_array
+        )
+        return cls(calibration, rect, left, right)
+
+
+@dataclass(frozen=True)
+class FrameMeasurement:
+    """Matched markers of one frame, ordered along the blade line (N of them).
+
+    uv_left, uv_right (N, 2) px distorted image centres (x, y); xyz_rig_mm (N, 3) rig frame;
+    residual_px (N,) reprojection RMS; cov_mm2 (N, 3, 3); sigma_px (N, 2) standard errors of
+    the left and right centres; rejected: refusals by reason (detection and matching).
+    """
+
+    uv_left: FloatArray
+    uv_right: FloatArray
+    xyz_rig_mm: FloatArray
+    residual_px: FloatArray
+    cov_mm2: FloatArray
+    sigma_px: FloatArray
+    rejected: dict[str, int]
+
+    def __len__(self) -> int:
+        return int(self.xyz_rig_mm.shape[0])
+
+    def to_dict(self) -> dict[str, Any]:
+        """A JSON-safe dict (lists of floats, ints); :meth:`from_dict` reads it back exactly."""
+        return {
+            "uv_left": self.uv_left.tolist(),
+            "uv_right": self.uv_right.tolist(),
+            "xyz_rig_mm": self.xyz_rig_mm.tolist(),
+            "residual_px": self.residual_px.tolist(),
+            "cov_mm2": self.cov_mm2.tolist(),
+            "sigma_px": self.sigma_px.tolist(),
+            "rejected": {str(k): int(v) for k, v in self.rejected.items()},
+        }
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> FrameMeasurement:
+        def arr(key: str, shape: tuple[int, ...]) -> FloatArray:
+            return np.asarray(data[key], dtype=np.float64).reshape(shape)
+
+        n = len(data["xyz_rig_mm"])
+        return cls(
+            uv_left=arr("uv_left", (n, 2)),
+            uv_right=arr("uv_right", (n, 2)),
+            xyz_rig_mm=arr("xyz_rig_mm", (n, 3)),
+            residual_px=arr("residual_px", (n,)),
+            cov_mm2=arr("cov_mm2", (n, 3, 3)),
+            sigma_px=arr("sigma_px", (n, 2)),
+            rejected={str(k): int(v) for k, v in dict(data.get("rejected", {})).items()},
+        )
+
+
+def triangulate_pairs(
+    uv_left: FloatArray,
+    uv_right: FloatArray,
+    sigma_px: FloatArray,
+    rig: StereoRig,
+    method: Literal["points", "q"],
+) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """xyz (N, 3) mm, residual (N,) px and covariance (N, 3, 3) of matched centres by ``method``."""
+    if method == "q":
+        rl = rig.rectification.rectify_left(uv_left)
+        rr = rig.rectification.rectify_right(uv_right)
+        xyz, cov = triangulate_q(rl, rr, rig.rectification.Q, rig.rectification.R1, sigma_px=sigma_px)
+        return xyz, reprojection_residuals(xyz, uv_left, uv_right, rig.calibration), cov
+    tri = triangulate_points(uv_left, uv_right, rig.calibration, sigma_px=sigma_px)
+    return tri.xyz, tri.residual_px, tri.cov_mm2
+
+
+def measure_detections(
+    left: Detections, right: Detections, rig: StereoRig, *, options: MeasureOptions | None = None
+) -> FrameMeasurement:
+    """Match and triangulate the detections of one frame; see :func:`measure_pair`."""
+    opts = options or MeasureOptions()
+    rejected: Counter[str] = Counter()
+    for side, det in (("left", left), ("right", right)):
+        for k, v in det.rejected.items():
+            rejected[f"{side}:{k}"] += v
+    if len(left) == 0 or len(right) == 0:
+        side = "left" if len(left) == 0 else "right"
+        raise FrameError("no_markers", f"no marker found in the {side} image (refused: {dict(rejected)})")
+    rl = rig.rectification.rectify_left(left.centres)
+    rr = rig.rectification.rectify_right(right.centres)
+    m = match_markers(rl, rr, sigma_left=left.sigma_px, sigma_right=right.sigma_px, options=opts.match)
+    for k, v in m.rejected.items():
+        rejected[f"match:{k}"] += v
+    if m.left.size < opts.min_points:
+        raise FrameError(
+            "no_pairs", f"no left-right marker pair fits the epipolar geometry (refused: {dict(rejected)})"
+        )
+    uv_l = left.centres[m.left]
+    uv_r = right.centres[m.right]
+    sig = np.stack([left.sigma_px[m.left], right.sigma_px[m.right]], axis=1)
+    xyz, res, cov = triangulate_pairs(uv_l, uv_r, sig, rig, opts.triangulation)
+    good = (res <= opts.max_residual_px) & (xyz[:, 2] > 0)
+    if not good.all():
+        rejected["triangulation:residual"] += int((~good).sum())
+    if good.sum() < opts.min_points:
+        raise FrameError("bad_reprojection", f"no marker pair reprojects within {opts.max_residual_px} px")
+    return FrameMeasurement(
+        uv_l[good],
+        uv_r[good],
+        xyz[good],
+        res[good],
+        cov[good],
+        sig[good],
+        {k: v for k, v in rejected.items() if v},
+    )
+
+
+def measure_pair(
+    left: Image, right: Image, rig: StereoRig, *, options: MeasureOptions | None = None
+) -> FrameMeasurement:
+    """Marker points of one stereo frame, (H, W) grayscale images; raises FrameError if none."""
+    opts = options or MeasureOptions()
+    w, h = rig.calibration.image_size
+    for side, img in (("left", left), ("right", right)):
+        if img.shape != (h, w):
+            raise FrameError(
+                "image_size",
+                f"the {side} image is {img.shape[1]} x {img.shape[0]}, the calibration's {w} x {h}",
+            )
+    return measure_detections(
+        detect_markers(left, opts.detect), detect_markers(right, opts.detect), rig, options=opts
+    )
+
+
+def refine_with_bias(
+    measurement: FrameMeasurement,
+    normal_rig: FloatArray,
+    diameter_mm: FloatArray | float,
+    rig: StereoRig,
+    *,
+    method: Literal["points", "q"] = "points",
+) -> FrameMeasurement:
+    """The measurement with centres corrected for perspective bias and points triangulated again.
+
+    ``normal_rig`` (3,) or (N, 3): the markers' plane normal in the rig frame (the blade's,
+    close to the shaft axis); ``diameter_mm`` (N,) or scalar. The first triangulation
+    serves as the disks' 3D centres (the bias changes by ~1e-5 px per mm of position).
+    """
+    n = len(measurement)
+    if n == 0:
+        return measurement
+    nrm = np.broadcast_to(np.asarray(normal_rig, dtype=np.float64), (n, 3))
+    xyz = measurement.xyz_rig_mm
+    uv_l = correct_bias(measurement.uv_left, rig.left, xyz, nrm, diameter_mm)
+    uv_r = correct_bias(measurement.uv_right, rig.right, xyz, nrm, diameter_mm)
+    xyz2, res, cov = triangulate_pairs(uv_l, uv_r, measurement.sigma_px, rig, method)
+    return FrameMeasurement(uv_l, uv_r, xyz2, res, cov, measurement.sigma_px, dict(measurement.rejected))
