@@ -1,0 +1,351 @@
+"""Flap mode per azimuth: a polynomial in r/R through zero flap at the hinge, by one KKT system.
+
+METHOD.md step 7 and the paper's section 2.1: h(x) = sum_k a_k x^k, k = 0..p, with
+x = r / R (dimensionless; R the tip radius) and a_k in mm, constrained to h(x_h) = 0 at
+the hinge x_h = r_hinge / R. (In millimetres of r the coefficients are a_k / R^k.) The
+paper solves the Lagrange conditions by Newton iteration; they are linear, so the fit is
+the exact solution of one KKT system
+
+    [ A^T W A   c ] [ a      ]   [ A^T W h ]
+    [ c^T       0 ] [ lambda ] = [ 0       ]
+
+with A the (n, p+1) Vandermonde matrix of x, W the weights (1/sigma^2, or 1) and c the
+Vandermonde row of x_h. Columns are scaled to unit norm before solving and the scaled
+system's condition number is checked. Order 4 is the paper's choice (3 too stiff, 5
+unstable between repeats); it is a parameter. The system is solved in its augmented
+form (see ``_solve_kkt``), so rounding grows with the condition number of A, not its
+square: about 3e3 for order 4 at the paper's radii.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass, field, replace
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from flapscope.rotor._util import float_list
+from flapscope.rotor.errors import FitError
+from flapscope.rotor.flap import FlapSamples, FlapTable
+
+
+class ModeFitFailure(FitError):
+    """A mode fit that cannot be trusted: too few distinct radii, bad weights, ill-conditioned."""
+
+
+@dataclass(frozen=True)
+class ModeFit:
+    """One azimuth's flap mode: h(x) = sum_k coefficients[k] x^k (mm), x = r/R.
+
+    order p; hinge_r_over_R x_h (h(x_h) = 0 exactly, to rounding); r_over_R, flap_mm,
+    residuals_mm: (n,) data and data minus fit; rms_mm: RMS of the residuals (unweighted,
+    as the paper reports); dof = n - p (p free coefficients after the constraint);
+    cond: condition number of the scaled (augmented) KKT matrix; coef_cov (p+1, p+1) mm^2: the
+    coefficients' covariance (from the weights if weighted, else scaled by the residual
+    variance); coef_boot_std (p+1,): scatter of the coefficients over bootstrap
+    resamples of the revolutions (None when not computed), from n_boot resamples.
+    """
+
+    order: int
+    coefficients: NDArray[np.float64]
+    hinge_r_over_R: float
+    r_over_R: NDArray[np.float64]
+    flap_mm: NDArray[np.float64]
+    residuals_mm: NDArray[np.float64]
+    rms_mm: float
+    dof: int
+    cond: float
+    coef_cov: NDArray[np.float64]
+    weighted: bool
+    azimuth_index: int | None = None
+    azimuth_deg: float | None = None
+    coef_boot_std: NDArray[np.float64] | None = None
+    n_boot: int = 0
+
+    def evaluate(self, r_over_R: ArrayLike) -> NDArray[np.float64]:
+        """The fitted flap (mm) at r/R values (any shape)."""
+        return np.asarray(
+            np.polynomial.polynomial.polyval(np.asarray(r_over_R, dtype=np.float64), self.coefficients)
+        )
+
+    def evaluate_se(self, r_over_R: ArrayLike) -> NDArray[np.float64]:
+        """The fitted flap's standard error (mm) at r/R values, from ``coef_cov``: (m,)."""
+        x = np.atleast_1d(np.asarray(r_over_R, dtype=np.float64))
+        v = np.vander(x, self.order + 1, increasing=True)
+        return np.asarray(np.sqrt(np.maximum(np.einsum("ij,jk,ik->i", v, self.coef_cov, v), 0.0)))
+
+    def coefficients_mm_units(self, tip_radius_mm: float) -> NDArray[np.float64]:
+        """The coefficients for r in mm: b_k = a_k / R^k (mm^(1-k))."""
+        return np.asarray(self.coefficients / tip_radius_mm ** np.arange(self.order + 1), dtype=np.float64)
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "azimuth_index": self.azimuth_index,
+            "azimuth_deg": self.azimuth_deg,
+            "order": self.order,
+            "basis": "h(r) = sum_k a_k (r/R)^k, mm",
+            "coefficients": float_list(self.coefficients),
+            "coef_se": float_list(np.sqrt(np.maximum(np.diag(self.coef_cov), 0.0))),
+            "coef_boot_std": None if self.coef_boot_std is None else float_list(self.coef_boot_std),
+            "n_boot": self.n_boot,
+            "hinge_r_over_R": self.hinge_r_over_R,
+            "rms_mm": self.rms_mm,
+            "dof": self.dof,
+            "cond": self.cond,
+            "weighted": self.weighted,
+            "r_over_R": float_list(self.r_over_R),
+            "flap_mm": float_list(self.flap_mm),
+            "residuals_mm": float_list(self.residuals_mm),
+        }
+
+
+def _solve_kkt(
+    x: NDArray[np.float64], h: NDArray[np.float64], w: NDArray[np.float64], order: int, x_h: float
+) -> tuple[NDArray[np.float64], NDArray[np.float64], float]:
+    """(a (p+1,), M (p+1, p+1) = top-left block of the normal KKT inverse, cond) for weights w.
+
+    The coefficients come from the augmented form of the same KKT conditions, with the
+    weighted residual alpha rho = W^1/2 (h - A a) as an unknown:
+
+        [ alpha I    W^1/2 A   0  ] [ rho            ]   [ W^1/2 h ]
+        [ A^T W^1/2  0        -c  ] [ a              ] = [ 0       ]
+        [ 0         -c^T       0  ] [ lambda / alpha ]   [ 0       ]
+
+    (A column-scaled to unit norms, alpha its smallest singular value over sqrt 2), whose
+    condition number is about that of A, not its square; the covariance block M comes
+    from the (small) normal form.
+    """
+    a_mat = np.vander(x, order + 1, increasing=True)
+    c = np.vander(np.array([x_h]), order + 1, increasing=True)[0]
+    sw = np.sqrt(w)
+    a_w = a_mat * sw[:, None]
+    norms = np.linalg.norm(a_w, axis=0)
+    if np.any(norms == 0.0):
+        raise ModeFitFailure("too_few_points", "a polynomial term has no weight in the data")
+    s = 1.0 / norms
+    a_s = a_w * s
+    c_s = c * s
+    c_s = c_s / float(np.linalg.norm(c_s))
+    n_pts, n = x.size, order + 1
+    # Bjorck's scaling of the residual block, alpha = sigma_min / sqrt(2), brings the
+    # augmented system's condition number down to about that of the scaled A.
+    alpha = float(np.linalg.svd(a_s, compute_uv=False)[-1]) / np.sqrt(2.0)
+    if not alpha > 0.0:
+        raise ModeFitFailure("ill_conditioned", "the polynomial terms are linearly dependent at these radii")
+    big = np.zeros((n_pts + n + 1, n_pts + n + 1))
+    big[:n_pts, :n_pts] = alpha * np.eye(n_pts)
+    big[:n_pts, n_pts : n_pts + n] = a_s
+    big[n_pts : n_pts + n, :n_pts] = a_s.T
+    big[n_pts : n_pts + n, -1] = -c_s
+    big[-1, n_pts : n_pts + n] = -c_s
+    cond = float(np.linalg.cond(big))
+    if not np.isfinite(cond):
+        raise ModeFitFailure("ill_conditioned", "the KKT matrix is singular")
+    sol = np.linalg.solve(big, np.concatenate([h * sw, np.zeros(n + 1)]))
+    normal = np.zeros((n + 1, n + 1))
+    normal[:n, :n] = a_s.T @ a_s
+    normal[:n, n] = c_s
+    normal[n, :n] = c_s
+    inv = np.linalg.inv(normal)[:n, :n]
+    coef = np.asarray(sol[n_pts : n_pts + n] * s, dtype=np.float64)
+    return coef, np.asarray(inv * np.outer(s, s), dtype=np.float64), cond
+
+
+def fit_mode(
+    r_over_R: ArrayLike,
+    flap_mm: ArrayLike,
+    *,
+    hinge_r_over_R: float,
+    order: int = 4,
+    sigma_mm: ArrayLike | None = None,
+    cond_max: float = 1e12,
+    min_dof: int = 1,
+) -> ModeFit:
+    """The constrained polynomial flap mode through (n,) flaps (mm) at (n,) r/R values.
+
+    sigma_mm: (n,) standard errors for weights 1/sigma^2 (None: unweighted). Raises
+    ModeFitFailure ``too_few_points`` unless there are at least ``order + min_dof``
+    distinct r/R values away from the hinge (``order`` free coefficients once the hinge
+    constraint fixes one, plus ``min_dof`` residual degrees of freedom for an RMS),
+    ``bad_weights`` for non-positive sigmas, ``ill_conditioned`` when the scaled KKT
+    matrix's condition number exceeds ``cond_max``.
+    """
+    x = np.asarray(r_over_R, dtype=np.float64).ravel()
+    h = np.asarray(flap_mm, dtype=np.float64).ravel()
+    if x.shape != h.shape:
+        raise ValueError(f"fit_mode: r_over_R {x.shape} and flap_mm {h.shape} differ in shape")
+    if not (np.all(np.isfinite(x)) and np.all(np.isfinite(h))):
+        raise ValueError("fit_mode: NaN or infinite input")
+    if order < 1:
+        raise ValueError(f"fit_mode: order must be >= 1, got {order}")
+    distinct = np.unique(np.round(x[np.abs(x - hinge_r_over_R) > 1e-9], 12)).size
+    if distinct < order + min_dof:
+        raise ModeFitFailure(
+            "too_few_points",
+            f"{distinct} distinct radii away from the hinge; an order-{order} mode needs "
+            f"{order + min_dof} ({order} free coefficients + {min_dof} residual dof)",
+        )
+    weighted = sigma_mm is not None
+    if sigma_mm is not None:
+        sig = np.asarray(sigma_mm, dtype=np.float64).ravel()
+        if sig.shape != x.shape or not np.all(np.isfinite(sig)) or np.any(sig <= 0.0):
+            raise ModeFitFailure("bad_weights", "sigma_mm must be finite, positive and one per point")
+        w = 1.0 / sig**2
+    else:
+        w = np.ones_like(x)
+    coef, m, cond = _solve_kkt(x, h, w, order, hinge_r_over_R)
+    if cond > cond_max:
+        raise ModeFitFailure("ill_conditioned", f"KKT condition number {cond:.3g} exceeds {cond_max:.3g}")
+    resid = h - np.polynomial.polynomial.polyval(x, coef)
+    dof = int(x.size - order)
+    cov = m if weighted else m * float(np.sum(resid**2)) / max(dof, 1)
+    return ModeFit(
+        order=order,
+        coefficients=coef,
+        hinge_r_over_R=float(hinge_r_over_R),
+        r_over_R=x,
+        flap_mm=h,
+        residuals_mm=resid,
+        rms_mm=float(np.sqrt(np.mean(resid**2))),
+        dof=dof,
+        cond=cond,
+        coef_cov=0.5 * (cov + cov.T),
+        weighted=weighted,
+    )
+
+
+def bootstrap_mode(
+    samples: FlapSamples,
+    *,
+    tip_radius_mm: float,
+    hinge_r_over_R: float,
+    order: int = 4,
+    n_boot: int = 200,
+    seed: int = 0,
+    min_dof: int = 1,
+) -> tuple[NDArray[np.float64], int]:
+    """The coefficients' scatter over revolutions: (std (p+1,), replicates that fitted).
+
+    samples: ONE azimuth's flap samples (only ``used`` ones count). Each replicate draws
+    the revolutions with replacement (numpy default_rng(seed)), averages each marker over
+    the drawn revolutions, and refits (unweighted) at the markers' mean r/R. Replicates
+    that cannot fit (a marker lost) are skipped; ModeFitFailure ``too_few_points`` when
+    fewer than half of ``n_boot`` (or fewer than 2) fit.
+    """
+    s = samples.select(samples.used)
+    if len(s) == 0 or np.unique(s.azimuth_index).size != 1:
+        raise ValueError("bootstrap_mode: needs the used samples of exactly one azimuth")
+    revs, r_idx = np.unique(s.revolution, return_inverse=True)
+    mids, m_idx = np.unique(s.marker_id, return_inverse=True)
+    total = np.zeros((revs.size, mids.size))
+    count = np.zeros((revs.size, mids.size))
+    np.add.at(total, (r_idx, m_idx), s.flap_mm)
+    np.add.at(count, (r_idx, m_idx), 1.0)
+    x = np.array([s.r_mm[m_idx == j].mean() for j in range(mids.size)]) / tip_radius_mm
+    rng = np.random.default_rng(seed)
+    draws = rng.multinomial(revs.size, np.full(revs.size, 1.0 / revs.size), size=n_boot).astype(np.float64)
+    num = draws @ total
+    den = draws @ count
+    coefs = []
+    for b in range(n_boot):
+        present = den[b] > 0.0
+        try:
+            fit = fit_mode(
+                x[present],
+                num[b, present] / den[b, present],
+                hinge_r_over_R=hinge_r_over_R,
+                order=order,
+                min_dof=min_dof,
+            )
+        except ModeFitFailure:
+            continue
+        coefs.append(fit.coefficients)
+    if len(coefs) < max(2, n_boot // 2):
+        raise ModeFitFailure(
+            "too_few_points", f"only {len(coefs)} of {n_boot} bootstrap replicates could be fitted"
+        )
+    return np.asarray(np.std(np.array(coefs), axis=0, ddof=1), dtype=np.float64), len(coefs)
+
+
+@dataclass(frozen=True)
+class ModeSet:
+    """Mode fits of every azimuth of a session; failures: azimuth index -> reason."""
+
+    fits: tuple[ModeFit, ...]
+    failures: Mapping[int, str] = field(default_factory=dict)
+
+    def at(self, azimuth_index: int) -> ModeFit:
+        """The fit of one azimuth index (KeyError if it has none)."""
+        for f in self.fits:
+            if f.azimuth_index == azimuth_index:
+                return f
+        raise KeyError(
+            f"no mode fit at azimuth index {azimuth_index}: {self.failures.get(azimuth_index, 'no data')}"
+        )
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "fits": [f.to_dict() for f in self.fits],
+            "failures": [{"azimuth_index": int(a), "reason": r} for a, r in sorted(self.failures.items())],
+        }
+
+
+def fit_modes(
+    table: FlapTable,
+    *,
+    hinge_offset_mm: float,
+    order: int = 4,
+    weighted: bool = False,
+    samples: FlapSamples | None = None,
+    n_boot: int = 200,
+    seed: int = 0,
+    cond_max: float = 1e12,
+    min_dof: int = 1,
+) -> ModeSet:
+    """A mode fit per azimuth index of a flap table; an azimuth that cannot fit goes to failures.
+
+    weighted: weights 1/flap_se_mm^2 from the table. samples: the session's flap samples,
+    for the bootstrap over revolutions (``n_boot`` resamples, ``seed``); None or
+    ``n_boot=0`` skips it.
+    """
+    x_h = hinge_offset_mm / table.tip_radius_mm
+    fits: list[ModeFit] = []
+    failures: dict[int, str] = {}
+    for az in np.unique(table.azimuth_index):
+        t = table.at_azimuth(int(az))
+        try:
+            fit = fit_mode(
+                t.r_over_R,
+                t.flap_mm,
+                hinge_r_over_R=x_h,
+                order=order,
+                sigma_mm=t.flap_se_mm if weighted else None,
+                cond_max=cond_max,
+                min_dof=min_dof,
+            )
+            boot_std, n_ok = None, 0
+            if samples is not None and n_boot > 0:
+                boot_std, n_ok = bootstrap_mode(
+                    samples.select(samples.azimuth_index == az),
+                    tip_radius_mm=table.tip_radius_mm,
+                    hinge_r_over_R=x_h,
+                    order=order,
+                    n_boot=n_boot,
+                    seed=seed + int(az),
+                    min_dof=min_dof,
+                )
+        except ModeFitFailure as exc:
+            failures[int(az)] = str(exc)
+            continue
+        fits.append(
+            replace(
+                fit,
+                azimuth_index=int(az),
+                azimuth_deg=float(t.azimuth_deg[0]),
+                coef_boot_std=boot_std,
+                n_boot=n_ok,
+            )
+        )
+    return ModeSet(fits=tuple(fits), failures=failures)

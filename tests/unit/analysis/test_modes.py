@@ -1,0 +1,135 @@
+"""Flap mode fits: exact on exact data, the same as an independent solution, honest on noise."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+from support.flap_data import HINGE_MM, RADII_MM, TIP_MM, flap_session
+
+from flapscope.analysis.modes import ModeFitFailure, bootstrap_mode, fit_mode, fit_modes
+
+X = RADII_MM / TIP_MM
+X_H = HINGE_MM / TIP_MM
+# h(x) = (x - x_h) q(x): a quartic through zero at the hinge, tip flap about 64 mm.
+Q = np.array([40.0, 30.0, -20.0, 15.0])
+A_TRUE = np.polynomial.polynomial.polymul([-X_H, 1.0], Q)
+
+
+def _h(x: np.ndarray) -> np.ndarray:
+    return np.asarray(np.polynomial.polynomial.polyval(x, A_TRUE))
+
+
+def _substitution(x: np.ndarray, h: np.ndarray, order: int, w: np.ndarray | None = None) -> np.ndarray:
+    """Independent solution: h = (x - x_h) q(x), q of degree order-1, by weighted lstsq."""
+    b = np.vander(x, order, increasing=True) * (x - X_H)[:, None]
+    sw = np.ones_like(x) if w is None else np.sqrt(w)
+    q = np.linalg.lstsq(b * sw[:, None], h * sw, rcond=None)[0]
+    return np.asarray(np.polynomial.polynomial.polymul([-X_H, 1.0], q))
+
+
+def test_noise_free_coefficients_are_exact() -> None:
+    fit = fit_mode(X, _h(X), hinge_r_over_R=X_H)
+    # Exact data: the only error is rounding through a scaled KKT of condition about 3e3.
+    assert np.linalg.norm(fit.coefficients - A_TRUE) / np.linalg.norm(A_TRUE) < 1e-9
+    assert abs(fit.evaluate(X_H)) < 1e-12 * np.linalg.norm(A_TRUE)
+    assert fit.rms_mm < 1e-9 and fit.dof == 17 - 4 and fit.order == 4
+    assert fit.cond < 1e4
+
+
+@pytest.mark.parametrize("order", [2, 3, 4, 5, 6])
+@pytest.mark.parametrize("weighted", [False, True])
+def test_kkt_agrees_with_an_independent_solution_on_noisy_data(order: int, weighted: bool) -> None:
+    rng = np.random.default_rng(order)
+    h = _h(X) + 0.5 * rng.standard_normal(X.size)
+    sig = 0.3 + 0.4 * rng.random(X.size) if weighted else None
+    fit = fit_mode(X, h, hinge_r_over_R=X_H, order=order, sigma_mm=sig)
+    ref = _substitution(X, h, order, None if sig is None else 1.0 / sig**2)
+    # Both are the exact constrained least-squares solution; they differ by rounding only
+    # (condition numbers up to 2e5 at order 6).
+    assert np.linalg.norm(fit.coefficients - ref) / np.linalg.norm(ref) < 1e-9
+    assert abs(fit.evaluate(X_H)) < 1e-10 * np.linalg.norm(ref)  # the constraint holds exactly
+
+
+def test_noisy_coefficients_within_their_standard_errors() -> None:
+    # 300 noise realisations at sigma 0.5 mm (a flap table's row uncertainty): the fitted
+    # coefficients scatter as coef_cov says (within 15 %), and every coefficient of each
+    # fit lies within 4.5 of its standard errors of the truth.
+    rng = np.random.default_rng(7)
+    coefs, ses = [], []
+    for _ in range(300):
+        fit = fit_mode(X, _h(X) + 0.5 * rng.standard_normal(X.size), hinge_r_over_R=X_H)
+        coefs.append(fit.coefficients)
+        ses.append(np.sqrt(np.diag(fit.coef_cov)))
+        assert np.all(np.abs(fit.coefficients - A_TRUE) < 4.5 * ses[-1])
+    emp = np.std(coefs, axis=0, ddof=1)
+    assert np.allclose(emp, np.sqrt(np.mean(np.square(ses), axis=0)), rtol=0.15)
+    # The fitted curve itself is far better determined than its monomial coefficients.
+    fit = fit_mode(X, _h(X) + 0.5 * rng.standard_normal(X.size), hinge_r_over_R=X_H)
+    assert abs(fit.evaluate(0.7) - _h(np.array(0.7))) < 4.5 * fit.evaluate_se(0.7)[0]
+    assert fit.evaluate_se(0.7)[0] < 0.3
+
+
+def test_failures_are_typed() -> None:
+    with pytest.raises(ModeFitFailure, match="needs 5") as e1:
+        fit_mode(X[:4], _h(X[:4]), hinge_r_over_R=X_H)
+    assert e1.value.reason == "too_few_points"
+    fit_mode(X[:5], _h(X[:5]), hinge_r_over_R=X_H)  # p + 1 distinct radii is enough
+    with pytest.raises(ModeFitFailure, match="too_few_points"):
+        fit_mode(np.repeat(X[:3], 5), np.repeat(_h(X[:3]), 5), hinge_r_over_R=X_H)  # repeats do not count
+    with pytest.raises(ModeFitFailure) as e2:
+        fit_mode(X, _h(X), hinge_r_over_R=X_H, cond_max=1e3)
+    assert e2.value.reason == "ill_conditioned"
+    with pytest.raises(ModeFitFailure) as e3:
+        fit_mode(X, _h(X), hinge_r_over_R=X_H, sigma_mm=np.zeros(X.size))
+    assert e3.value.reason == "bad_weights"
+
+
+def test_bootstrap_over_revolutions_matches_theory_and_is_deterministic() -> None:
+    res = flap_session(lambda r, p, k: _h(r / TIP_MM), revolutions=30, seed=3, sigma_mm=1.0)
+    one = res.samples.select(res.samples.azimuth_index == 0)
+    std, n_ok = bootstrap_mode(one, tip_radius_mm=TIP_MM, hinge_r_over_R=X_H, n_boot=300, seed=1)
+    again, _ = bootstrap_mode(one, tip_radius_mm=TIP_MM, hinge_r_over_R=X_H, n_boot=300, seed=1)
+    assert n_ok == 300 and np.array_equal(std, again)
+    # Theory: the bootstrap resamples all revolutions, so its scatter is that of the
+    # per-marker means of 30 revolutions of unit noise: the weighted fit's covariance with
+    # sigma = 1/sqrt(30) mm (2-sigma rejection does not apply: the bootstrap averages the
+    # used samples it draws). The bootstrap measures THIS data set's scatter, whose
+    # per-marker sample std varies by +-13 % (29 samples each; here 0.82 to 1.19 mm), and
+    # 300 resamples add 4 %: measured ratios 1.14 to 1.25 here (1.05 to 1.12 with 2000
+    # resamples), so 30 % is allowed.
+    unit = fit_mode(X, _h(X), hinge_r_over_R=X_H, sigma_mm=np.full(X.size, 1.0 / np.sqrt(30.0)))
+    assert np.allclose(std, np.sqrt(np.diag(unit.coef_cov)), rtol=0.3)
+
+
+def test_fit_modes_over_a_session() -> None:
+    res = flap_session(lambda r, p, k: _h(r / TIP_MM) * (1 + 0.05 * np.cos(np.radians(p))), revolutions=8,
+                       seed=4, sigma_mm=0.5)  # fmt: skip
+    table = res.table
+    keep = ~((table.azimuth_index == 5) & (table.marker_id > 3))  # azimuth 5 keeps 3 markers only
+    modes = fit_modes(table.select(keep), hinge_offset_mm=HINGE_MM, samples=res.samples, n_boot=50, seed=2)
+    assert [f.azimuth_index for f in modes.fits] == [i for i in range(18) if i != 5]
+    assert "too_few_points" in modes.failures[5]
+    f0 = modes.at(0)
+    assert f0.azimuth_deg == 0.0 and f0.n_boot == 50 and f0.coef_boot_std is not None
+    # The tip flap at psi = 0 is 1.05 * h(tip); rows carry 0.5/sqrt(8) mm noise each.
+    assert abs(f0.evaluate(1.0) - 1.05 * _h(np.array(1.0))) < 1.0
+    assert 0.08 < f0.rms_mm < 0.3
+    weighted = fit_modes(table, hinge_offset_mm=HINGE_MM, weighted=True, n_boot=0)
+    assert len(weighted.fits) == 18 and weighted.fits[0].weighted and weighted.fits[0].coef_boot_std is None
+    json.dumps(modes.to_dict())
+    with pytest.raises(KeyError, match="azimuth index 5"):
+        modes.at(5)
+    # In mm units of r the coefficients are a_k / R^k and give the same curve.
+    b = f0.coefficients_mm_units(TIP_MM)
+    assert np.polynomial.polynomial.polyval(1500.0, b) == pytest.approx(float(f0.evaluate(1500.0 / TIP_MM)))
+
+
+def test_order_is_a_parameter_and_lower_orders_are_stiffer() -> None:
+    # On a quartic mode with 0.02 mm noise, order 3 leaves a systematic misfit (0.052 mm
+    # RMS on exact data) well above the noise; orders 4 and 5 fit to the noise level.
+    rng = np.random.default_rng(11)
+    h = _h(X) + 0.02 * rng.standard_normal(X.size)
+    rms = {p: fit_mode(X, h, hinge_r_over_R=X_H, order=p).rms_mm for p in (3, 4, 5)}
+    assert rms[3] > 0.045 and rms[4] < 0.025 and rms[5] <= rms[4]
