@@ -6,7 +6,15 @@ from typing import Annotated, Any
 
 from fastapi import APIRouter, Body, Request, Response, status
 
-from backend.api.common import CSV_RESPONSE, ZIP_BODY, csv_response, errors, in_transaction, zip_upload
+from backend.api.common import (
+    CSV_RESPONSE,
+    ZIP_BODY,
+    CampaignId,
+    csv_response,
+    errors,
+    in_transaction,
+    zip_upload,
+)
 from backend.deps import PlatformDep, ReadToken, WriteToken
 from backend.schemas import CampaignCreated, CampaignOut, CampaignSummary, SessionCreated, StreamOpened
 from backend.services import ingest, manage, results, streaming
@@ -46,7 +54,7 @@ def list_campaigns(platform: PlatformDep, _token: ReadToken) -> list[CampaignSum
     responses=errors(401, 404),
     summary="One campaign: its calibration and its sessions with their state and status",
 )
-def get_campaign(campaign_id: str, platform: PlatformDep, _token: ReadToken) -> CampaignOut:
+def get_campaign(campaign_id: CampaignId, platform: PlatformDep, _token: ReadToken) -> CampaignOut:
     with platform.database.transaction() as db:
         return results.campaign_out(db, campaign_id)
 
@@ -57,7 +65,7 @@ def get_campaign(campaign_id: str, platform: PlatformDep, _token: ReadToken) -> 
     responses=errors(401, 404),
     summary="Delete a campaign, its sessions, results and stored files",
 )
-def delete_campaign(campaign_id: str, platform: PlatformDep, _token: WriteToken) -> Response:
+def delete_campaign(campaign_id: CampaignId, platform: PlatformDep, _token: WriteToken) -> Response:
     with platform.database.transaction() as db:
         manage.delete_campaign(db, platform.storage, campaign_id)
     return Response(status_code=status.HTTP_204_NO_CONTENT)
@@ -72,7 +80,7 @@ def delete_campaign(campaign_id: str, platform: PlatformDep, _token: WriteToken)
     summary="Upload one session bundle (session.json and its images, zipped)",
 )
 async def create_session(
-    campaign_id: str, request: Request, platform: PlatformDep, _token: WriteToken
+    campaign_id: CampaignId, request: Request, platform: PlatformDep, _token: WriteToken
 ) -> SessionCreated:
     data = await zip_upload(request, platform)
     created = await in_transaction(
@@ -90,7 +98,7 @@ async def create_session(
     summary="Open a session for streaming: a session.json whose frames is empty",
 )
 def open_stream(
-    campaign_id: str,
+    campaign_id: CampaignId,
     platform: PlatformDep,
     _token: WriteToken,
     session_json: Annotated[dict[str, Any], Body(description='session.json (formats.md) with "frames": []')],
@@ -106,7 +114,7 @@ def open_stream(
     responses=errors(401, 404),
     summary="Cyclic-pitch deltas: per cyclic session, flap minus its 0-cyclic base, and the sine fit",
 )
-def get_cyclic(campaign_id: str, platform: PlatformDep, _token: ReadToken) -> list[dict[str, Any]]:
+def get_cyclic(campaign_id: CampaignId, platform: PlatformDep, _token: ReadToken) -> list[dict[str, Any]]:
     with platform.database.transaction() as db:
         return results.cyclic(db, campaign_id)
 
@@ -117,7 +125,7 @@ def get_cyclic(campaign_id: str, platform: PlatformDep, _token: ReadToken) -> li
     responses={**CSV_RESPONSE, **errors(401, 404)},
     summary="Cyclic-pitch deltas as CSV (one row per cyclic session and azimuth)",
 )
-def get_cyclic_csv(campaign_id: str, platform: PlatformDep, _token: ReadToken) -> Response:
+def get_cyclic_csv(campaign_id: CampaignId, platform: PlatformDep, _token: ReadToken) -> Response:
     with platform.database.transaction() as db:
         rows = results.cyclic(db, campaign_id)
     return csv_response(results.to_csv(results.tabulate(rows, "deltas")), "cyclic.csv")

@@ -3,9 +3,9 @@
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
-from typing import Any, TypeVar
+from typing import Annotated, Any, TypeVar
 
-from fastapi import Request
+from fastapi import Path, Request
 from fastapi.responses import Response
 from sqlalchemy.orm import Session as DB
 from starlette.concurrency import run_in_threadpool
@@ -15,6 +15,11 @@ from backend.schemas import ErrorOut
 from backend.uploads import read_limited, zip_from_body
 
 T = TypeVar("T")
+
+ID_PATTERN = "^[0-9a-f]{32}$"
+CampaignId = Annotated[str, Path(pattern=ID_PATTERN, description="a campaign id (32 hex digits)")]
+SessionId = Annotated[str, Path(pattern=ID_PATTERN, description="a session id (32 hex digits)")]
+JobId = Annotated[str, Path(pattern=ID_PATTERN, description="a job id (32 hex digits)")]
 
 _REASONS = {
     400: "the body is not what this route takes (not a zip, unsafe entries, ...)",

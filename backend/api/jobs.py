@@ -2,18 +2,14 @@
 
 from __future__ import annotations
 
-from typing import Annotated
+from fastapi import APIRouter, status
 
-from fastapi import APIRouter, Path, status
-
-from backend.api.common import errors
+from backend.api.common import JobId, errors
 from backend.deps import PlatformDep, ReadToken, WriteToken
 from backend.schemas import JobOut
 from backend.services import manage, results
 
 router = APIRouter(prefix="/api/v1/jobs", tags=["jobs"])
-
-JobId = Annotated[str, Path(description="a job id")]
 
 
 @router.get(

@@ -6,7 +6,7 @@ from typing import Annotated, Any
 
 from fastapi import APIRouter, Path, Request, Response, status
 
-from backend.api.common import CSV_RESPONSE, PAIR_BODY, csv_response, errors, in_transaction
+from backend.api.common import CSV_RESPONSE, PAIR_BODY, SessionId, csv_response, errors, in_transaction
 from backend.deps import PlatformDep, ReadToken, WriteToken
 from backend.errors import BadUpload, UnsupportedMediaType
 from backend.repository import FLAP_FIELDS, POINT_FIELDS
@@ -15,8 +15,6 @@ from backend.services import manage, results, streaming
 from backend.uploads import multipart_parts, read_limited
 
 router = APIRouter(prefix="/api/v1/sessions", tags=["sessions"])
-
-SessionId = Annotated[str, Path(description="a session id")]
 
 
 @router.get("/{session_id}", response_model=SessionOut, responses=errors(401, 404), summary="One session")

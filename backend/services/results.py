@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import csv
 import io
+import re
 from collections.abc import Sequence
 from typing import Any
 
@@ -176,6 +177,11 @@ def compare(db: DB, ids: Sequence[str]) -> CompareOut:
     if len(ids) > MAX_COMPARE:
         raise InvalidContent(
             f"sessions: at most {MAX_COMPARE} sessions can be compared at once, not {len(ids)}"
+        )
+    malformed = [i for i in ids if not re.fullmatch(r"[0-9a-f]{32}", i)]
+    if malformed:
+        raise InvalidContent(
+            f"sessions: {', '.join(repr(m) for m in malformed[:5])} are not session ids (32 hex digits)"
         )
     found = repo.sessions_by_ids(db, ids)
     missing = sorted(set(ids) - {s.id for s in found})

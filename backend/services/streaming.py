@@ -10,6 +10,7 @@ final fit once every pair is measured.
 
 from __future__ import annotations
 
+import json
 from dataclasses import dataclass
 from typing import Any
 
@@ -48,6 +49,8 @@ def open_stream(db: DB, campaign_id: str, obj: Any) -> tuple[Session, Job]:
     campaign, _calibration = campaign_calibration(db, campaign_id)
     if not isinstance(obj, dict):
         raise InvalidContent("the body must be a session.json object")
+    if "\\u0000" in json.dumps(obj):
+        raise InvalidContent("session.json contains a NUL character")
     try:
         spec = parse_session(obj, "session.json")
     except FormatError as exc:

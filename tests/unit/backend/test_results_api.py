@@ -79,8 +79,10 @@ def test_sessions_of_several_campaigns_are_compared(api: Api, tmp_path: Path, fa
     body = r.json()["sessions"]
     assert [s["session"]["campaign_id"] for s in body] == [a["campaign"], b["campaign"]]
     assert all(len(s["flap"]) == 6 and len(s["modes"]) == 3 for s in body)
+    r = api.client.get(f"/api/v1/compare?sessions={a['m1']},{'0' * 32}")
+    assert r.status_code == 404 and f"no session '{'0' * 32}'" in r.json()["detail"]
     r = api.client.get(f"/api/v1/compare?sessions={a['m1']},nope")
-    assert r.status_code == 404 and "no session 'nope'" in r.json()["detail"]
+    assert r.status_code == 422 and "'nope' are not session ids" in r.json()["detail"]
     r = api.client.get("/api/v1/compare?sessions=,")
     assert r.status_code == 422
 
