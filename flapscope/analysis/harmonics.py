@@ -49,8 +49,12 @@ class Harmonic:
         return dict(self.__dict__)
 
 
-def _amp_phase(a: float, b: float, cov: NDArray[np.float64]) -> tuple[float, float, float, float]:
-    """(A, phi deg, se A, se phi deg) for a cos + b sin with covariance cov of (a, b)."""
+def amplitude_phase(a: float, b: float, cov: NDArray[np.float64]) -> tuple[float, float, float, float]:
+    """(A, phi deg, se A, se phi deg) of a cos x + b sin x = A sin(x + phi), given the (2, 2) covariance of (a, b).
+
+    phi = atan2(a, b) in (-180, 180]; first-order error propagation; for A = 0 the phase
+    is 0 with standard error 180 deg (undefined).
+    """
     amp = float(np.hypot(a, b))
     phase = float(np.degrees(np.arctan2(a, b)))
     if phase <= -180.0:
@@ -174,7 +178,7 @@ def fit_harmonics(
     for k in range(1, k_n + 1):
         i = 2 * k - 1
         a, b = float(coef[i]), float(coef[i + 1])
-        amp, ph, amp_se, ph_se = _amp_phase(a, b, cov[i : i + 2, i : i + 2])
+        amp, ph, amp_se, ph_se = amplitude_phase(a, b, cov[i : i + 2, i : i + 2])
         harmonics.append(
             Harmonic(
                 k=k,

@@ -1,0 +1,322 @@
+"""Cyclic-pitch deltas: flap minus the 0-cyclic session's, azimuth by azimuth, and their 1/rev sine.
+
+METHOD.md step 9 and the paper's equations 17-18: at one rotor speed, collective and
+collective approach, delta(psi) = h_cyclic(psi) - h_0(psi), per marker or at a chosen r/R
+(the paper's 0.7 R, through each session's mode fit), then
+
+    delta(psi) = d0 sin(psi + d2) + d3
+
+with d1 fixed to 1/rev (so the fit is linear: alpha sin psi + beta cos psi + d3, with
+d0 = hypot(alpha, beta) >= 0 and d2 = atan2(beta, alpha)). psi is rotor azimuth in the
+direction of rotation (the paper writes d1 i with i the azimuth index; with psi the
+phase refers to rotor azimuth rather than to index 0).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from flapscope.analysis.harmonics import amplitude_phase
+from flapscope.analysis.modes import ModeFitFailure, fit_mode
+from flapscope.analysis.paper_law import moving_average_3
+from flapscope.formats.models import Session
+from flapscope.rotor._util import float_list, int_list
+from flapscope.rotor.errors import FitError
+from flapscope.rotor.flap import FlapTable
+
+
+@dataclass(frozen=True)
+class SessionDescriptor:
+    """What pairs sessions: the state of the rotor. approach is ``up``, ``down`` or None."""
+
+    label: str
+    rotor_speed_rpm: float
+    collective_deg: float
+    cyclic_deg: float
+    approach: str | None = None
+
+    @classmethod
+    def from_session(cls, session: Session) -> SessionDescriptor:
+        """The descriptor of a session.json's state."""
+        return cls(
+            label=session.label,
+            rotor_speed_rpm=float(session.rotor_speed_rpm),
+            collective_deg=float(session.collective_deg),
+            cyclic_deg=float(session.cyclic_deg),
+            approach=session.collective_approach,
+        )
+
+    def to_dict(self) -> dict[str, Any]:
+        return dict(self.__dict__)
+
+
+@dataclass(frozen=True)
+class CyclicPair:
+    """A cyclic session and its 0-cyclic base of the same speed, collective and approach."""
+
+    label: str
+    base_label: str
+    cyclic_deg: float
+
+    def to_dict(self) -> dict[str, Any]:
+        return dict(self.__dict__)
+
+
+@dataclass(frozen=True)
+class CyclicPairing:
+    """The pairs found, and the cyclic sessions left unpaired with the reason."""
+
+    pairs: tuple[CyclicPair, ...]
+    unpaired: tuple[tuple[str, str], ...]
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "pairs": [p.to_dict() for p in self.pairs],
+            "unpaired": [{"label": lab, "reason": why} for lab, why in self.unpaired],
+        }
+
+
+def pair_cyclic_sessions(
+    sessions: Sequence[SessionDescriptor],
+    *,
+    rpm_tol: float = 0.5,
+    collective_tol_deg: float = 1e-6,
+    cyclic_zero_tol_deg: float = 1e-9,
+    match_approach: bool = True,
+) -> CyclicPairing:
+    """Each session with non-zero cyclic paired with THE 0-cyclic session of its state.
+
+    Same state: rotor speed within ``rpm_tol``, collective within ``collective_tol_deg``,
+    and (with ``match_approach``) the same collective approach, None matching only None.
+    A cyclic session with no such base, or with more than one, is unpaired with the
+    reason. Pairs come in the order of ``sessions``.
+    """
+    bases = [s for s in sessions if abs(s.cyclic_deg) <= cyclic_zero_tol_deg]
+    pairs: list[CyclicPair] = []
+    unpaired: list[tuple[str, str]] = []
+    for s in sessions:
+        if abs(s.cyclic_deg) <= cyclic_zero_tol_deg:
+            continue
+        found = [
+            b
+            for b in bases
+            if abs(b.rotor_speed_rpm - s.rotor_speed_rpm) <= rpm_tol
+            and abs(b.collective_deg - s.collective_deg) <= collective_tol_deg
+            and (not match_approach or b.approach == s.approach)
+        ]
+        state = f"{s.rotor_speed_rpm:g} r/min, collective {s.collective_deg:g} deg" + (
+            f" ({s.approach})" if match_approach and s.approach else ""
+        )
+        if not found:
+            unpaired.append((s.label, f"no 0-cyclic session at {state}"))
+        elif len(found) > 1:
+            unpaired.append(
+                (s.label, f"{len(found)} 0-cyclic sessions at {state}: {[b.label for b in found]}")
+            )
+        else:
+            pairs.append(CyclicPair(s.label, found[0].label, float(s.cyclic_deg)))
+    return CyclicPairing(tuple(pairs), tuple(unpaired))
+
+
+@dataclass(frozen=True)
+class DeltaSeries:
+    """Flap delta per azimuth: (A,) arrays azimuth_index, azimuth_deg, delta_mm, delta_se_mm.
+
+    marker_id for a per-marker series, r_over_R for one at a radius (through mode fits).
+    """
+
+    azimuth_index: NDArray[np.int64]
+    azimuth_deg: NDArray[np.float64]
+    delta_mm: NDArray[np.float64]
+    delta_se_mm: NDArray[np.float64]
+    marker_id: int | None = None
+    r_over_R: float | None = None
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "marker_id": self.marker_id,
+            "r_over_R": self.r_over_R,
+            "azimuth_index": int_list(self.azimuth_index),
+            "azimuth_deg": float_list(self.azimuth_deg),
+            "delta_mm": float_list(self.delta_mm),
+            "delta_se_mm": float_list(self.delta_se_mm),
+        }
+
+
+def _smooth(
+    values: NDArray[np.float64], az: NDArray[np.int64], azimuths_per_rev: int | None
+) -> NDArray[np.float64]:
+    if azimuths_per_rev is None:
+        return values
+    if az.tolist() != list(range(azimuths_per_rev)):
+        raise FitError("incomplete_series", "the 3-point average needs every azimuth index of a revolution")
+    return moving_average_3(values)
+
+
+def cyclic_delta_per_marker(
+    cyclic: FlapTable, base: FlapTable, *, smooth_azimuths_per_rev: int | None = None
+) -> dict[int, DeltaSeries]:
+    """Per marker id, cyclic flap minus base flap at the azimuths both sessions have.
+
+    delta_se_mm = hypot of the two rows' flap_se_mm. ``smooth_azimuths_per_rev`` = M
+    applies the paper's circular 3-point average over azimuth to each session's series
+    first (then every azimuth index 0..M-1 must be present; the 1/rev delta is scaled by
+    0.96 at M = 18); None (default) does not.
+    """
+    out: dict[int, DeltaSeries] = {}
+    for mid in np.intersect1d(cyclic.marker_id, base.marker_id):
+        c = cyclic.at_marker(int(mid))
+        b = base.at_marker(int(mid))
+        common, ic, ib = np.intersect1d(c.azimuth_index, b.azimuth_index, return_indices=True)
+        if common.size == 0:
+            continue
+        hc = _smooth(c.flap_mm[ic], common, smooth_azimuths_per_rev)
+        hb = _smooth(b.flap_mm[ib], common, smooth_azimuths_per_rev)
+        out[int(mid)] = DeltaSeries(
+            azimuth_index=common.astype(np.int64),
+            azimuth_deg=c.azimuth_deg[ic],
+            delta_mm=hc - hb,
+            delta_se_mm=np.hypot(c.flap_se_mm[ic], b.flap_se_mm[ib]),
+            marker_id=int(mid),
+        )
+    if not out:
+        raise FitError("too_few_points", "the two sessions share no marker and azimuth")
+    return out
+
+
+def flap_at_radius(
+    table: FlapTable, *, r_over_R: float, hinge_offset_mm: float, order: int = 4
+) -> tuple[NDArray[np.int64], NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+    """(azimuth_index, azimuth_deg, flap_mm, se_mm) at r/R from each azimuth's mode fit.
+
+    Azimuths whose mode fit fails are left out; FitError ``too_few_points`` if all are.
+    """
+    x_h = hinge_offset_mm / table.tip_radius_mm
+    az_out, deg, val, se = [], [], [], []
+    for az in np.unique(table.azimuth_index):
+        t = table.at_azimuth(int(az))
+        try:
+            fit = fit_mode(t.r_over_R, t.flap_mm, hinge_r_over_R=x_h, order=order)
+        except ModeFitFailure:
+            continue
+        az_out.append(int(az))
+        deg.append(float(t.azimuth_deg[0]))
+        val.append(float(fit.evaluate(r_over_R)))
+        se.append(float(fit.evaluate_se(r_over_R)[0]))
+    if not az_out:
+        raise FitError("too_few_points", "no azimuth of the session has a mode fit")
+    return np.array(az_out, dtype=np.int64), np.array(deg), np.array(val), np.array(se)
+
+
+def cyclic_delta_at(
+    cyclic: FlapTable,
+    base: FlapTable,
+    *,
+    hinge_offset_mm: float,
+    r_over_R: float = 0.7,
+    order: int = 4,
+    smooth_azimuths_per_rev: int | None = None,
+) -> DeltaSeries:
+    """The delta at r/R (default 0.7, as the paper) from each session's mode fit per azimuth.
+
+    delta_se_mm from the mode fits' coefficient covariances. Smoothing as
+    :func:`cyclic_delta_per_marker`.
+    """
+    ac, dc, vc, sc = flap_at_radius(cyclic, r_over_R=r_over_R, hinge_offset_mm=hinge_offset_mm, order=order)
+    ab, _, vb, sb = flap_at_radius(base, r_over_R=r_over_R, hinge_offset_mm=hinge_offset_mm, order=order)
+    common, ic, ib = np.intersect1d(ac, ab, return_indices=True)
+    if common.size == 0:
+        raise FitError("too_few_points", "the two sessions share no azimuth with a mode fit")
+    return DeltaSeries(
+        azimuth_index=common.astype(np.int64),
+        azimuth_deg=dc[ic],
+        delta_mm=_smooth(vc[ic], common, smooth_azimuths_per_rev)
+        - _smooth(vb[ib], common, smooth_azimuths_per_rev),
+        delta_se_mm=np.hypot(sc[ic], sb[ib]),
+        r_over_R=float(r_over_R),
+    )
+
+
+@dataclass(frozen=True)
+class SineFit:
+    """delta = amplitude sin(psi + phase) + offset, psi in degrees of rotor azimuth.
+
+    amplitude_mm (d0 >= 0), phase_deg (d2, in (-180, 180]), offset_mm (d3), their standard
+    errors (phase_se_deg 180 when the amplitude is 0), rms_mm, n_points, dof = n - 3.
+    """
+
+    amplitude_mm: float
+    phase_deg: float
+    offset_mm: float
+    amplitude_se_mm: float
+    phase_se_deg: float
+    offset_se_mm: float
+    rms_mm: float
+    n_points: int
+    dof: int
+    weighted: bool
+
+    def evaluate(self, psi_deg: ArrayLike) -> NDArray[np.float64]:
+        p = np.radians(np.asarray(psi_deg, dtype=np.float64))
+        return np.asarray(self.amplitude_mm * np.sin(p + np.radians(self.phase_deg)) + self.offset_mm)
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"model": "delta = d0 sin(psi + d2) + d3, d1 = 1/rev", **self.__dict__}
+
+
+def fit_cyclic_sine(
+    azimuth_deg: ArrayLike, delta_mm: ArrayLike, *, sigma_mm: ArrayLike | None = None, min_dof: int = 1
+) -> SineFit:
+    """The linear 1/rev sine fit of (n,) deltas (mm) at rotor azimuths (deg).
+
+    sigma_mm: (n,) standard errors for weights (None: unweighted, errors scaled by the
+    residual variance; weighted: absolute). Raises FitError ``too_few_points`` with fewer
+    than 3 distinct azimuths or 3 + min_dof points, ``bad_weights`` for bad sigmas.
+    """
+    p = np.asarray(azimuth_deg, dtype=np.float64).ravel()
+    d = np.asarray(delta_mm, dtype=np.float64).ravel()
+    if p.shape != d.shape or not (np.all(np.isfinite(p)) and np.all(np.isfinite(d))):
+        raise ValueError("fit_cyclic_sine: azimuth_deg and delta_mm must be finite and of one shape")
+    distinct = np.unique(np.round(np.mod(p, 360.0), 9)).size
+    if distinct < 3 or p.size < 3 + min_dof:
+        raise FitError(
+            "too_few_points",
+            f"{p.size} deltas at {distinct} azimuths; a 1/rev sine needs 3 azimuths and {3 + min_dof}",
+        )
+    w = np.ones_like(p)
+    if sigma_mm is not None:
+        sig = np.asarray(sigma_mm, dtype=np.float64).ravel()
+        if sig.shape != p.shape or not np.all(np.isfinite(sig)) or np.any(sig <= 0.0):
+            raise FitError("bad_weights", "sigma_mm must be finite, positive and one per point")
+        w = 1.0 / sig**2
+    rad = np.radians(p)
+    x = np.column_stack([np.sin(rad), np.cos(rad), np.ones_like(rad)])
+    sw = np.sqrt(w)
+    coef, _, rank, _ = np.linalg.lstsq(x * sw[:, None], d * sw, rcond=None)
+    if rank < 3:
+        raise FitError("ill_conditioned", "the azimuths do not determine a 1/rev sine")
+    resid = d - x @ coef
+    dof = int(p.size - 3)
+    cov = np.linalg.inv((x * w[:, None]).T @ x)
+    if sigma_mm is None:
+        cov = cov * float(resid @ resid) / max(dof, 1)
+    alpha, beta, off = (float(v) for v in coef)
+    # alpha sin + beta cos = A sin(psi + d2): the harmonic form with (cos, sin) = (beta, alpha).
+    amp, phase, amp_se, ph_se = amplitude_phase(beta, alpha, cov[np.ix_([1, 0], [1, 0])])
+    return SineFit(
+        amplitude_mm=amp,
+        phase_deg=phase,
+        offset_mm=off,
+        amplitude_se_mm=amp_se,
+        phase_se_deg=ph_se,
+        offset_se_mm=float(np.sqrt(cov[2, 2])),
+        rms_mm=float(np.sqrt(np.mean(resid**2))),
+        n_points=int(p.size),
+        dof=dof,
+        weighted=sigma_mm is not None,
+    )
