@@ -73,10 +73,15 @@ def plan_session(
     jobs: list[FrameJob] = []
     dropped: list[tuple[int, int]] = []
     key = session_key(state.label)
+    n_az = rig.rotor.azimuths_per_rev
+    n = revolutions * n_az
+    # A fixed number of drops a session (the rate times the frames, rounded), at random places.
+    n_drop = min(round(opts.drop_rate * n), n - 1)
+    drops = {int(i) for i in rig.rng(STREAM_CAMPAIGN, key, 0).choice(n, size=n_drop, replace=False)}
     for rev in range(revolutions):
-        for az in range(rig.rotor.azimuths_per_rev):
-            rng = rig.rng(STREAM_CAMPAIGN, key, rev, az)
-            drop = rng.random() < opts.drop_rate
+        for az in range(n_az):
+            rng = rig.rng(STREAM_CAMPAIGN, key, 1, rev, az)
+            drop = rev * n_az + az in drops
             glints = (int(rng.poisson(opts.glints_per_image)), int(rng.poisson(opts.glints_per_image)))
             under = tuple(
                 int(i) for i in rig.marker_ids[rng.random(len(rig.marker_ids)) < opts.underexposed_rate]

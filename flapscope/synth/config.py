@@ -210,7 +210,7 @@ class CampaignOptions:
     """What a written campaign holds beyond the rig: sizes and optional imperfections."""
 
     revolutions: int = 100
-    drop_rate: float = 0.002  # fraction of frames missing from a session
+    drop_rate: float = 0.002  # frames missing from a session: this fraction, rounded
     underexposed_rate: float = 0.005  # fraction of marker images rendered under-exposed
     glints_per_image: float = 0.5  # mean number of glints (Poisson)
 
@@ -261,6 +261,6 @@ def preset(name: str) -> Preset:
         return Preset("paper", RigConfig(), RotorConfig(), FlapConfig(), paper_states(), CampaignOptions())
     if name == "small":
         rig = replace(RigConfig(), image_size=(1024, 1024), baseline_mm=2000.0, calibration_pairs=12)
-        options = CampaignOptions(revolutions=2, drop_rate=0.01, underexposed_rate=0.01, glints_per_image=0.5)
+        options = CampaignOptions(revolutions=2, drop_rate=0.03, underexposed_rate=0.01, glints_per_image=0.5)
         return Preset("small", rig, RotorConfig(), FlapConfig(), small_states(), options)
     raise ValueError(f"unknown preset {name!r}; choose one of {', '.join(PRESETS)}")

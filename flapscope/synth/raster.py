@@ -4,7 +4,7 @@ A pattern lies in a plane (centre C, in-plane unit axes e1, e2, camera frame). F
 pixel we undistort its position to a ray exactly (Newton's method), intersect the plane
 and evaluate the pattern at the in-plane point. Pixels that an edge of the pattern may
 cross (judged at the pixel centre with a conservative pixel-per-millimetre scale) are
-averaged over ``ss x ss`` sub-pixel samples, the rest take their centre sample. All
+averaged over ``ss x ss`` sub-pixel samples (an n-rooks lattice), the rest take their centre sample. All
 images are float DN until :func:`finish` adds blur, noise and quantises to 8 bits.
 """
 
@@ -131,10 +131,12 @@ def render_plane(
     iy, ix = np.nonzero((edge_px < 0.75) | (z <= 0))
     if iy.size == 0 or ss <= 1:
         return out
-    offs = (np.arange(ss, dtype=np.float64) + 0.5) / ss - 0.5
-    grid_y, grid_x = np.meshgrid(offs, offs, indexing="ij")
-    ox = grid_x.ravel()
-    oy = grid_y.ravel()
+    # An "n-rooks" lattice: ss x ss stratified samples whose ss^2 x and y positions are
+    # all distinct, so an edge along a pixel row or column is resolved to 1/ss^2 px (a
+    # square grid would step in 1/ss and bias corners of axis-aligned chessboards).
+    i, j = np.meshgrid(np.arange(ss, dtype=np.float64), np.arange(ss, dtype=np.float64), indexing="ij")
+    ox = ((i * ss + j + 0.5) / (ss * ss) - 0.5).ravel()
+    oy = ((j * ss + i + 0.5) / (ss * ss) - 0.5).ravel()
     per = max(1, _CHUNK // (ss * ss))
     for k in range(0, iy.size, per):
         cy = iy[k : k + per]

@@ -16,7 +16,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from flapscope.formats import Calibration, Campaign, MarkerSpec, Rotor
+from flapscope.formats import Calibration, Campaign, MarkerSpec, Rotor, Target
 from flapscope.synth.blade import blade_outline, grip_outline, hub_outline, surface_frames
 from flapscope.synth.config import (
     CampaignOptions,
@@ -54,7 +54,7 @@ U8 = NDArray[np.uint8]
 # Random streams.
 STREAM_FRAME, STREAM_REVOLUTION, STREAM_CAMPAIGN, STREAM_CAL_POSE, STREAM_CAL_NOISE = 1, 2, 3, 4, 5
 _OUTLINE_POINTS = 720
-_TARGET_SS = 8
+_TARGET_SS = 16  # converged: corners move < 0.005 px from 16 to 32
 
 
 def session_key(label: str) -> int:
@@ -416,12 +416,12 @@ class SyntheticRig:
             origin = pos - r_tb @ centre_t
             r = rl @ r_tb
             t = rl @ (origin - cl)
-            if self._board_visible(target_type, r, t):
+            if self._outline_visible(target, r, t):
                 return r, t
         raise RuntimeError(f"no pose keeps calibration target {index} inside both images")
 
-    def _board_visible(self, target_type: str | None, r: F64, t: F64) -> bool:
-        outline = target_outline(self.rig.target(target_type)) @ r.T + t
+    def _outline_visible(self, target: Target, r: F64, t: F64) -> bool:
+        outline = target_outline(target) @ r.T + t
         w, h = self.rig.image_size
         for side in ("left", "right"):
             pts = self._to_camera(side, outline)
@@ -433,8 +433,16 @@ class SyntheticRig:
         return True
 
     def calibration_truth(self, index: int, target_type: str | None = None) -> CalibrationTruth:
-        target = self.rig.target(target_type)
+        """The truth of calibration pair ``index`` (no images rendered)."""
         r, t = self.calibration_pose(index, target_type)
+        return self.target_truth(self.rig.target(target_type), r, t, index=index)
+
+    def target_truth(
+        self, target: Target, rotation: F64, translation: F64, *, index: int = -1
+    ) -> CalibrationTruth:
+        """The truth of ``target`` posed at X_rig = rotation X_target + translation."""
+        r = np.asarray(rotation, dtype=np.float64)
+        t = np.asarray(translation, dtype=np.float64)
         obj = object_points(target)
         pts_rig = obj @ r.T + t
         uv: dict[str, F64] = {}
@@ -466,7 +474,7 @@ class SyntheticRig:
             uv["right"],
             cents["left"],
             cents["right"],
-            self._board_visible(target_type, r, t),
+            self._outline_visible(target, r, t),
         )
 
     def render_calibration_pair(
@@ -474,11 +482,31 @@ class SyntheticRig:
     ) -> tuple[U8, U8, CalibrationTruth]:
         """Calibration pair ``index``: left, right (height, width) uint8 and the truth."""
         truth = self.calibration_truth(index, target_type)
-        target = truth.target
-        rng = self.rng(STREAM_CAL_NOISE, index)
-        images = []
-        outline = target_outline(target) @ truth.rotation.T + truth.translation
+        left, right = self.render_target(
+            truth.target,
+            truth.rotation,
+            truth.translation,
+            rng=self.rng(STREAM_CAL_NOISE, index) if noise else None,
+            blur=blur,
+        )
+        return left, right, truth
+
+    def render_target(
+        self,
+        target: Target,
+        rotation: F64,
+        translation: F64,
+        *,
+        rng: np.random.Generator | None = None,
+        blur: bool = True,
+    ) -> tuple[U8, U8]:
+        """Images (left, right) of ``target`` posed at X_rig = rotation X_target + translation;
+        ``rng`` None renders without noise."""
+        r = np.asarray(rotation, dtype=np.float64)
+        t = np.asarray(translation, dtype=np.float64)
+        outline = target_outline(target) @ r.T + t
         pattern = TargetPattern(target)
+        images = []
         for side in ("left", "right"):
             cam = self.geometry.camera(side)
             r_c, t_c = self.geometry.rig_to_camera(side)
@@ -487,12 +515,13 @@ class SyntheticRig:
             h, w = img.shape
             x0, y0 = max(int(uv[:, 0].min()) - 3, 0), max(int(uv[:, 1].min()) - 3, 0)
             x1, y1 = min(int(uv[:, 0].max()) + 4, w), min(int(uv[:, 1].max()) + 4, h)
-            plane = Plane(
-                r_c @ truth.translation + t_c, r_c @ truth.rotation[:, 0], r_c @ truth.rotation[:, 1]
-            )
-            img[y0:y1, x0:x1] = render_plane(cam, img[y0:y1, x0:x1], (x0, y0), plane, pattern, ss=_TARGET_SS)
-            images.append(finish(img, self.rig, rng if noise else None, blur=blur))
-        return images[0], images[1], truth
+            if x1 > x0 and y1 > y0:
+                plane = Plane(r_c @ t + t_c, r_c @ r[:, 0], r_c @ r[:, 1])
+                img[y0:y1, x0:x1] = render_plane(
+                    cam, img[y0:y1, x0:x1], (x0, y0), plane, pattern, ss=_TARGET_SS
+                )
+            images.append(finish(img, self.rig, rng, blur=blur))
+        return images[0], images[1]
 
 
 def _rodrigues(rvec: F64) -> F64:
