@@ -77,8 +77,10 @@ class Children:
         self.procs: list[tuple[str, subprocess.Popen[bytes], Path]] = []
 
     def start(self, name: str, argv: list[str], env: dict[str, str], log: Path) -> subprocess.Popen[bytes]:
-        fh = log.open("wb")
-        proc = subprocess.Popen(argv, env=env, stdout=fh, stderr=subprocess.STDOUT, start_new_session=True)
+        with log.open("wb") as fh:  # the child keeps its own copy of the descriptor
+            proc = subprocess.Popen(
+                argv, env=env, stdout=fh, stderr=subprocess.STDOUT, start_new_session=True
+            )
         self.procs.append((name, proc, log))
         say(f"{name} started (pid {proc.pid}, log {log})")
         return proc

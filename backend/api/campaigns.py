@@ -94,7 +94,7 @@ async def create_session(
     "/{campaign_id}/streams",
     status_code=status.HTTP_201_CREATED,
     response_model=StreamOpened,
-    responses=errors(401, 404, 409, 422),
+    responses=errors(400, 401, 404, 409, 422),
     summary="Open a session for streaming: a session.json whose frames is empty",
 )
 def open_stream(

@@ -151,21 +151,21 @@ def spectra(db: DB, session_id: str) -> list[dict[str, Any]]:
 
 def cyclic(db: DB, campaign_id: str) -> list[dict[str, Any]]:
     """Cyclic-pitch deltas of a campaign, from its fitted measurement sessions."""
-    from flapscope import pipeline
-
     campaign = get_campaign(db, campaign_id)
     sessions = [
         s for s in repo.list_sessions(db, campaign.id) if s.role == "measurement" and s.status == "succeeded"
     ]
     fits = repo.fits_of_kind(db, [s.id for s in sessions], "result")
-    pairs = []
-    from backend.services.processing import _session_spec
-
-    for s in sessions:
-        if s.id in fits:
-            pairs.append((_session_spec(s, []), pipeline.SessionResult.from_dict(fits[s.id].data)))
-    if not pairs:
+    if not fits:
         return []
+    from backend.services.processing import _session_spec
+    from flapscope import pipeline
+
+    pairs = [
+        (_session_spec(s, []), pipeline.SessionResult.from_dict(fits[s.id].data))
+        for s in sessions
+        if s.id in fits
+    ]
     return list(pipeline.cyclic_results(parse_campaign(campaign.spec, "campaign.json"), pairs))
 
 
