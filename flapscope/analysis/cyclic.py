@@ -16,7 +16,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -24,10 +24,12 @@ from numpy.typing import ArrayLike, NDArray
 from flapscope.analysis.harmonics import amplitude_phase
 from flapscope.analysis.modes import ModeFitFailure, fit_mode
 from flapscope.analysis.paper_law import moving_average_3
-from flapscope.formats.models import Session
 from flapscope.rotor._util import float_list, int_list
 from flapscope.rotor.errors import FitError
 from flapscope.rotor.flap import FlapTable
+
+if TYPE_CHECKING:
+    from flapscope.formats.models import Session
 
 
 @dataclass(frozen=True)

@@ -30,6 +30,13 @@ class Plane:
     normal: NDArray[np.float64]
     rms_mm: float
 
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "centroid": float_list(self.centroid),
+            "normal": float_list(self.normal),
+            "rms_mm": self.rms_mm,
+        }
+
 
 @dataclass(frozen=True)
 class Circle2D:
@@ -39,6 +46,14 @@ class Circle2D:
     radius: float
     rms: float
     arc_deg: float
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "center": float_list(self.center),
+            "radius": self.radius,
+            "rms": self.rms,
+            "arc_deg": self.arc_deg,
+        }
 
 
 @dataclass(frozen=True)

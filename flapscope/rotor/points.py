@@ -188,6 +188,16 @@ class PointTable:
             out.append(row)
         return out
 
+    def to_dict(self) -> dict[str, Any]:
+        """Columns as JSON-safe lists: the row keys' columns, and ``cov_mm2`` (K, 3, 3) or None."""
+        return {
+            "revolution": [int(v) for v in self.revolution],
+            "azimuth_index": [int(v) for v in self.azimuth_index],
+            "marker_id": [int(v) for v in self.marker_id],
+            "xyz_mm": self.xyz_mm.tolist(),
+            "cov_mm2": None if self.cov_mm2 is None else self.cov_mm2.tolist(),
+        }
+
     def marker_ids(self) -> list[int]:
         """The distinct marker ids, ascending."""
         return [int(v) for v in np.unique(self.marker_id)]

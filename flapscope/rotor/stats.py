@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -49,6 +50,19 @@ class ClippedMean:
     used: NDArray[np.bool_]
     iterations: int
     threshold: float
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-safe; an infinite threshold (no rejection pass) becomes None."""
+        return {
+            "mean": self.mean,
+            "std": self.std,
+            "se": self.se,
+            "n_used": self.n_used,
+            "n_rejected": self.n_rejected,
+            "used": [bool(u) for u in self.used],
+            "iterations": self.iterations,
+            "threshold": self.threshold if math.isfinite(self.threshold) else None,
+        }
 
 
 def _truncated_sd(c: float) -> float:

@@ -49,7 +49,7 @@ def test_papers_rms_row_is_not_the_rms_of_its_rows() -> None:
     assert rms(ANGLES) == pytest.approx(0.0412, abs=5e-5)  # of the printed angle column
     assert abs(rms(ANGLES) - printed_deg) > 0.01
     assert s.max_abs_mm == 3.058
-    json.dumps(s.to_dict())
+    json.dumps(s.to_dict(), allow_nan=False)
 
 
 def test_report_compares_like_table_3() -> None:
@@ -65,7 +65,7 @@ def test_report_compares_like_table_3() -> None:
     assert [round(r.angle_error_deg, 3) for r in rep.rows] == pytest.approx(list(ANGLES), abs=1e-12)
     assert rep.summary.rms_mm == pytest.approx(1.3971, abs=5e-5)
     assert rep.rows[1].measured_rel_mm == 0.0 and rep.rows[1].reference_rel_mm == 0.0
-    json.dumps(rep.to_dict())
+    json.dumps(rep.to_dict(), allow_nan=False)
     with pytest.raises(ValueError, match="exactly once"):
         table3_report(collective, measured, reference, base_collective_deg=1.5)
 

@@ -60,7 +60,7 @@ def test_pairing_follows_the_papers_table_1() -> None:
     # Without matching the approach, 4 deg has two bases: ambiguous, and said so.
     loose = dict(pair_cyclic_sessions(sessions, match_approach=False).unpaired)
     assert "2 0-cyclic sessions" in loose["c4down-cyc1.0"]
-    json.dumps(pairing.to_dict())
+    json.dumps(pairing.to_dict(), allow_nan=False)
     s = Session("camp", "x", "measurement", 750.0, 4.0, 1.0, 18, collective_approach="down")
     assert SessionDescriptor.from_session(s) == SessionDescriptor("x", 750.0, 4.0, 1.0, "down")
 
@@ -106,8 +106,8 @@ def test_deltas_and_sine_fits_against_truth(cyc: float) -> None:
     assert _phase_err(f07.phase_deg, D_PHASE) < 2.0
     assert f07.offset_mm == pytest.approx(D_OFFSET * s07, abs=0.1)
     assert np.all(at.delta_se_mm < 0.2)
-    json.dumps(f07.to_dict())
-    json.dumps(at.to_dict())
+    json.dumps(f07.to_dict(), allow_nan=False)
+    json.dumps(at.to_dict(), allow_nan=False)
 
 
 def test_papers_smoothing_option_scales_the_1_per_rev_delta() -> None:

@@ -69,7 +69,7 @@ def test_raw_fit_meets_the_issue_targets() -> None:
         # rejection trims the residual scatter to about 0.9 sigma).
         assert h.amplitude_se_mm == pytest.approx(np.sqrt(2.0 / fit.n_samples), rel=0.12)
     assert 0.8 < fit.rms_mm < 1.0
-    json.dumps(fit.to_dict())
+    json.dumps(fit.to_dict(), allow_nan=False)
 
 
 def test_papers_smoothing_scales_harmonics_and_raw_fit_does_not() -> None:

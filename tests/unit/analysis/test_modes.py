@@ -118,7 +118,7 @@ def test_fit_modes_over_a_session() -> None:
     assert 0.08 < f0.rms_mm < 0.3
     weighted = fit_modes(table, hinge_offset_mm=HINGE_MM, weighted=True, n_boot=0)
     assert len(weighted.fits) == 18 and weighted.fits[0].weighted and weighted.fits[0].coef_boot_std is None
-    json.dumps(modes.to_dict())
+    json.dumps(modes.to_dict(), allow_nan=False)
     with pytest.raises(KeyError, match="azimuth index 5"):
         modes.at(5)
     # In mm units of r the coefficients are a_k / R^k and give the same curve.

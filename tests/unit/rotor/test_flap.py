@@ -89,9 +89,9 @@ def test_rows_are_exactly_the_spec_columns(sessions: tuple[HubFrame, PointTable,
     keys = [(r["azimuth_index"], r["marker_id"]) for r in rows]
     assert keys == sorted(keys)
     assert rows[17 * 5]["azimuth_deg"] == 100.0  # azimuth index 5 at 5 * 20 deg
-    back = FlapTable.from_rows(json.loads(json.dumps(rows)), tip_radius_mm=2100.0)
+    back = FlapTable.from_rows(json.loads(json.dumps(rows, allow_nan=False)), tip_radius_mm=2100.0)
     assert np.array_equal(back.flap_mm, t.flap_mm) and np.array_equal(back.n_used, t.n_used)
-    json.dumps(t.to_dict())
+    json.dumps(t.to_dict(), allow_nan=False)
 
 
 def test_azimuth_deg_follows_azimuth0(rig: Rig) -> None:

@@ -147,7 +147,7 @@ def test_unusable_reference_raises_a_typed_failure(rig: Rig) -> None:
 def test_dict_round_trip_and_inverse_transforms(rig: Rig) -> None:
     pts, _ = rig.session(revolutions=1, seed=10)
     hf = _build(rig, pts)
-    back = HubFrame.from_dict(json.loads(json.dumps(hf.to_dict())))
+    back = HubFrame.from_dict(json.loads(json.dumps(hf.to_dict(), allow_nan=False)))
     assert np.array_equal(back.R_hub_from_rig, hf.R_hub_from_rig)
     assert np.array_equal(back.origin_rig_mm, hf.origin_rig_mm)
     assert back.residuals == hf.residuals and back.azimuth_residual_deg == hf.azimuth_residual_deg

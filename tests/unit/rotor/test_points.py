@@ -72,7 +72,7 @@ def test_select_and_concat() -> None:
 @pytest.mark.parametrize("cov", [True, False])
 def test_rows_round_trip_exactly(cov: bool) -> None:
     t = _table(5, cov=cov)
-    rows = json.loads(json.dumps(t.to_rows()))
+    rows = json.loads(json.dumps(t.to_rows(), allow_nan=False))
     assert list(rows[0]) == list(ROW_KEYS) + (list(COV_KEYS) if cov else [])
     back = PointTable.from_rows(rows)
     assert np.array_equal(back.xyz_mm, t.xyz_mm)  # JSON keeps float64 exactly (repr round trip)
