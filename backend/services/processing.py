@@ -346,9 +346,9 @@ def fit_session(ctx: Context, job_id: str, final: bool) -> None:
                 "fits": {
                     "result": sr.to_dict(),
                     "summary": sr.summary(),
-                    "modes": sr.modes(),
-                    "laws": sr.laws(),
-                    "leadlag": sr.leadlag(),
+                    "modes": _rows(sr, "modes"),
+                    "laws": _rows(sr, "laws"),
+                    "leadlag": _rows(sr, "leadlag"),
                 },
             }
     except ValueError as exc:  # ProcessingError: a reason a person can act on
@@ -373,6 +373,14 @@ def fit_session(ctx: Context, job_id: str, final: bool) -> None:
         if session_row.role == "reference":
             for waiting in repo.jobs_in_stage(db, session_row.campaign_id, WAITING_REFERENCE):
                 enqueue_after_commit(db, TASK_FIT, waiting.id, True)
+
+
+def _rows(result: Any, kind: str) -> list[dict[str, Any]]:
+    """A result's rows of one kind: ``kind_rows()`` where the result has it, else ``kind()``."""
+    method = getattr(result, f"{kind}_rows", None)
+    if not callable(method):
+        method = getattr(result, kind)
+    return list(method())
 
 
 def _wait_for_reference(ctx: Context, job_id: str) -> None:
