@@ -93,7 +93,8 @@ def plan_session(
     return jobs, dropped
 
 
-def _png(image: NDArray[np.uint8]) -> bytes:
+def encode_png(image: NDArray[np.uint8]) -> bytes:
+    """8-bit grayscale PNG bytes, unfiltered and Huffman-coded (fast for noisy images)."""
     ok, buf = cv2.imencode(".png", image, _PNG_PARAMS)
     if not ok:
         raise OSError("an image could not be encoded as PNG")
@@ -117,16 +118,16 @@ def _run(job: Job) -> tuple[Job, FrameTruth | CalibrationTruth]:
     out: Path = _WORKER["out"]
     if isinstance(job, CalibrationJob):
         left, right, ctruth = rig.render_calibration_pair(job.index)
-        (out / "calib" / f"left_{job.index:02d}.png").write_bytes(_png(left))
-        (out / "calib" / f"right_{job.index:02d}.png").write_bytes(_png(right))
+        (out / "calib" / f"left_{job.index:02d}.png").write_bytes(encode_png(left))
+        (out / "calib" / f"right_{job.index:02d}.png").write_bytes(encode_png(right))
         return job, ctruth
     state = rig.states[job.state_index]
     frame = rig.render_frame(
         state, job.revolution, job.azimuth_index, glints=job.glints, underexposed=job.underexposed
     )
     base = _session_dir(out, state)
-    (base / job.left).write_bytes(_png(frame.left))
-    (base / job.right).write_bytes(_png(frame.right))
+    (base / job.left).write_bytes(encode_png(frame.left))
+    (base / job.right).write_bytes(encode_png(frame.right))
     return job, frame.truth
 
 

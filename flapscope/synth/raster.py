@@ -4,8 +4,9 @@ A pattern lies in a plane (centre C, in-plane unit axes e1, e2, camera frame). F
 pixel we undistort its position to a ray exactly (Newton's method), intersect the plane
 and evaluate the pattern at the in-plane point. Pixels that an edge of the pattern may
 cross (judged at the pixel centre with a conservative pixel-per-millimetre scale) are
-averaged over ``ss x ss`` sub-pixel samples (an n-rooks lattice), the rest take their centre sample. All
-images are float DN until :func:`finish` adds blur, noise and quantises to 8 bits.
+averaged over ``ss x ss`` sub-pixel samples (an n-rooks lattice, rays interpolated from
+the exact rays of the pixel corners), the rest take their centre sample. All images are
+float DN until :func:`finish` adds blur, noise and quantises to 8 bits.
 """
 
 from __future__ import annotations
@@ -137,15 +138,31 @@ def render_plane(
     i, j = np.meshgrid(np.arange(ss, dtype=np.float64), np.arange(ss, dtype=np.float64), indexing="ij")
     ox = ((i * ss + j + 0.5) / (ss * ss) - 0.5).ravel()
     oy = ((j * ss + i + 0.5) / (ss * ss) - 0.5).ravel()
+    # Sub-sample rays: bilinear in the exact rays of the pixel corners (the undistortion
+    # map is so smooth that this is within 2e-5 px of exact at 1024 px, 1e-5 at 2048).
+    cgy, cgx = np.mgrid[0 : h + 1, 0 : w + 1].astype(np.float64)
+    crx, cry = pixel_rays(cgx + (x0 - 0.5), cgy + (y0 - 0.5), camera)
+    fx = ox + 0.5
+    fy = oy + 0.5
+    w00, w01, w10, w11 = (1 - fy) * (1 - fx), (1 - fy) * fx, fy * (1 - fx), fy * fx
     per = max(1, _CHUNK // (ss * ss))
     for k in range(0, iy.size, per):
         cy = iy[k : k + per]
         cx = ix[k : k + per]
-        sx = (cx[:, None] + x0 + ox[None, :]).ravel()
-        sy = (cy[:, None] + y0 + oy[None, :]).ravel()
-        rx, ry = pixel_rays(sx, sy, camera)
+        rx = (
+            crx[cy, cx][:, None] * w00
+            + crx[cy, cx + 1][:, None] * w01
+            + crx[cy + 1, cx][:, None] * w10
+            + crx[cy + 1, cx + 1][:, None] * w11
+        )
+        ry = (
+            cry[cy, cx][:, None] * w00
+            + cry[cy, cx + 1][:, None] * w01
+            + cry[cy + 1, cx][:, None] * w10
+            + cry[cy + 1, cx + 1][:, None] * w11
+        )
         su, sv, sz = _plane_hits(rx, ry, plane)
-        vals = np.where(sz > 0, pattern.value(su, sv), np.nan).reshape(cy.size, ss * ss)
+        vals = np.where(sz > 0, pattern.value(su, sv), np.nan)
         vals = np.where(np.isnan(vals), bg[cy, cx][:, None], vals)
         out[cy, cx] = vals.mean(axis=1)
     return out
