@@ -364,13 +364,16 @@ def estimate_centres(
     method: Method = "soft_moments",
     dark: bool = False,
     blur_hint_px: float = 0.7,
+    radius_hint_px: FloatArray | None = None,
 ) -> CentreEstimates:
     """Centres and quality of one blob per window; see the module docstring for the methods.
 
     ``windows`` (M, S, S) float32 DN, ``origins`` (M, 2) int pixel (x, y) of each window's
     [0, 0]; the blob should lie within a few pixels of the window's middle. ``dark`` inverts
     the polarity (dark blobs on a bright ground). ``blur_hint_px`` is the expected edge blur
-    (Gaussian sigma, px), used to size the masks.
+    (Gaussian sigma, px), used to size the masks. ``radius_hint_px`` (M,), if given, bounds
+    where the blob's core is looked for (a disk of that radius about the window's middle),
+    so that something brighter nearby (sky past a blade's edge) cannot pose as the blob.
 
     Steps: a provisional ground (the window's 20th percentile) and the blob's core (pixels
     above 65 % of the peak) give a seed centre and radius; a ring just outside the blob
@@ -384,12 +387,19 @@ def estimate_centres(
     w = np.asarray(-windows if dark else windows, dtype=np.float32)
     flat = w.reshape(m, -1)
     ground = np.partition(flat, s * s // 5, axis=1)[:, s * s // 5]
-    peak = flat.max(axis=1)
-    core = (w > (ground + 0.65 * (peak - ground))[:, None, None]).astype(np.float32)
-    n_core, c_seed, _, _ = _moments(core)
-    r_core = np.sqrt(n_core / np.pi)
     xx, yy = _grid(s)
     x1, y1 = xx[0].astype(np.float32)[None, None, :], yy[:, 0].astype(np.float32)[None, :, None]
+    if radius_hint_px is None:
+        near = np.ones((1, s, s), dtype=bool)
+        peak = flat.max(axis=1)
+    else:
+        rh = np.asarray(radius_hint_px, dtype=np.float32)[:, None, None]
+        r2 = x1**2 + y1**2
+        near = r2 <= rh**2
+        peak = np.where(r2 <= (0.5 * rh) ** 2, w, -np.inf).reshape(m, -1).max(axis=1)
+    core = ((w > (ground + 0.65 * (peak - ground))[:, None, None]) & near).astype(np.float32)
+    n_core, c_seed, _, _ = _moments(core)
+    r_core = np.sqrt(n_core / np.pi)
     cs = c_seed.astype(np.float32)
     d2 = (x1 - cs[:, 0, None, None]) ** 2 + (y1 - cs[:, 1, None, None]) ** 2
     r_mask = r_core + 0.8 + 2.5 * blur_hint_px
@@ -397,6 +407,8 @@ def estimate_centres(
     rm2 = (r_mask**2).astype(np.float32)[:, None, None]
     mask = d2 <= rm2
     ring = (d2 > rm2) & (d2 <= (r_ring**2).astype(np.float32)[:, None, None])
+    # Ring pixels clearly brighter than the ground (a neighbour, sky past an edge) never count.
+    ring &= w < (ground + 0.25 * (peak - ground))[:, None, None]
     coef, noise = ring_planes(w, ring)
     v = _subtract_plane(w, coef)
     interior = (
@@ -571,13 +583,14 @@ def refine_circle_centres(
     dark: bool = True,
     method: Method = "soft_moments",
     window: int | None = None,
+    blur_hint_px: float = 1.0,
 ) -> FloatArray:
     """(K, 2) px (x, y): sub-pixel centres of the circles near ``approx_centres`` (K, 2) px.
 
-    For calibration targets: dark circles on white by default. The window is sized from the
-    spacing of the approximate centres (0.9 of the nearest-neighbour distance, at most 96 px)
-    unless given. A centre that cannot be refined (its estimate fails, or it moves more than
-    a third of the window from its seed) keeps the approximate position.
+    For calibration targets: dark circles on white by default. The window is the median
+    nearest-neighbour spacing of the approximate centres (11 to 96 px) unless given. A
+    centre that cannot be refined (its estimate fails, or it lands more than a third of
+    the window from its seed) keeps its approximate position.
     """
     approx = np.asarray(approx_centres, dtype=np.float64).reshape(-1, 2)
     if approx.shape[0] == 0:
@@ -590,11 +603,8 @@ def refine_circle_centres(
             spacing = float(np.median(d.min(axis=1)))
         else:
             spacing = 40.0
-        window = int(np.clip(round(0.9 * spacing), 9, 96))
-    cur = approx.copy()
-    for _ in range(2):
-        win, origins, _ = extract_windows(img, cur, window)
-        est = estimate_centres(win, origins, method=method, dark=dark)
-        good = est.ok & (np.hypot(*(est.centres - approx).T) < window / 3.0)
-        cur = np.where(good[:, None], est.centres, approx)
-    return cur
+        window = int(np.clip(round(spacing), 11, 96))
+    win, origins, _ = extract_windows(img, approx, window)
+    est = estimate_centres(win, origins, method=method, dark=dark, blur_hint_px=blur_hint_px)
+    good = est.ok & (np.hypot(*(est.centres - approx).T) < window / 3.0)
+    return np.asarray(np.where(good[:, None], est.centres, approx), dtype=np.float64)

@@ -43,7 +43,7 @@ class Camera:
 
 
 def disk_boundaries(
-    centres: FloatArray, normals: FloatArray, diameters: FloatArray, *, n: int = 96
+    centres: FloatArray, normals: FloatArray, diameters: FloatArray | float, *, n: int = 96
 ) -> FloatArray:
     """(M, n, 3) points on the rims of M disks (centres (M, 3), normals (M, 3), mm)."""
     c = np.asarray(centres, dtype=np.float64).reshape(-1, 3)
@@ -65,7 +65,7 @@ def render_disks(
     camera: Camera,
     centres: FloatArray,
     normals: FloatArray,
-    diameters: FloatArray,
+    diameters: FloatArray | float,
     levels: FloatArray | float,
     *,
     blur_sigma_px: float = 0.8,

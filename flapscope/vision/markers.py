@@ -181,12 +181,17 @@ def detect_markers(image: Image, options: DetectOptions | None = None) -> Detect
     too_big = cand.sizes > opts.max_diameter_px + 2 * opts.stride
     rejected["too_large"] += int(too_big.sum())
     keep = np.flatnonzero(~too_big)
+    if keep.size == 0:
+        return Detections.empty({k: v for k, v in rejected.items() if v})
     sizes = _buckets(np.array([_window_size(float(cand.sizes[i]), opts) for i in keep], dtype=np.intp))
     parts: list[tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray, FloatArray]] = []
     for size in np.unique(sizes):
         idx = keep[sizes == size]
         win, origins, inside = extract_windows(image, cand.centres[idx], int(size))
-        est = estimate_centres(win, origins, method=opts.method, blur_hint_px=opts.blur_hint_px)
+        hint = cand.sizes[idx] / 2.0 + opts.stride / 2.0 + 1.0
+        est = estimate_centres(
+            win, origins, method=opts.method, blur_hint_px=opts.blur_hint_px, radius_hint_px=hint
+        )
         reason = _judge(est, inside, opts)
         good = reason == ""
         parts.append(
@@ -213,7 +218,7 @@ def detect_markers(image: Image, options: DetectOptions | None = None) -> Detect
                     continue
             rejected[r] += 1
     if not parts:
-        return Detections.empty(dict(rejected))
+        return Detections.empty({k: v for k, v in rejected.items() if v})
     cols = [np.concatenate([p[k] for p in parts], axis=0) for k in range(6)]
     det = Detections(cols[0], cols[1], cols[2], cols[3], cols[4], cols[5], {})
     det, dup = _drop_duplicates(det)

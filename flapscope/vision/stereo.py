@@ -110,6 +110,9 @@ class MatchOptions:
     disparity_tol_px: float = 3.0  # a pair against the blade's disparity model
     min_disparity_px: float = 1.0
     max_disparity_px: float = 4000.0
+    # Change of disparity per pixel along the blade line: a blade at roughly one depth
+    # stays far below 0.5; a segment running away from the cameras needs more.
+    max_disparity_slope: float = 0.5
 
 
 @dataclass(frozen=True)
@@ -219,8 +222,7 @@ def _consensus(
         ds = sp[hq] - sp[hp]
         b = ((d[hq] - d[hp]) / np.where(np.abs(ds) > 1e-9, ds, 1e-9))[:, None]
         a = (d[hp] - b[:, 0] * sp[hp])[:, None]
-        # A blade's disparity changes by far less than its length along it.
-        sane = np.abs(b[:, 0]) < 0.5
+        sane = np.abs(b[:, 0]) < opts.max_disparity_slope
         a, b = a[sane], b[sane]
         if a.shape[0] == 0:
             a, b = d[:, None], np.zeros((d.size, 1))

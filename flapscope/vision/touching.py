@@ -34,7 +34,7 @@ def _seeds(mask: NDArray[np.uint8]) -> tuple[FloatArray, float]:
     r = float(dist.max())
     if r < 2.0:
         return np.zeros((0, 2)), r
-    peak = (dist >= cv2.dilate(dist, np.ones((5, 5), np.uint8)) - 1e-3) & (dist > 0.6 * r)
+    peak = (dist >= cv2.dilate(dist, np.ones((5, 5), np.uint8)) - 1e-3) & (dist > 0.35 * r)
     n, labels, _stats, cents = cv2.connectedComponentsWithStats(peak.astype(np.uint8), connectivity=8)
     pts = cents[1:]
     strength = np.array([dist[labels == i].max() for i in range(1, n)])
@@ -44,6 +44,57 @@ def _seeds(mask: NDArray[np.uint8]) -> tuple[FloatArray, float]:
         if all(np.hypot(*(pts[i] - s)) > r for s in seeds):
             seeds.append(pts[i])
     return np.array(seeds, dtype=np.float64).reshape(-1, 2), r
+
+
+def _measure_part(
+    v: FloatArray,
+    labels: NDArray[np.int32],
+    seeds: FloatArray,
+    k: int,
+    contrast: float,
+    r: float,
+    options: DetectOptions,
+    rng: np.random.Generator,
+) -> tuple[FloatArray, FloatArray, float, float, float] | None:
+    """Centre (2,) about the window middle, axes, angle, residual and sigma of part ``k``, or None."""
+    s = v.shape[0]
+    mid = (s - 1) / 2.0
+    keep_off = 1.5 + 2.5 * options.blur_hint_px
+    n_parts = seeds.shape[0]
+    other = ((labels >= 1) & (labels <= n_parts) & (labels != k + 1)).astype(np.uint8)
+    far = cv2.distanceTransform(1 - other, cv2.DIST_L2, 5)
+    centre = seeds[k] - mid
+    res: tuple[FloatArray, FloatArray, float, float, int] | None = None
+    for _ in range(2):
+        pts, valid = edge_points(
+            v[None],
+            centre[None],
+            np.array([contrast]),
+            np.array([0.4 * r]),
+            np.array([1.8 * r]),
+            n_rays=N_RAYS_SPLIT,
+        )
+        ix = np.rint(pts[0, :, 0] + mid).astype(np.intp)
+        iy = np.rint(pts[0, :, 1] + mid).astype(np.intp)
+        inside = (ix >= 1) & (iy >= 1) & (ix < s - 1) & (iy < s - 1)
+        valid[0] &= inside & (far[np.clip(iy, 0, s - 1), np.clip(ix, 0, s - 1)] > keep_off)
+        if valid.sum() < N_RAYS_SPLIT // 2:
+            return None
+        inl = ransac_edges(pts, valid, tol_px=0.15, rng=rng, n_iter=40)
+        cen, axes, ang, resid, _dev, ok = fit_conics(pts, inl.astype(np.float64))
+        if not ok[0] or inl.sum() < N_RAYS_SPLIT // 2:
+            return None
+        centre = cen[0]
+        res = (cen[0], axes[0], float(ang[0]), float(resid[0]), int(inl.sum()))
+    if res is None:
+        return None
+    c, ax, ang_deg, resid_px, n_in = res
+    ratio = ax[1] / max(ax[0], 1e-9)
+    if not (options.min_diameter_px <= ax[0] <= options.max_diameter_px) or ratio < options.min_axis_ratio:
+        return None
+    if resid_px > options.max_edge_dev_px:
+        return None
+    return c, ax, ang_deg % 180.0, resid_px, max(resid_px, 1e-3) * float(np.sqrt(2.0 / n_in))
 
 
 def split_touching(
@@ -56,7 +107,8 @@ def split_touching(
     """Centres, axes, angles, contrasts, residuals and sigmas of the 2 or 3 disks of one blob, or None.
 
     ``window`` (S, S) float32 DN, ``origin`` its pixel (x, y). None when the blob does not
-    split into 2 or 3 disks that each fit an ellipse from at least half their rays.
+    split into 2 or 3 parts of which at least one fits an ellipse from half its rays
+    (a part cut by the window's edge is left to its own candidate's window).
     """
     s = window.shape[0]
     coef, _ = background_planes(window[None].astype(np.float64))
@@ -64,66 +116,46 @@ def split_touching(
     v = window.astype(np.float64) - (coef[0, 0] + coef[0, 1] * xx + coef[0, 2] * yy)
     mask = (v > 0.5 * contrast).astype(np.uint8)
     seeds, r = _seeds(mask)
-    if not 2 <= seeds.shape[0] <= 3:
+    if not 1 <= seeds.shape[0] <= 3:
         return None
-    markers = np.zeros((s, s), dtype=np.int32)
-    markers[v < 0.1 * contrast] = seeds.shape[0] + 1
-    for k, (x, y) in enumerate(seeds):
-        cv2.circle(markers, (round(x), round(y)), 1, k + 1, -1)
-    grey = np.clip(v / max(contrast, 1e-9) * 200.0, 0, 255).astype(np.uint8)
-    labels = cv2.watershed(cv2.cvtColor(grey, cv2.COLOR_GRAY2BGR), markers)
+    n_measure = seeds.shape[0]
+    if seeds.shape[0] >= 2:
+        markers = np.zeros((s, s), dtype=np.int32)
+        markers[v < 0.1 * contrast] = seeds.shape[0] + 1
+        for k, (x, y) in enumerate(seeds):
+            cv2.circle(markers, (round(x), round(y)), 1, k + 1, -1)
+        grey = np.clip(v / max(contrast, 1e-9) * 200.0, 0, 255).astype(np.uint8)
+        labels = np.asarray(cv2.watershed(cv2.cvtColor(grey, cv2.COLOR_GRAY2BGR), markers), dtype=np.int32)
+    else:
+        # One whole disk and the cut-off part of a neighbour (its own window measures it):
+        # the parts are the connected pieces of the half-contrast mask.
+        _, comp = cv2.connectedComponents(mask, connectivity=8)
+        own = comp[round(float(seeds[0, 1])), round(float(seeds[0, 0]))]
+        if own == 0 or not np.any((comp != own) & (comp != 0)):
+            return None
+        labels = np.where(comp == own, 1, np.where(comp != 0, 2, 0)).astype(np.int32)
+        seeds = np.vstack([seeds, seeds])  # part 2 (the neighbour's piece) is not measured here
+        n_measure = 1
     mid = (s - 1) / 2.0
-    keep_off = 1.5 + 2.5 * options.blur_hint_px
     out: list[tuple[float, ...]] = []
     rng = np.random.default_rng(7)
-    for k in range(seeds.shape[0]):
-        other = ((labels >= 1) & (labels <= seeds.shape[0]) & (labels != k + 1)).astype(np.uint8)
-        far = cv2.distanceTransform(1 - other, cv2.DIST_L2, 5)
-        centre = seeds[k] - mid
-        res = None
-        for _ in range(2):
-            pts, valid = edge_points(
-                v[None],
-                centre[None],
-                np.array([contrast]),
-                np.array([0.4 * r]),
-                np.array([1.8 * r]),
-                n_rays=N_RAYS_SPLIT,
+    for k in range(n_measure):
+        part = _measure_part(v, labels, seeds, k, contrast, r, options, rng)
+        if part is not None:
+            c, ax, ang_deg, resid_px, sigma = part
+            out.append(
+                (
+                    c[0] + mid + origin[0],
+                    c[1] + mid + origin[1],
+                    ax[0],
+                    ax[1],
+                    ang_deg,
+                    contrast,
+                    resid_px,
+                    sigma,
+                )
             )
-            ix = np.clip(np.rint(pts[0, :, 0] + mid).astype(np.intp), 0, s - 1)
-            iy = np.clip(np.rint(pts[0, :, 1] + mid).astype(np.intp), 0, s - 1)
-            valid[0] &= far[iy, ix] > keep_off
-            if valid.sum() < N_RAYS_SPLIT // 2:
-                return None
-            inl = ransac_edges(pts, valid, tol_px=0.15, rng=rng, n_iter=40)
-            cen, axes, ang, resid, _dev, ok = fit_conics(pts, inl.astype(np.float64))
-            if not ok[0] or inl.sum() < N_RAYS_SPLIT // 2:
-                return None
-            centre = cen[0]
-            res = (cen[0], axes[0], float(ang[0]), float(resid[0]), int(inl.sum()))
-        if res is None:
-            return None
-        c, ax, ang_deg, resid_px, n_in = res
-        ratio = ax[1] / max(ax[0], 1e-9)
-        if (
-            not (options.min_diameter_px <= ax[0] <= options.max_diameter_px)
-            or ratio < options.min_axis_ratio
-        ):
-            return None
-        if resid_px > options.max_edge_dev_px:
-            return None
-        sigma = max(resid_px, 1e-3) * np.sqrt(2.0 / n_in)
-        out.append(
-            (
-                c[0] + mid + origin[0],
-                c[1] + mid + origin[1],
-                ax[0],
-                ax[1],
-                ang_deg % 180.0,
-                contrast,
-                resid_px,
-                sigma,
-            )
-        )
+    if not out:
+        return None
     arr = np.array(out, dtype=np.float64)
     return arr[:, 0:2], arr[:, 2:4], arr[:, 4], arr[:, 5], arr[:, 6], arr[:, 7]

@@ -1,0 +1,189 @@
+"""Marker ids by radius from the shaft axis, and a first shaft axis from blade lines.
+
+The markers of a blade sit at known nominal radii (``MarkerSpec.radius_mm``, the layout
+drawing). A frame's 3D points, measured in the rig frame, get ids by their distance r from
+the shaft axis: a common offset (the drawing against the real blade, the axis estimate)
+is found by consensus, then each point takes the id whose nominal radius it matches within
+a tolerance. Points that match nothing (extra), that two points claim (duplicate), or that
+break the order along the blade keep no id; ids with no point are reported missing.
+"""
+
+from __future__ import annotations
+
+from collections import Counter
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from flapscope.formats import MarkerSpec
+
+FloatArray = NDArray[np.float64]
+
+
+class AxisError(ValueError):
+    """The blade lines do not determine a shaft axis (too few frames, or all parallel)."""
+
+
+@dataclass(frozen=True)
+class IdAssignment:
+    """ids (N,) int (0 where not proven), radius_mm (N,), the common offset (mm), reasons, missing ids."""
+
+    ids: NDArray[np.int64]
+    radius_mm: FloatArray
+    offset_mm: float
+    unproven: dict[str, int]
+    missing: tuple[int, ...]
+
+
+def radii_from_axis(points: FloatArray, axis_point: FloatArray, axis_direction: FloatArray) -> FloatArray:
+    """(N,) mm: distances of (N, 3) points from the line through ``axis_point`` along ``axis_direction``."""
+    p = np.asarray(points, dtype=np.float64).reshape(-1, 3) - np.asarray(axis_point, dtype=np.float64)
+    a = np.asarray(axis_direction, dtype=np.float64)
+    a = a / np.linalg.norm(a)
+    return np.asarray(np.linalg.norm(p - np.outer(p @ a, a), axis=1), dtype=np.float64)
+
+
+def assign_ids(
+    points: FloatArray,
+    axis_point: FloatArray,
+    axis_direction: FloatArray,
+    markers: Sequence[MarkerSpec],
+    *,
+    blade: int | None = None,
+    tolerance_mm: float = 20.0,
+    max_offset_mm: float = 30.0,
+) -> IdAssignment:
+    """Ids of a frame's points (N, 3) mm (ordered along the blade, either way) from their radii.
+
+    ``markers``: the campaign's layout (only ``blade``'s if given). The offset is the shift
+    of all measured radii against the nominal ones that lets most points match within
+    ``tolerance_mm``, searched within +-``max_offset_mm`` (keep both well under half the
+    marker pitch so that a shift by one marker cannot win).
+    """
+    specs = [m for m in markers if blade is None or m.blade == blade]
+    if not specs:
+        raise ValueError("no markers in the layout for this blade")
+    nominal = np.array([m.radius_mm for m in specs], dtype=np.float64)
+    id_of = np.array([m.id for m in specs], dtype=np.int64)
+    r = radii_from_axis(points, axis_point, axis_direction)
+    n = r.size
+    ids = np.zeros(n, dtype=np.int64)
+    reasons: Counter[str] = Counter()
+    if n == 0:
+        return IdAssignment(ids, r, 0.0, {}, tuple(int(i) for i in id_of))
+    shifts = (r[:, None] - nominal[None, :]).ravel()
+    shifts = np.concatenate([[0.0], shifts[np.abs(shifts) <= max_offset_mm]])
+    resid = np.abs((r[None, :, None] - shifts[:, None, None]) - nominal[None, None, :]).min(axis=2)
+    score = (resid <= tolerance_mm).sum(axis=1) - 1e-4 * np.abs(shifts)
+    offset = float(shifts[int(np.argmax(score))])
+    dist = np.abs((r - offset)[:, None] - nominal[None, :])
+    inl = dist.min(axis=1) <= tolerance_mm
+    if inl.any():
+        offset += float(np.median(((r - offset) - nominal[dist.argmin(axis=1)])[inl]))
+        dist = np.abs((r - offset)[:, None] - nominal[None, :])
+    nearest = dist.argmin(axis=1)
+    close = dist[np.arange(n), nearest] <= tolerance_mm
+    reasons["extra"] += int((~close).sum())
+    claimed = Counter(int(k) for k in nearest[close])
+    for i in np.flatnonzero(close):
+        k = int(nearest[i])
+        if claimed[k] > 1:
+            reasons["duplicate"] += 1
+        else:
+            ids[i] = id_of[k]
+    _enforce_order(ids, reasons)
+    seen = set(int(i) for i in ids if i)
+    missing = tuple(int(i) for i in id_of if int(i) not in seen)
+    return IdAssignment(ids, r, offset, {k: v for k, v in reasons.items() if v}, missing)
+
+
+def _enforce_order(ids: NDArray[np.int64], reasons: Counter[str]) -> None:
+    """Unset ids that break a monotone run along the blade (either direction), in place."""
+    idx = np.flatnonzero(ids)
+    if idx.size < 3:
+        return
+    seq = ids[idx]
+    best: list[int] = []
+    for sign in (1, -1):
+        keep = _longest_increasing(sign * seq)
+        if len(keep) > len(best):
+            best = keep
+    drop = np.setdiff1d(np.arange(idx.size), np.array(best, dtype=np.intp))
+    if drop.size:
+        ids[idx[drop]] = 0
+        reasons["order"] += int(drop.size)
+
+
+def _longest_increasing(seq: NDArray[np.int64]) -> list[int]:
+    """Indices of a longest strictly increasing subsequence (O(n^2), n is a blade's markers)."""
+    n = seq.size
+    length = np.ones(n, dtype=np.intp)
+    prev = np.full(n, -1, dtype=np.intp)
+    for i in range(n):
+        for j in range(i):
+            if seq[j] < seq[i] and length[j] + 1 > length[i]:
+                length[i], prev[i] = length[j] + 1, j
+    k = int(np.argmax(length))
+    out: list[int] = []
+    while k >= 0:
+        out.append(k)
+        k = int(prev[k])
+    return out[::-1]
+
+
+def estimate_axis_from_blade_lines(frames_points: Sequence[FloatArray]) -> tuple[FloatArray, FloatArray]:
+    """A first shaft axis (point (3,), unit direction (3,) with +z rig), rig frame, from blade lines.
+
+    Each frame's points (N_i, 3) give a line (principal direction through their mean).
+    The shaft is the direction most nearly perpendicular to all of them (the normal of the
+    plane, or the axis of the flat cone, that they sweep); its point is the least-squares
+    meeting point of the lines seen along that axis, at the lines' mean height. Good enough
+    to order markers and assign ids; the rotor analysis fits the exact axis later.
+    """
+    centres: list[FloatArray] = []
+    dirs: list[FloatArray] = []
+    for pts in frames_points:
+        p = np.asarray(pts, dtype=np.float64).reshape(-1, 3)
+        if p.shape[0] < 2:
+            continue
+        c = p.mean(axis=0)
+        _, sv, vt = np.linalg.svd(p - c, full_matrices=False)
+        if sv[0] < 1e-6:
+            continue
+        centres.append(c)
+        dirs.append(vt[0])
+    if len(dirs) < 2:
+        raise AxisError(f"need blade lines from at least 2 frames, got {len(dirs)}")
+    d = np.array(dirs)
+    c = np.array(centres)
+    _, sv, vt = np.linalg.svd(d, full_matrices=False)
+    if sv[1] < 0.1 * sv[0]:
+        raise AxisError("the blade lines are (nearly) parallel: frames at different azimuths are needed")
+    a = vt[2] if vt.shape[0] > 2 else np.cross(vt[0], vt[1])
+    a = a / np.linalg.norm(a)
+    if a[2] < 0:  # away from the cameras, which look up at the rotor: the rotor's "up"
+        a = -a
+    e1 = vt[0] - (vt[0] @ a) * a
+    e1 /= np.linalg.norm(e1)
+    e2 = np.cross(a, e1)
+    basis = np.stack([e1, e2], axis=1)  # (3, 2)
+    # Lines projected on the plane perpendicular to a: minimise sum |(I - u u')(x - c_i)|^2.
+    lhs = np.zeros((2, 2))
+    rhs = np.zeros(2)
+    for ci, di in zip(c, d, strict=True):
+        u = basis.T @ di
+        nu = np.linalg.norm(u)
+        if nu < 1e-9:
+            continue
+        u /= nu
+        proj = np.eye(2) - np.outer(u, u)
+        lhs += proj
+        rhs += proj @ (basis.T @ ci)
+    if np.linalg.cond(lhs) > 1e8:
+        raise AxisError("the blade lines do not meet: their azimuths are too close together")
+    xy = np.linalg.solve(lhs, rhs)
+    height = float(np.mean(c @ a))
+    point = basis @ xy + height * a
+    return np.asarray(point, dtype=np.float64), np.asarray(a, dtype=np.float64)

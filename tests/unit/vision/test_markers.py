@@ -1,0 +1,161 @@
+"""Marker detection on whole frames: found, refused, never mislocated.
+
+"Mislocated" means a reported centre more than 0.1 px from the true area centroid of a
+marker (the issue's bound); a marker that cannot be measured that well must be refused.
+Synthetic-rig frames (paper preset) serve for the whole-frame cases; the disk renderer
+of flapscope.vision.disks builds the touching and occluded cases, which the rig does not.
+"""
+
+from __future__ import annotations
+
+from functools import lru_cache
+
+import numpy as np
+import pytest
+
+from flapscope.synth import SyntheticRig
+from flapscope.vision.bias import projected_disk_centroids
+from flapscope.vision.disks import Camera, finish, render_disks
+from flapscope.vision.markers import Detections, DetectOptions, detect_markers
+
+MISLOCATED_PX = 0.1
+
+
+@lru_cache(maxsize=1)
+def _rig() -> SyntheticRig:
+    return SyntheticRig.from_preset("paper", seed=0)
+
+
+@pytest.fixture(scope="module")
+def frame():  # type: ignore[no-untyped-def]
+    rig = _rig()
+    return rig.render_frame(rig.states[2], 1, 3)
+
+
+def _nearest(centres: np.ndarray, truth: np.ndarray) -> np.ndarray:
+    if len(centres) == 0:
+        return np.zeros(0)
+    d = np.hypot(*(centres[:, None, :] - truth[None, :, :]).transpose(2, 0, 1))
+    return np.asarray(d.min(axis=1))
+
+
+def test_every_marker_found_once_and_nothing_else(frame) -> None:  # type: ignore[no-untyped-def]
+    for side in ("left", "right"):
+        det = detect_markers(getattr(frame, side))
+        truth = getattr(frame.truth, f"centroid_{side}")[getattr(frame.truth, f"visible_{side}")]
+        err = _nearest(det.centres, truth)
+        assert len(det) == len(truth), (
+            f"{side}: {len(det)} found, {len(truth)} visible; refused {det.rejected}"
+        )
+        assert err.max() < 0.05, f"{side}: worst centre error {err.max():.4f} px"
+        assert isinstance(det, Detections)
+        n = len(det)
+        assert det.centres.shape == (n, 2) and det.axes.shape == (n, 2)
+        for a in (det.angle_deg, det.contrast, det.residual, det.sigma_px):
+            assert a.shape == (n,)
+
+
+def test_under_exposed_markers_found_or_refused_never_mislocated() -> None:
+    rig = _rig()
+    dim = (3, 9, 15)
+    fr = rig.render_frame(rig.states[2], 1, 3, underexposed=dim)
+    for side in ("left", "right"):
+        det = detect_markers(getattr(fr, side))
+        truth = getattr(fr.truth, f"centroid_{side}")
+        err = _nearest(det.centres, truth)
+        assert np.all(err < MISLOCATED_PX), f"{side}: a centre {err.max():.3f} px off"
+        dim_truth = truth[np.isin(fr.truth.marker_ids, dim)]
+        found_dim = _nearest(dim_truth, det.centres) < MISLOCATED_PX
+        # 30 % contrast (57 DN over the blade) is still 20 noise sigmas: all are found.
+        assert found_dim.all(), f"{side}: under-exposed markers found {found_dim}"
+
+
+def test_glints_rejected() -> None:
+    rig = _rig()
+    fr = rig.render_frame(rig.states[2], 1, 3, glints=8)
+    for side in ("left", "right"):
+        det = detect_markers(getattr(fr, side))
+        truth = getattr(fr.truth, f"centroid_{side}")[getattr(fr.truth, f"visible_{side}")]
+        glints = getattr(fr.truth, f"glints_{side}")
+        err = _nearest(det.centres, truth)
+        assert np.all(err < MISLOCATED_PX), f"{side}: detections off every marker by up to {err.max():.2f} px"
+        assert len(det) <= len(truth), f"{side}: {len(det)} detections for {len(truth)} markers"
+        away = _nearest(glints, truth) > 15.0  # glints that do not sit on a marker
+        assert not np.any(_nearest(glints[away], det.centres) < 3.0), "a glint was reported as a marker"
+
+
+# -- touching and occluded markers, rendered here ----------------------------------------------
+
+K = np.array([[2226.0, 0.0, 1023.5], [0.0, 2226.0, 1023.5], [0.0, 0.0, 1.0]])
+CAM = Camera(K, np.array([-0.05, 0.012, 0.0, 0.0, 0.0]), np.eye(3), np.zeros(3))
+NORMAL = np.array([0.05, -0.1, -1.0]) / np.linalg.norm([0.05, -0.1, -1.0])
+
+
+def _scene(centres: np.ndarray, seed: int, occluder: tuple[float, float, float] | None = None) -> np.ndarray:
+    """A 2048 x 2048 frame: 44 mm disks at ``centres`` (mm) on a 28 DN ground, blur 0.6 px, noise 2 DN.
+
+    ``occluder`` (a, b, c): the half-plane a x + b y > c (pixels) is painted over in ground grey
+    before the blur, as a blade edge or a hand in front of the marker would hide it.
+    """
+    img = np.full((2048, 2048), 28.0)
+    render_disks(
+        img, CAM, centres, np.tile(NORMAL, (len(centres), 1)), 44.0, 218.0, blur_sigma_px=0.0, supersample=8
+    )
+    if occluder is not None:
+        a, b, c = occluder
+        yy, xx = np.mgrid[0:2048, 0:2048]
+        cover = np.clip(a * xx + b * yy - c + 0.5, 0.0, 1.0)
+        img = img * (1 - cover) + 28.0 * cover
+    import cv2
+
+    img = cv2.GaussianBlur(img, (0, 0), 0.6)
+    return finish(img, noise_dn=2.0, rng=np.random.default_rng(seed))
+
+
+@pytest.mark.parametrize("gap_px", [-1.0, 0.0, 1.0, 2.5])
+def test_touching_markers_found_or_refused_never_mislocated(gap_px: float) -> None:
+    """Two disks whose images are ``gap_px`` apart (negative: overlapping)."""
+    z = 5000.0
+    dia_px = 44.0 * K[0, 0] / z
+    sep_mm = (dia_px + gap_px) * z / K[0, 0]
+    centres = np.array([[300.0, 200.0, z], [300.0 + sep_mm, 200.0, z]])
+    truth = projected_disk_centroids(CAM, centres, NORMAL, 44.0)
+    det = detect_markers(_scene(centres, seed=int(10 * gap_px) + 50))
+    err = _nearest(det.centres, truth)
+    assert len(det) <= 2
+    assert np.all(err < MISLOCATED_PX), f"gap {gap_px} px: centres off by {err} px (refused {det.rejected})"
+    if gap_px >= 1.0:  # apart: both are ordinary markers
+        assert len(det) == 2, f"gap {gap_px} px: {len(det)} found, refused {det.rejected}"
+
+
+@pytest.mark.parametrize("depth_px", [0.3, 0.7, 1.5, 3.0, 6.0])
+def test_partly_occluded_marker_found_or_refused_never_mislocated(depth_px: float) -> None:
+    """A straight edge cuts ``depth_px`` into the disk's image (sagitta of the hidden cap)."""
+    centres = np.array([[-400.0, 300.0, 5000.0]])
+    truth = projected_disk_centroids(CAM, centres, NORMAL, 44.0)
+    r_px = 44.0 * K[0, 0] / 5000.0 / 2.0
+    x_cut = truth[0, 0] + r_px - depth_px  # hide x > x_cut
+    det = detect_markers(_scene(centres, seed=7, occluder=(1.0, 0.0, x_cut)))
+    err = _nearest(det.centres, truth)
+    assert np.all(err < MISLOCATED_PX), f"cut {depth_px} px: centre off by {err} px (refused {det.rejected})"
+
+
+def test_refusals_are_counted_by_reason() -> None:
+    """A frame of noise only: no marker, and every candidate (if any) refused with a reason."""
+    img = finish(np.full((2048, 2048), 28.0), noise_dn=2.0, rng=np.random.default_rng(1))
+    det = detect_markers(img)
+    assert len(det) == 0
+    assert all(isinstance(k, str) and v > 0 for k, v in det.rejected.items())
+
+
+def test_options_for_small_markers() -> None:
+    """``for_marker_size`` picks a finer stride and size bounds for 10 px markers (small preset)."""
+    o = DetectOptions.for_marker_size(10.0)
+    assert (
+        o.stride == 2 and o.min_diameter_px == pytest.approx(6.0) and o.max_diameter_px == pytest.approx(20.0)
+    )
+
+
+def test_colour_images_are_refused() -> None:
+    with pytest.raises(ValueError, match="grayscale"):
+        detect_markers(np.zeros((8, 8, 3), dtype=np.uint8))
