@@ -73,8 +73,9 @@ class HarmonicFit:
     """A harmonic time law fitted to samples h(psi).
 
     offset_mm (a0) and its se; harmonics k = 1..K; rms_mm: RMS residual of the samples;
-    n_samples, dof = n - (2K + 1); cond: condition number of the design matrix;
-    marker_id when fitted to one marker's samples.
+    n_samples (used), dof = n - (2K + 1); cond: condition number of the design matrix;
+    marker_id when fitted to one marker's samples; n_rejected: samples dropped as gross
+    outliers (see ``reject_k_sigma``).
     """
 
     offset_mm: float
@@ -85,6 +86,7 @@ class HarmonicFit:
     dof: int
     cond: float
     marker_id: int | None = None
+    n_rejected: int = 0
 
     def evaluate(self, psi_deg: ArrayLike) -> NDArray[np.float64]:
         """The law (mm) at azimuths psi_deg (any shape)."""
@@ -110,6 +112,7 @@ class HarmonicFit:
             "harmonics": [h.to_dict() for h in self.harmonics],
             "rms_mm": self.rms_mm,
             "n_samples": self.n_samples,
+            "n_rejected": self.n_rejected,
             "dof": self.dof,
             "cond": self.cond,
         }
@@ -120,28 +123,42 @@ def max_harmonic(azimuths_per_rev: int) -> int:
     return (azimuths_per_rev - 1) // 2
 
 
+def _design(psi_deg: NDArray[np.float64], k_n: int) -> NDArray[np.float64]:
+    rad = np.radians(psi_deg)
+    cols = [np.ones_like(rad)]
+    for k in range(1, k_n + 1):
+        cols += [np.cos(k * rad), np.sin(k * rad)]
+    return np.column_stack(cols)
+
+
 def fit_harmonics(
     psi_deg: ArrayLike,
     flap_mm: ArrayLike,
     *,
     azimuths_per_rev: int,
     n_harmonics: int | None = None,
+    reject_k_sigma: float | None = None,
     cond_max: float = 1e8,
     min_dof: int = 1,
 ) -> HarmonicFit:
     """Rotor harmonics k = 1..K fitted by linear least squares to (n,) samples at azimuths psi_deg.
 
     The samples may come from any number of revolutions, in any order, with gaps.
-    n_harmonics: K (default :func:`max_harmonic`). Raises FitError ``aliased`` when
+    n_harmonics: K (default :func:`max_harmonic`). reject_k_sigma: if given, samples whose
+    residual from the fitted law exceeds that many robust sigmas (1.4826 MAD of the
+    residuals) are dropped and the law refitted, until none is (at most 5 rounds). Use a
+    generous k (4): gross outliers go, and the fit and its standard errors stay those of
+    plain least squares (a 2-sigma cut would cost 26 % of the variance and bias the
+    errors low, see :mod:`flapscope.rotor.stats`). Raises FitError ``aliased`` when
     K > floor((M - 1) / 2), ``too_few_points`` when there are fewer than 2K + 1 distinct
     azimuths or fewer than 2K + 1 + min_dof samples, ``ill_conditioned`` when the design
     matrix's condition number exceeds cond_max.
     """
-    p = np.asarray(psi_deg, dtype=np.float64).ravel()
-    h = np.asarray(flap_mm, dtype=np.float64).ravel()
-    if p.shape != h.shape:
-        raise ValueError(f"fit_harmonics: psi_deg {p.shape} and flap_mm {h.shape} differ in shape")
-    if not (np.all(np.isfinite(p)) and np.all(np.isfinite(h))):
+    p_all = np.asarray(psi_deg, dtype=np.float64).ravel()
+    h_all = np.asarray(flap_mm, dtype=np.float64).ravel()
+    if p_all.shape != h_all.shape:
+        raise ValueError(f"fit_harmonics: psi_deg {p_all.shape} and flap_mm {h_all.shape} differ in shape")
+    if not (np.all(np.isfinite(p_all)) and np.all(np.isfinite(h_all))):
         raise ValueError("fit_harmonics: NaN or infinite input")
     kmax = max_harmonic(azimuths_per_rev)
     k_n = kmax if n_harmonics is None else int(n_harmonics)
@@ -151,24 +168,33 @@ def fit_harmonics(
             f"{k_n} harmonics asked; {azimuths_per_rev} azimuths a revolution resolve at most {kmax}",
         )
     n_par = 2 * k_n + 1
-    distinct = np.unique(np.round(np.mod(p, 360.0), 9)).size
-    if distinct < n_par or p.size < n_par + min_dof:
-        raise FitError(
-            "too_few_points",
-            f"{p.size} samples at {distinct} distinct azimuths; {k_n} harmonics need {n_par} azimuths "
-            f"and {n_par + min_dof} samples",
-        )
-    rad = np.radians(p)
-    cols = [np.ones_like(rad)]
-    for k in range(1, k_n + 1):
-        cols += [np.cos(k * rad), np.sin(k * rad)]
-    x = np.column_stack(cols)
-    q, r = np.linalg.qr(x)
-    sv = np.linalg.svd(r, compute_uv=False)
-    cond = float(sv[0] / sv[-1]) if sv[-1] > 0.0 else float("inf")
-    if not cond <= cond_max:
-        raise FitError("ill_conditioned", f"design matrix condition number {cond:.3g} exceeds {cond_max:.3g}")
-    coef = np.linalg.solve(r, q.T @ h)
+    keep = np.ones(p_all.size, dtype=np.bool_)
+    for _ in range(6 if reject_k_sigma is not None else 1):
+        p, h = p_all[keep], h_all[keep]
+        distinct = np.unique(np.round(np.mod(p, 360.0), 9)).size
+        if distinct < n_par or p.size < n_par + min_dof:
+            raise FitError(
+                "too_few_points",
+                f"{p.size} samples at {distinct} distinct azimuths; {k_n} harmonics need {n_par} azimuths "
+                f"and {n_par + min_dof} samples",
+            )
+        x = _design(p, k_n)
+        q, r = np.linalg.qr(x)
+        sv = np.linalg.svd(r, compute_uv=False)
+        cond = float(sv[0] / sv[-1]) if sv[-1] > 0.0 else float("inf")
+        if not cond <= cond_max:
+            raise FitError(
+                "ill_conditioned", f"design matrix condition number {cond:.3g} exceeds {cond_max:.3g}"
+            )
+        coef = np.linalg.solve(r, q.T @ h)
+        if reject_k_sigma is None:
+            break
+        res_all = h_all - _design(p_all, k_n) @ coef
+        scale = 1.4826 * float(np.median(np.abs(res_all[keep] - np.median(res_all[keep]))))
+        new_keep = np.abs(res_all) <= reject_k_sigma * scale if scale > 0.0 else keep
+        if np.array_equal(new_keep, keep):
+            break
+        keep = new_keep
     resid = h - x @ coef
     dof = int(p.size - n_par)
     s2 = float(resid @ resid) / max(dof, 1)
@@ -200,6 +226,7 @@ def fit_harmonics(
         n_samples=int(p.size),
         dof=dof,
         cond=cond,
+        n_rejected=int(p_all.size - p.size),
     )
 
 
@@ -210,18 +237,27 @@ def fit_marker_law(
     azimuths_per_rev: int,
     azimuth0_deg: float = 0.0,
     n_harmonics: int | None = None,
-    use_rejected: bool = False,
+    reject_k_sigma: float | None = 4.0,
+    only_used: bool = False,
 ) -> HarmonicFit:
     """:func:`fit_harmonics` on one marker's raw samples of all revolutions.
 
-    Only the samples kept by the flap table's k-sigma rejection are used, unless
-    ``use_rejected``.
+    By default every sample is used, with gross outliers (beyond ``reject_k_sigma`` = 4
+    robust sigmas of the fitted law) dropped. ``only_used`` restricts the fit to the
+    samples the flap table's 2-sigma rejection kept, as the paper's averaged data; its
+    standard errors are then about 30 % too small (the kept residuals are trimmed).
     """
     sel = samples.marker_id == marker_id
-    if not use_rejected:
+    if only_used:
         sel &= samples.used
     psi = azimuth0_deg + samples.azimuth_index[sel] * (360.0 / azimuths_per_rev)
-    fit = fit_harmonics(psi, samples.flap_mm[sel], azimuths_per_rev=azimuths_per_rev, n_harmonics=n_harmonics)
+    fit = fit_harmonics(
+        psi,
+        samples.flap_mm[sel],
+        azimuths_per_rev=azimuths_per_rev,
+        n_harmonics=n_harmonics,
+        reject_k_sigma=reject_k_sigma,
+    )
     return replace(fit, marker_id=int(marker_id))
 
 

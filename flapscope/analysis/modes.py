@@ -216,6 +216,34 @@ def fit_mode(
     )
 
 
+def _clipped_means(
+    values: NDArray[np.float64], weights: NDArray[np.float64], *, k_sigma: float, max_iter: int | None
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Per (replicate, marker), :func:`~flapscope.rotor.stats.sigma_clip`'s mean of a weighted multiset.
+
+    values: (R, N) one sample per revolution and marker; weights: (B, R, N) how many times
+    each replicate drew each (0 where absent). Returns (means (B, N), kept counts (B, N)).
+    The same rule as sigma_clip: ddof-1 std, passes until no change or ``max_iter``,
+    no pass on fewer than 3 samples, none that would leave fewer than 2.
+    """
+    w = weights.copy()
+    v = values[None, :, :]
+    limit = values.shape[0] if max_iter is None else max_iter
+    for _ in range(limit):
+        n = w.sum(axis=1)
+        mean = (w * v).sum(axis=1) / np.maximum(n, 1.0)
+        var = (w * (v - mean[:, None, :]) ** 2).sum(axis=1) / np.maximum(n - 1.0, 1.0)
+        thr = k_sigma * np.sqrt(var)
+        new = np.where(np.abs(v - mean[:, None, :]) <= thr[:, None, :], w, 0.0)
+        ok = (n >= 3.0) & (new.sum(axis=1) >= 2.0) & (var > 0.0)
+        new = np.where(ok[:, None, :], new, w)
+        if np.array_equal(new, w):
+            break
+        w = new
+    n = w.sum(axis=1)
+    return (w * v).sum(axis=1) / np.maximum(n, 1.0), n
+
+
 def bootstrap_mode(
     samples: FlapSamples,
     *,
@@ -224,40 +252,43 @@ def bootstrap_mode(
     order: int = 4,
     n_boot: int = 200,
     seed: int = 0,
+    k_sigma: float = 2.0,
+    max_iter: int | None = 1,
     min_dof: int = 1,
 ) -> tuple[NDArray[np.float64], int]:
     """The coefficients' scatter over revolutions: (std (p+1,), replicates that fitted).
 
-    samples: ONE azimuth's flap samples (only ``used`` ones count). Each replicate draws
-    the revolutions with replacement (numpy default_rng(seed)), averages each marker over
-    the drawn revolutions, and refits (unweighted) at the markers' mean r/R. Replicates
-    that cannot fit (a marker lost) are skipped; ModeFitFailure ``too_few_points`` when
-    fewer than half of ``n_boot`` (or fewer than 2) fit.
+    samples: ONE azimuth's flap samples, all of them (``used`` is ignored: each replicate
+    redoes the flap table's k-sigma rejection, ``k_sigma`` and ``max_iter`` as
+    :func:`~flapscope.rotor.flap.compute_flap`, so that the scatter is that of the whole
+    estimator). Each replicate draws the revolutions with replacement (numpy
+    default_rng(seed)), takes each marker's clipped mean over the drawn revolutions and
+    refits (unweighted) at the markers' mean r/R. Replicates that cannot fit (a marker
+    lost) are skipped; ModeFitFailure ``too_few_points`` when fewer than half of
+    ``n_boot`` (or fewer than 2) fit.
     """
-    s = samples.select(samples.used)
-    if len(s) == 0 or np.unique(s.azimuth_index).size != 1:
-        raise ValueError("bootstrap_mode: needs the used samples of exactly one azimuth")
-    revs, r_idx = np.unique(s.revolution, return_inverse=True)
-    mids, m_idx = np.unique(s.marker_id, return_inverse=True)
+    if len(samples) == 0 or np.unique(samples.azimuth_index).size != 1:
+        raise ValueError("bootstrap_mode: needs the samples of exactly one azimuth")
+    revs, r_idx = np.unique(samples.revolution, return_inverse=True)
+    mids, m_idx = np.unique(samples.marker_id, return_inverse=True)
     total = np.zeros((revs.size, mids.size))
     count = np.zeros((revs.size, mids.size))
-    np.add.at(total, (r_idx, m_idx), s.flap_mm)
+    np.add.at(total, (r_idx, m_idx), samples.flap_mm)
     np.add.at(count, (r_idx, m_idx), 1.0)
-    x = np.array([s.r_mm[m_idx == j].mean() for j in range(mids.size)]) / tip_radius_mm
+    values = total / np.maximum(count, 1.0)  # a repeated (revolution, marker) counts once, averaged
+    present = (count > 0.0).astype(np.float64)
+    x = np.array([samples.r_mm[m_idx == j].mean() for j in range(mids.size)]) / tip_radius_mm
     rng = np.random.default_rng(seed)
     draws = rng.multinomial(revs.size, np.full(revs.size, 1.0 / revs.size), size=n_boot).astype(np.float64)
-    num = draws @ total
-    den = draws @ count
+    means, n_kept = _clipped_means(
+        values, draws[:, :, None] * present[None, :, :], k_sigma=k_sigma, max_iter=max_iter
+    )
     coefs = []
     for b in range(n_boot):
-        present = den[b] > 0.0
+        have = n_kept[b] > 0.0
         try:
             fit = fit_mode(
-                x[present],
-                num[b, present] / den[b, present],
-                hinge_r_over_R=hinge_r_over_R,
-                order=order,
-                min_dof=min_dof,
+                x[have], means[b, have], hinge_r_over_R=hinge_r_over_R, order=order, min_dof=min_dof
             )
         except ModeFitFailure:
             continue
@@ -301,14 +332,16 @@ def fit_modes(
     samples: FlapSamples | None = None,
     n_boot: int = 200,
     seed: int = 0,
+    k_sigma: float = 2.0,
+    max_iter: int | None = 1,
     cond_max: float = 1e12,
     min_dof: int = 1,
 ) -> ModeSet:
     """A mode fit per azimuth index of a flap table; an azimuth that cannot fit goes to failures.
 
     weighted: weights 1/flap_se_mm^2 from the table. samples: the session's flap samples,
-    for the bootstrap over revolutions (``n_boot`` resamples, ``seed``); None or
-    ``n_boot=0`` skips it.
+    for the bootstrap over revolutions (``n_boot`` resamples, ``seed``; ``k_sigma`` and
+    ``max_iter`` must be those the table was made with); None or ``n_boot=0`` skips it.
     """
     x_h = hinge_offset_mm / table.tip_radius_mm
     fits: list[ModeFit] = []
@@ -334,6 +367,8 @@ def fit_modes(
                     order=order,
                     n_boot=n_boot,
                     seed=seed + int(az),
+                    k_sigma=k_sigma,
+                    max_iter=max_iter,
                     min_dof=min_dof,
                 )
         except ModeFitFailure as exc:

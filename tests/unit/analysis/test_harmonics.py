@@ -57,7 +57,8 @@ def test_raw_fit_meets_the_issue_targets() -> None:
     # ones (1 and 0.4 mm) within 4 standard errors.
     res = flap_session(lambda r, p, k: law(p) * (r / 2040.0), revolutions=100, seed=41, sigma_mm=1.0)
     fit = fit_marker_law(res.samples, 17, azimuths_per_rev=M)
-    assert fit.marker_id == 17 and fit.n_samples == int(np.sum(res.samples.used[res.samples.marker_id == 17]))
+    # Every raw sample, minus gross outliers beyond 4 robust sigmas (none expected here).
+    assert fit.marker_id == 17 and fit.n_samples + fit.n_rejected == 1800 and fit.n_rejected <= 2
     for k, a in AMP.items():
         h = fit.harmonic(k)
         if a >= 5.0:
@@ -65,11 +66,48 @@ def test_raw_fit_meets_the_issue_targets() -> None:
         assert abs(h.amplitude_mm - a) < 4.0 * h.amplitude_se_mm, (k, h.amplitude_mm, h.amplitude_se_mm)
         if a >= 1.0:
             assert _phase_err(h.phase_deg, PHASE[k]) < 2.0, (k, h.phase_deg)
-        # The standard error is what theory says, sigma sqrt(2 / N), within 10 % (the 2-sigma
-        # rejection trims the residual scatter to about 0.9 sigma).
-        assert h.amplitude_se_mm == pytest.approx(np.sqrt(2.0 / fit.n_samples), rel=0.12)
-    assert 0.8 < fit.rms_mm < 1.0
+        # The standard error is what theory says, sigma sqrt(2 / N), within 5 %.
+        assert h.amplitude_se_mm == pytest.approx(np.sqrt(2.0 / fit.n_samples), rel=0.05)
+    assert 0.95 < fit.rms_mm < 1.05
     json.dumps(fit.to_dict(), allow_nan=False)
+
+
+def test_standard_errors_describe_the_scatter() -> None:
+    # 150 sets of 100 revolutions of 1.0 mm noise: the z-scores of amplitude and phase
+    # errors have unit spread (within 15 %: 150 trials estimate a spread to 6 %).
+    rng = np.random.default_rng(5)
+    psi = np.tile(np.arange(M) * 20.0, 100)
+    za, zp = [], []
+    for _ in range(150):
+        fit = fit_harmonics(psi, law(psi) + rng.standard_normal(psi.size), azimuths_per_rev=M)
+        h = fit.harmonic(2)
+        za.append((h.amplitude_mm - AMP[2]) / h.amplitude_se_mm)
+        zp.append(((h.phase_deg - PHASE[2] + 180.0) % 360.0 - 180.0) / h.phase_se_deg)
+    assert 0.85 < float(np.std(za)) < 1.15 and 0.85 < float(np.std(zp)) < 1.15
+    assert abs(float(np.mean(za))) < 0.25
+
+
+def test_gross_outliers_are_dropped_from_the_raw_fit() -> None:
+    res = flap_session(lambda r, p, k: law(p), revolutions=40, seed=43, sigma_mm=1.0)
+    s = res.samples
+    dirty = s.flap_mm.copy()
+    hit = np.flatnonzero(s.marker_id == 5)[[3, 50, 200, 401, 650]]
+    dirty[hit] += 50.0  # mismatched markers, say
+    from flapscope.rotor.flap import FlapSamples
+
+    bad = FlapSamples(s.revolution, s.azimuth_index, s.marker_id, s.r_mm, dirty, s.used)
+    clean_fit = fit_marker_law(s, 5, azimuths_per_rev=M)
+    fit = fit_marker_law(bad, 5, azimuths_per_rev=M)
+    assert fit.n_rejected >= 5 and abs(fit.n_rejected - clean_fit.n_rejected - 5) <= 2
+    # The same law as without the outliers, to a small fraction of a standard error (the
+    # robust scale, hence the borderline samples kept, may differ by one or two).
+    for k in AMP:
+        h = fit.harmonic(k)
+        assert h.amplitude_mm == pytest.approx(
+            clean_fit.harmonic(k).amplitude_mm, abs=0.2 * h.amplitude_se_mm
+        )
+    plain = fit_marker_law(bad, 5, azimuths_per_rev=M, reject_k_sigma=None)
+    assert plain.n_rejected == 0 and plain.rms_mm > 2.0 * fit.rms_mm
 
 
 def test_papers_smoothing_scales_harmonics_and_raw_fit_does_not() -> None:

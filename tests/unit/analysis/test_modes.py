@@ -9,6 +9,8 @@ import pytest
 from support.flap_data import HINGE_MM, RADII_MM, TIP_MM, flap_session
 
 from flapscope.analysis.modes import ModeFitFailure, bootstrap_mode, fit_mode, fit_modes
+from flapscope.rotor.flap import FlapSamples
+from flapscope.rotor.stats import sigma_clip
 
 X = RADII_MM / TIP_MM
 X_H = HINGE_MM / TIP_MM
@@ -86,21 +88,46 @@ def test_failures_are_typed() -> None:
     assert e3.value.reason == "bad_weights"
 
 
-def test_bootstrap_over_revolutions_matches_theory_and_is_deterministic() -> None:
-    res = flap_session(lambda r, p, k: _h(r / TIP_MM), revolutions=30, seed=3, sigma_mm=1.0)
-    one = res.samples.select(res.samples.azimuth_index == 0)
-    std, n_ok = bootstrap_mode(one, tip_radius_mm=TIP_MM, hinge_r_over_R=X_H, n_boot=300, seed=1)
-    again, _ = bootstrap_mode(one, tip_radius_mm=TIP_MM, hinge_r_over_R=X_H, n_boot=300, seed=1)
-    assert n_ok == 300 and np.array_equal(std, again)
-    # Theory: the bootstrap resamples all revolutions, so its scatter is that of the
-    # per-marker means of 30 revolutions of unit noise: the weighted fit's covariance with
-    # sigma = 1/sqrt(30) mm (2-sigma rejection does not apply: the bootstrap averages the
-    # used samples it draws). The bootstrap measures THIS data set's scatter, whose
-    # per-marker sample std varies by +-13 % (29 samples each; here 0.82 to 1.19 mm), and
-    # 300 resamples add 4 %: measured ratios 1.14 to 1.25 here (1.05 to 1.12 with 2000
-    # resamples), so 30 % is allowed.
-    unit = fit_mode(X, _h(X), hinge_r_over_R=X_H, sigma_mm=np.full(X.size, 1.0 / np.sqrt(30.0)))
-    assert np.allclose(std, np.sqrt(np.diag(unit.coef_cov)), rtol=0.3)
+def _one_azimuth(rng: np.random.Generator, revolutions: int) -> FlapSamples:
+    """One azimuth's samples: every marker in every revolution, 1.0 mm Gaussian noise."""
+    n = X.size
+    flap = np.tile(_h(X), revolutions) + rng.standard_normal(n * revolutions)
+    return FlapSamples(
+        revolution=np.repeat(np.arange(revolutions), n),
+        azimuth_index=np.zeros(n * revolutions, dtype=np.int64),
+        marker_id=np.tile(np.arange(1, n + 1), revolutions),
+        r_mm=np.tile(RADII_MM, revolutions),
+        flap_mm=flap,
+        used=np.ones(n * revolutions, dtype=bool),
+    )
+
+
+def test_bootstrap_over_revolutions_measures_the_estimators_scatter() -> None:
+    # Truth by Monte Carlo: 300 independent sessions of 30 revolutions, each marker's
+    # 2-sigma clipped mean (as the flap table), then the mode fit: the coefficients'
+    # actual scatter. The bootstrap of ONE session must estimate it: averaged over 8
+    # sessions (each bootstrap also varies with its data set's own scatter, +-15 %) the
+    # bootstrap std agrees within 20 %.
+    rng = np.random.default_rng(3)
+    coefs = []
+    for _ in range(300):
+        s = _one_azimuth(rng, 30)
+        means = [sigma_clip(s.flap_mm[s.marker_id == m]).mean for m in range(1, X.size + 1)]
+        coefs.append(fit_mode(X, means, hinge_r_over_R=X_H).coefficients)
+    truth = np.std(coefs, axis=0, ddof=1)
+    boots = []
+    for i in range(8):
+        std, n_ok = bootstrap_mode(
+            _one_azimuth(rng, 30), tip_radius_mm=TIP_MM, hinge_r_over_R=X_H, n_boot=200, seed=i
+        )
+        assert n_ok == 200
+        boots.append(std)
+    assert np.allclose(np.mean(boots, axis=0), truth, rtol=0.2)
+    # Deterministic for a seed.
+    one = _one_azimuth(np.random.default_rng(9), 30)
+    a, _ = bootstrap_mode(one, tip_radius_mm=TIP_MM, hinge_r_over_R=X_H, n_boot=50, seed=1)
+    b, _ = bootstrap_mode(one, tip_radius_mm=TIP_MM, hinge_r_over_R=X_H, n_boot=50, seed=1)
+    assert np.array_equal(a, b)
 
 
 def test_fit_modes_over_a_session() -> None:
@@ -133,3 +160,22 @@ def test_order_is_a_parameter_and_lower_orders_are_stiffer() -> None:
     h = _h(X) + 0.02 * rng.standard_normal(X.size)
     rms = {p: fit_mode(X, h, hinge_r_over_R=X_H, order=p).rms_mm for p in (3, 4, 5)}
     assert rms[3] > 0.045 and rms[4] < 0.025 and rms[5] <= rms[4]
+
+
+@pytest.mark.parametrize("max_iter", [1, 3, None])
+def test_vectorised_clipping_is_sigma_clip(max_iter: int | None) -> None:
+    # The bootstrap's vectorised rejection is the flap table's rule, sample for sample:
+    # with each revolution drawn once (or twice: a multiset), the same means.
+    from flapscope.analysis.modes import _clipped_means
+
+    rng = np.random.default_rng(8)
+    values = rng.standard_normal((25, 6))
+    values[3, 2] += 9.0
+    draws = rng.integers(0, 3, size=(4, 25)).astype(float)
+    draws[0] = 1.0
+    means, n = _clipped_means(values, np.repeat(draws[:, :, None], 6, axis=2), k_sigma=2.0, max_iter=max_iter)
+    for b in range(4):
+        for j in range(6):
+            multiset = np.repeat(values[:, j], draws[b].astype(int))
+            c = sigma_clip(multiset, max_iter=max_iter)
+            assert means[b, j] == pytest.approx(c.mean, abs=1e-12) and n[b, j] == c.n_used
