@@ -326,8 +326,8 @@ def fit_axis_joint(
     keeps the initial axis's sign.
 
     After a fit, markers whose RMS distance from their circle exceeds ``reject_factor``
-    times the median and the median plus ``reject_floor_mm`` are rejected and the fit is
-    redone without them, until none stands out. Raises FitError ``too_few_points`` when
+    times the markers' lower quartile and that quartile plus ``reject_floor_mm`` are
+    rejected and the fit is redone without them, until none stands out. Raises FitError ``too_few_points`` when
     no marker has ``min_points_per_marker`` positions, ``too_many_rejected`` when more
     than ``max_reject_fraction`` of the markers would go.
     """
@@ -348,9 +348,11 @@ def fit_axis_joint(
         sub = points.select(np.isin(points.marker_id, keep))
         axis, per, sig_a, sig_r, nfev = _solve_joint(sub, current, loss=loss, f_scale=f_scale, passes=passes)
         rms = np.array([per[m][2] for m in keep])
-        med = float(np.median(rms))
+        # The yardstick is the lower quartile, not the median, so that even a majority of
+        # bad markers stands out against the good quarter (and then fails the fit below).
+        ref = float(np.quantile(rms, 0.25))
         bad = [
-            m for m, e in zip(keep, rms, strict=True) if e > reject_factor * med and e > med + reject_floor_mm
+            m for m, e in zip(keep, rms, strict=True) if e > reject_factor * ref and e > ref + reject_floor_mm
         ]
         if not bad:
             break
@@ -361,7 +363,7 @@ def fit_axis_joint(
                 f"rejected: more than {max_reject_fraction:.0%} of the markers disagree with one axis",
             )
         for m in bad:
-            rejected.append((m, f"RMS {per[m][2]:.3f} mm from its circle, median {med:.3f} mm"))
+            rejected.append((m, f"RMS {per[m][2]:.3f} mm from its circle, lower quartile {ref:.3f} mm"))
         n_outliers += len(bad)
         keep = [m for m in keep if m not in bad]
         current = axis
