@@ -150,14 +150,13 @@ def _same_order(rect_left: FloatArray, rect_right: FloatArray) -> bool:
     return bool(u @ (rect_right[1] - rect_right[0]) > 0.25 * (u @ u))
 
 
-def _render(
-    rig: StereoRig,
-    pts: FloatArray,
-    normal: FloatArray,
-    settings: StandardPartSettings,
-    rng: np.random.Generator,
-) -> list[NDArray[np.uint8]]:
-    """Both views: a uniform ground, the disks, noise only near them (the detector looks nowhere else)."""
+Patch = tuple[int, int, int, int, FloatArray]
+
+
+def _render_clean(
+    rig: StereoRig, pts: FloatArray, normal: FloatArray, settings: StandardPartSettings
+) -> list[tuple[NDArray[np.uint8], list[Patch]]]:
+    """Per view: the noise-free ground frame (uint8) and the float patches around the disks."""
     w, h = rig.calibration.image_size
     im = settings.image
     out = []
@@ -173,15 +172,32 @@ def _render(
             blur_sigma_px=im.blur_sigma_px,
             supersample=im.supersample,
         )
-        uv = cam.project(pts)
-        for x, y in uv:
+        patches: list[Patch] = []
+        for x, y in cam.project(pts):
             x0, x1 = max(int(x) - 24, 0), min(int(x) + 25, w)
             y0, y1 = max(int(y) - 24, 0), min(int(y) + 25, h)
-            patch = img[y0:y1, x0:x1]
-            gain = 255.0 / im.full_well_e
+            patches.append((y0, y1, x0, x1, img[y0:y1, x0:x1].copy()))
+        ground = np.full((h, w), round(im.background_dn), dtype=np.uint8)
+        out.append((ground, patches))
+    return out
+
+
+def _noisy(
+    views: list[tuple[NDArray[np.uint8], list[Patch]]],
+    settings: StandardPartSettings,
+    rng: np.random.Generator,
+) -> list[NDArray[np.uint8]]:
+    """Both views with read and shot noise near the disks (the detector looks nowhere else)."""
+    im = settings.image
+    gain = 255.0 / im.full_well_e
+    out = []
+    for ground, patches in views:
+        img = ground.copy()
+        for y0, y1, x0, x1, patch in patches:
             sigma = np.sqrt(im.read_noise_dn**2 + gain * np.maximum(patch, 0.0))
-            img[y0:y1, x0:x1] = patch + sigma * rng.standard_normal(patch.shape)
-        out.append(np.clip(np.rint(img), 0, 255).astype(np.uint8))
+            noisy = patch + sigma * rng.standard_normal(patch.shape)
+            img[y0:y1, x0:x1] = np.clip(np.rint(noisy), 0, 255).astype(np.uint8)
+        out.append(img)
     return out
 
 
@@ -199,10 +215,11 @@ def standard_part_table(
     table = []
     for name, angle, dist in rows:
         pts, normal, used = placement(rig, angle, dist, cfg)
+        clean = _render_clean(rig, pts, normal, cfg)
         found: list[float] = []
         failed = 0
         for _ in range(cfg.repeats):
-            left, right = _render(rig, pts, normal, cfg, rng)
+            left, right = _noisy(clean, cfg, rng)
             try:
                 fm = measure_detections(
                     detect_markers(left, cfg.options.detect),

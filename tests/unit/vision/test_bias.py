@@ -1,0 +1,82 @@
+"""Perspective bias of projected disk centres: exact maths, the rig's truth, what correction buys."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from flapscope.synth import SyntheticRig
+from flapscope.vision.bias import centre_bias, correct_bias, polygon_centroids
+from flapscope.vision.disks import Camera
+from flapscope.vision.markers import detect_markers
+
+K = np.array([[2200.0, 0.0, 1023.5], [0.0, 2200.0, 1023.5], [0.0, 0.0, 1.0]])
+
+
+def _cams(rig: SyntheticRig) -> dict[str, Camera]:
+    cal = rig.calibration
+    return {
+        "left": Camera(cal.left.K_array, cal.left.dist_array, np.eye(3), np.zeros(3)),
+        "right": Camera(cal.right.K_array, cal.right.dist_array, cal.R_array, cal.T_array),
+    }
+
+
+def test_polygon_centroid_of_a_square() -> None:
+    sq = np.array([[[0.0, 0.0], [2.0, 0.0], [2.0, 2.0], [0.0, 2.0]]])
+    assert np.allclose(polygon_centroids(sq), [[1.0, 1.0]])
+
+
+def test_no_bias_for_a_disk_parallel_to_the_image_plane() -> None:
+    """Without distortion a fronto-parallel circle images to a circle centred on its centre's image."""
+    cam = Camera(K, np.zeros(5), np.eye(3), np.zeros(3))
+    centres = np.array([[0.0, 0.0, 5000.0], [2000.0, -1500.0, 5000.0]])
+    b = centre_bias(cam, centres, np.array([0.0, 0.0, -1.0]), 44.0)
+    assert np.abs(b).max() < 1e-9
+
+
+def test_bias_of_a_tilted_disk_grows_with_size_squared() -> None:
+    """The ellipse-centre offset scales as (radius / depth)^2: doubling the disk quadruples it."""
+    cam = Camera(K, np.zeros(5), np.eye(3), np.zeros(3))
+    c = np.array([[1500.0, 800.0, 5000.0]])
+    n = np.array([0.3, 0.2, -1.0])
+    b44 = np.hypot(*centre_bias(cam, c, n, 44.0)[0])
+    b88 = np.hypot(*centre_bias(cam, c, n, 88.0)[0])
+    assert 1e-3 < b44 < 0.1, f"bias of a 44 mm disk at 5 m, 17 deg tilt: {b44:.4f} px"
+    assert b88 / b44 == pytest.approx(4.0, rel=1e-3)
+
+
+def test_bias_matches_the_rigs_truth() -> None:
+    """The rig's truth holds both the area centroid and the projected centre: their difference is our bias."""
+    rig = SyntheticRig.from_preset("paper", seed=0)
+    cams = _cams(rig)
+    worst = 0.0
+    for az in (0, 4, 11):
+        tr = rig.frame_truth(rig.states[3], 0, az)
+        for side, cam in cams.items():
+            b = centre_bias(cam, tr.centre_rig_mm, tr.normal_rig, tr.diameter_mm)
+            ref = getattr(tr, f"centroid_{side}") - getattr(tr, f"uv_{side}")
+            worst = max(worst, float(np.abs(b - ref).max()))
+    assert worst < 1e-4, f"bias differs from the rig's truth by {worst:.2e} px"
+
+
+def test_correcting_detected_centres_removes_the_bias() -> None:
+    """Detected centres against the projected true centres, before and after correction (paper preset)."""
+    rig = SyntheticRig.from_preset("paper", seed=0)
+    cams = _cams(rig)
+    fr = rig.render_frame(rig.states[3], 0, 4)
+    before, after, size = [], [], []
+    for side, cam in cams.items():
+        det = detect_markers(getattr(fr, side))
+        uv = getattr(fr.truth, f"uv_{side}")
+        d = np.hypot(*(det.centres[:, None, :] - uv[None, :, :]).transpose(2, 0, 1))
+        j = d.argmin(axis=1)
+        fixed = correct_bias(det.centres, cam, fr.truth.centre_rig_mm[j], fr.truth.normal_rig[j], 44.0)
+        before.append(det.centres - uv[j])
+        after.append(fixed - uv[j])
+        size.append(centre_bias(cam, fr.truth.centre_rig_mm, fr.truth.normal_rig, 44.0))
+    rb = float(np.sqrt(np.mean(np.sum(np.concatenate(before) ** 2, axis=1))))
+    ra = float(np.sqrt(np.mean(np.sum(np.concatenate(after) ** 2, axis=1))))
+    mb = float(np.abs(np.concatenate(size)).max())
+    msg = f"centre RMS against the projected centre: {rb:.4f} px before, {ra:.4f} px after (largest bias {mb:.4f} px)"
+    assert ra <= 0.02, msg
+    assert ra < rb, msg

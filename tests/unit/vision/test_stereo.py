@@ -1,0 +1,94 @@
+"""Rectification and order-along-the-blade matching, on exact geometry and on hand-built point sets."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from flapscope.synth import SyntheticRig
+from flapscope.vision.stereo import MatchOptions, Rectification, blade_direction, match_markers
+
+
+@pytest.fixture(scope="module")
+def rig() -> SyntheticRig:
+    return SyntheticRig.from_preset("paper", seed=0)
+
+
+def test_rectified_true_centres_share_a_row(rig: SyntheticRig) -> None:
+    """Projections of one 3D point land on the same rectified row to 1e-6 px."""
+    rect = Rectification.from_calibration(rig.calibration)
+    tr = rig.frame_truth(rig.states[1], 0, 7)
+    dy = rect.rectify_left(tr.uv_left)[:, 1] - rect.rectify_right(tr.uv_right)[:, 1]
+    assert np.abs(dy).max() < 1e-6, f"row mismatch {np.abs(dy).max():.2e} px"
+
+
+def _blade(
+    n: int, angle_deg: float, *, d0: float = 500.0, slope: float = 0.01
+) -> tuple[np.ndarray, np.ndarray]:
+    """n markers 40 px apart on a line at ``angle_deg`` to the rectified rows, and their right images."""
+    t = np.radians(angle_deg)
+    s = np.arange(n) * 40.0
+    left = np.stack([300.0 + s * np.cos(t), 900.0 + s * np.sin(t)], axis=1)
+    right = left - np.stack([d0 + slope * s, np.zeros(n)], axis=1)
+    return left, right
+
+
+@pytest.mark.parametrize("angle_deg", [0.0, 0.5, 3.0, 20.0, 90.0])
+def test_full_blade_pairs_in_order(angle_deg: float) -> None:
+    left, right = _blade(17, angle_deg)
+    rng = np.random.default_rng(1)
+    perm = rng.permutation(17)  # detections come in no particular order
+    m = match_markers(left, right[perm])
+    assert np.array_equal(perm[m.right], m.left), f"{angle_deg} deg: wrong pairs"
+    assert m.left.size == 17 and not m.rejected
+
+
+@pytest.mark.parametrize("angle_deg", [0.0, 20.0])
+def test_missing_and_extra_detections_keep_the_rest(angle_deg: float) -> None:
+    """Right misses markers 4 and 11; left has a glint on the blade's row between two markers."""
+    left, right = _blade(17, angle_deg)
+    keep = np.setdiff1d(np.arange(17), [4, 11])
+    glint = left[8] + np.array([20.0, 0.0])
+    m = match_markers(np.vstack([left, glint]), right[keep])
+    pairs = {(int(a), int(keep[b])) for a, b in zip(m.left, m.right, strict=True)}
+    assert pairs == {(int(k), int(k)) for k in keep}, sorted(pairs)
+    # Left markers 4 and 11 and the glint are unmatched: counted, not paired.
+    assert sum(m.rejected.values()) == 3, m.rejected
+
+
+def test_epipolar_outliers_are_rejected_with_a_reason() -> None:
+    left, right = _blade(6, 30.0)
+    right[2, 1] += 5.0  # off its row by 5 px
+    m = match_markers(left, right)
+    assert 2 not in m.left and m.left.size == 5
+    assert m.rejected.get("no_epipolar_partner", 0) + m.rejected.get("off_blade_model", 0) == 2, m.rejected
+
+
+def test_tolerance_grows_with_the_centres_sigma() -> None:
+    left, right = _blade(3, 30.0)
+    right[:, 1] += 2.0
+    assert match_markers(left, right).left.size == 0
+    wide = match_markers(left, right, sigma_left=np.full(3, 0.5), sigma_right=np.full(3, 0.5))
+    assert wide.left.size == 3  # 4 sigma of the difference = 2.8 px
+
+
+def test_shifted_views_along_the_rows_need_a_depth_prior() -> None:
+    """Left sees markers 0-15, right 1-16 along the rows: by order alone a shift by one marker fits
+    best; the disparity range of the rotor's depth (here 480-520 px) picks the true pairs."""
+    left, right = _blade(17, 0.0)
+    m_free = match_markers(left[:16], right[1:])
+    assert m_free.left.size >= 15  # some alignment, possibly the shifted one
+    opts = MatchOptions(min_disparity_px=480.0, max_disparity_px=520.0)
+    m = match_markers(left[:16], right[1:], options=opts)
+    assert np.array_equal(m.left, m.right + 1) and m.left.size == 15
+
+
+def test_blade_direction_is_oriented() -> None:
+    pts = np.array([[0.0, 0.0], [-10.0, -1.0], [10.0, 1.0]])
+    u = blade_direction(pts)
+    assert u[0] > 0 and abs(np.hypot(*u) - 1.0) < 1e-12
+
+
+def test_no_detections_in_one_view() -> None:
+    m = match_markers(np.zeros((3, 2)), np.zeros((0, 2)))
+    assert m.left.size == 0 and m.rejected == {"no_epipolar_partner": 3}
