@@ -13,7 +13,7 @@ looks for a row that is not committed yet.
 from __future__ import annotations
 
 import logging
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterable, Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -85,17 +85,40 @@ class Database:
 
     @contextmanager
     def transaction(self) -> Iterator[Session]:
-        """A session in one transaction: committed on success, rolled back on any error."""
+        """A session in one transaction: committed on success, rolled back on any error.
+
+        After a commit, the tasks queued with :func:`enqueue_after_commit` are sent and the
+        :func:`on_commit` callbacks run; after a rollback, the :func:`on_rollback` callbacks
+        run (newest first) and the queued tasks are dropped.
+        """
         s = self.factory()
-        s.info["sender"] = self.sender
         try:
             yield s
             s.commit()
         except BaseException:
             s.rollback()
+            _drop(s.info, _OUTBOX)
+            _drop(s.info, _DONE)
+            _run(
+                reversed(_drop(s.info, _UNDO)), "could not undo a write outside the database after a rollback"
+            )
             raise
+        else:
+            _drop(s.info, _UNDO)
+            for m in _drop(s.info, _OUTBOX):
+                self._send(m)
+            _run(_drop(s.info, _DONE), "an after-commit clean-up failed")
         finally:
             s.close()
+
+    def _send(self, m: TaskMessage) -> None:
+        if self.sender is None:
+            log.warning("no task sender configured; dropped %s%r", m.name, m.args)
+            return
+        try:
+            self.sender(m)
+        except Exception:  # the rows are committed: a lost message is re-sent by a job retry
+            log.exception("could not send %s%r; POST /api/v1/jobs/{id}/retry re-sends it", m.name, m.args)
 
     def dispose(self) -> None:
         self.engine.dispose()
@@ -104,20 +127,6 @@ class Database:
 def enqueue_after_commit(db: Session, name: str, *args: Any, countdown: float | None = None) -> None:
     """Send task ``name`` once this session's transaction has committed (never before)."""
     db.info.setdefault(_OUTBOX, []).append(TaskMessage(name, args, countdown))
-
-
-@event.listens_for(Session, "after_commit")
-def _send_outbox(s: Session) -> None:
-    messages: list[TaskMessage] = s.info.pop(_OUTBOX, [])
-    sender: Sender | None = s.info.get("sender")
-    for m in messages:
-        if sender is None:
-            log.warning("no task sender configured; dropped %s%r", m.name, m.args)
-            continue
-        try:
-            sender(m)
-        except Exception:  # the rows are committed: a lost message is re-sent by a job retry
-            log.exception("could not send %s%r; POST /api/v1/jobs/{id}/retry re-sends it", m.name, m.args)
 
 
 def on_rollback(db: Session, callback: Callable[[], None]) -> None:
@@ -130,22 +139,14 @@ def on_commit(db: Session, callback: Callable[[], None]) -> None:
     db.info.setdefault(_DONE, []).append(callback)
 
 
-@event.listens_for(Session, "after_commit")
-def _after_commit_callbacks(s: Session) -> None:
-    s.info.pop(_UNDO, None)
-    for callback in s.info.pop(_DONE, []):
+def _drop(info: dict[Any, Any], key: str) -> list[Any]:
+    items: list[Any] = info.pop(key, [])
+    return items
+
+
+def _run(callbacks: Iterable[Callable[[], None]], what: str) -> None:
+    for callback in callbacks:
         try:
             callback()
         except Exception:
-            log.exception("an after-commit clean-up failed")
-
-
-@event.listens_for(Session, "after_rollback")
-def _drop_outbox(s: Session) -> None:
-    s.info.pop(_OUTBOX, None)
-    s.info.pop(_DONE, None)
-    for callback in reversed(s.info.pop(_UNDO, [])):
-        try:
-            callback()
-        except Exception:
-            log.exception("could not undo a write outside the database after a rollback")
+            log.exception(what)

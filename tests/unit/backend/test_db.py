@@ -1,0 +1,65 @@
+"""The unit of work: tasks are sent only after a commit, dropped on rollback, and writes
+outside the database undone on rollback."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from backend import repository as repo
+from backend.db import Database, TaskMessage, enqueue_after_commit, on_commit, on_rollback
+from backend.migrate import upgrade
+from backend.models import ApiToken
+from backend.storage import Storage, StorageError, StoredBundle
+
+
+def database(tmp_path: Path, sent: list[TaskMessage]) -> Database:
+    url = f"sqlite:///{tmp_path / 'db.sqlite'}"
+    upgrade(url)
+    return Database.from_url(url, sent.append)
+
+
+def test_tasks_are_sent_after_the_commit_and_never_on_rollback(tmp_path: Path) -> None:
+    sent: list[TaskMessage] = []
+    db = database(tmp_path, sent)
+    with db.transaction() as s:
+        repo.add(s, ApiToken(name="a", token_sha256="0" * 64))
+        enqueue_after_commit(s, "flapscope.start_session", "job-1")
+        assert sent == []  # not while the transaction is open
+    assert sent == [TaskMessage("flapscope.start_session", ("job-1",))]
+    with pytest.raises(RuntimeError), db.transaction() as s:
+        enqueue_after_commit(s, "flapscope.start_session", "job-2")
+        raise RuntimeError("boom")
+    assert [m.args for m in sent] == [("job-1",)]
+    db.dispose()
+
+
+def test_writes_outside_the_database_are_undone_on_rollback(tmp_path: Path) -> None:
+    storage = Storage(str(tmp_path / "storage"))
+    db = database(tmp_path, [])
+    with pytest.raises(RuntimeError), db.transaction() as s:
+        storage.put("a/b.bin", b"x")
+        on_rollback(s, lambda: storage.delete_prefix("a"))
+        on_commit(s, lambda: storage.put("never.bin", b"y"))
+        raise RuntimeError("boom")
+    assert list(storage.keys()) == []
+    with db.transaction() as s:
+        on_commit(s, lambda: storage.put("after.bin", b"y"))
+    assert list(storage.keys()) == ["after.bin"]
+    db.dispose()
+
+
+def test_stored_files_are_checked_against_their_checksum(tmp_path: Path) -> None:
+    storage = Storage(str(tmp_path / "s"))
+    sha = storage.put("x/y.png", b"pixels")
+    assert storage.get("x/y.png", sha=sha) == b"pixels"
+    storage.put("x/y.png", b"changed")
+    with pytest.raises(StorageError, match="does not match its recorded SHA-256"):
+        storage.get("x/y.png", sha=sha)
+    with pytest.raises(StorageError, match="is missing"):
+        storage.get("x/none.png")
+    with pytest.raises(ValueError, match="leaves its folder"):
+        storage.put("../escape", b"")
+    bundle = StoredBundle(storage, {"calib/l.png": ("x/y.png", storage.put("x/y.png", b"p"))}, "cal")
+    assert bundle.sub("calib").read_bytes("l.png") == b"p" and list(bundle.files()) == ["calib/l.png"]
