@@ -1,0 +1,165 @@
+// `/campaigns/{id}`: the campaign's rotor and calibration, its sessions as a table of states
+// (live while any is processing), uploads with progress, and its cyclic-pitch deltas.
+
+import { API, getJSON, sleep } from "./api.js";
+import { breadcrumbs, csvLink, fmt, fmtCollective, h, mountHeader, pathId, showMessage, statusBadge, table } from "./dom.js";
+import { drawCyclic } from "./figures.js";
+import { normCyclic } from "./shapes.js";
+import { followJobs, mountUpload } from "./upload.js";
+
+const POLL_MS = 2000;
+const campaignId = pathId();
+const selected = new Set();
+let polling = false;
+let lastCyclic = "";
+
+function busy(campaign) {
+  return campaign.calibration.status === "pending" || campaign.sessions.some((s) => s.status === "pending" || s.status === "processing");
+}
+
+function renderInfo(campaign) {
+  const rotor = campaign.spec.rotor || {};
+  const cal = campaign.calibration;
+  const items = [
+    ["Tip radius R", `${fmt(rotor.tip_radius_mm, 0)} mm`],
+    ["Hinge offset", `${fmt(rotor.hinge_offset_mm, 0)} mm (r/R ${fmt(rotor.hinge_offset_mm / rotor.tip_radius_mm, 3)})`],
+    ["Blades", rotor.blade_count],
+    ["Markers", (campaign.spec.markers || []).length],
+    ["Azimuths a revolution", campaign.spec.azimuths_per_rev],
+    ["Calibration", h("span", {}, `${cal.kind === "images" ? "from images" : "solved"} `, statusBadge(cal.status))],
+    ["Reprojection RMS", cal.rms_px === null ? "\u2013" : `${fmt(cal.rms_px, 3)} px`],
+    ["Image size", `${cal.image_size[0]} \u00d7 ${cal.image_size[1]} px`],
+  ];
+  const dl = h("dl", { class: "state-line" }, items.map(([k, v]) => h("div", {}, h("dt", {}, k), h("dd", {}, v))));
+  const parts = [dl];
+  if (cal.error) parts.push(h("div", { class: "message message-error", role: "alert" }, h("p", {}, "The calibration failed:"), h("pre", {}, cal.error)));
+  document.getElementById("campaign-info").replaceChildren(...parts);
+}
+
+function progressCell(session) {
+  const job = session.job;
+  if (!job) return "\u2013";
+  if (job.status === "failed") return h("span", { class: "figure-note", title: job.error || "" }, job.error ? job.error.slice(0, 90) : "failed");
+  if (job.status === "succeeded") return h("span", { class: "figure-note" }, "done");
+  return h("span", {}, h("progress", { max: "1", value: String(job.progress), "aria-label": `Progress of ${session.label}` }), ` ${job.stage} ${fmt(100 * job.progress, 0)} %`);
+}
+
+function updateCompareButton() {
+  const button = document.getElementById("compare-selected");
+  button.disabled = selected.size === 0;
+  document.getElementById("compare-hint").textContent = selected.size ? `${selected.size} selected` : "none selected";
+}
+
+function renderSessions(campaign) {
+  const sessions = campaign.sessions;
+  const holder = document.getElementById("sessions-table");
+  if (!sessions.length) {
+    holder.replaceChildren(h("div", { class: "message message-info", role: "status" }, "No session yet: upload a session bundle below."));
+    return;
+  }
+  const check = (s) =>
+    h("input", {
+      type: "checkbox",
+      "aria-label": `Select ${s.label} for comparison`,
+      checked: selected.has(s.id),
+      onchange: (ev) => {
+        if (ev.target.checked) selected.add(s.id);
+        else selected.delete(s.id);
+        updateCompareButton();
+      },
+    });
+  holder.replaceChildren(
+    table(
+      [
+        { key: "id", label: "Compare", format: (_v, s) => check(s) },
+        { key: "label", label: "Session", format: (v, s) => h("a", { href: `/sessions/${encodeURIComponent(s.id)}` }, v) },
+        { key: "role", label: "Role" },
+        { key: "rotor_speed_rpm", label: "Rotor speed (r/min)", numeric: true, format: (v) => fmt(v, 0) },
+        { key: "collective_deg", label: "Collective (deg, approach)", numeric: true, format: (_v, s) => fmtCollective(s) },
+        { key: "cyclic_deg", label: "Cyclic (deg)", numeric: true, format: (v) => fmt(v, 1) },
+        { key: "frames", label: "Revolutions", numeric: true, format: (f) => f.revolutions },
+        { key: "frames", label: "Frames measured", numeric: true, format: (f) => `${f.measured} / ${f.total}${f.failed ? ` (${f.failed} failed)` : ""}` },
+        { key: "status", label: "Status", format: (v) => statusBadge(v) },
+        { key: "job", label: "Progress", format: (_v, s) => progressCell(s) },
+      ],
+      sessions,
+      { caption: `${sessions.length} session${sessions.length === 1 ? "" : "s"}`, className: "data sessions" },
+    ),
+  );
+}
+
+async function renderCyclic(campaign) {
+  let raw;
+  try {
+    raw = await getJSON(`${API}/campaigns/${encodeURIComponent(campaignId)}/cyclic`);
+  } catch {
+    return;
+  }
+  const key = JSON.stringify(raw);
+  if (key === lastCyclic) return;
+  lastCyclic = key;
+  const section = document.getElementById("cyclic-section");
+  const step = 360 / campaign.spec.azimuths_per_rev;
+  const entries = normCyclic(raw, (i) => (campaign.spec.azimuth0_deg || 0) + i * step);
+  if (!entries.length) {
+    section.hidden = true;
+    return;
+  }
+  section.hidden = false;
+  if (!section.querySelector(".csv-links")) {
+    section.append(h("ul", { class: "csv-links" }, h("li", {}, csvLink(`${API}/campaigns/${encodeURIComponent(campaignId)}/cyclic.csv`, "cyclic.csv"))));
+  }
+  await drawCyclic("cyclic-campaign-plot", entries, null);
+}
+
+async function refresh() {
+  const message = document.getElementById("campaign-message");
+  let campaign;
+  try {
+    campaign = await getJSON(`${API}/campaigns/${encodeURIComponent(campaignId)}`);
+  } catch (err) {
+    showMessage(message, "error", `This campaign could not be read: ${err.message}`);
+    return null;
+  }
+  message.hidden = true;
+  document.title = `${campaign.name} \u00b7 Flapscope`;
+  document.getElementById("campaign-title").textContent = campaign.name;
+  breadcrumbs([["Campaigns", "/"], [campaign.name]]);
+  renderInfo(campaign);
+  renderSessions(campaign);
+  await renderCyclic(campaign);
+  return campaign;
+}
+
+async function poll() {
+  if (polling) return;
+  polling = true;
+  try {
+    for (;;) {
+      const campaign = await refresh();
+      if (!campaign || !busy(campaign)) break;
+      await sleep(POLL_MS);
+    }
+  } finally {
+    polling = false;
+  }
+}
+
+mountHeader("campaigns");
+document.getElementById("compare-selected").addEventListener("click", () => {
+  window.location.href = `/compare?sessions=${[...selected].map(encodeURIComponent).join(",")}`;
+});
+mountUpload(document.getElementById("upload"), {
+  campaignId,
+  onUploaded: ({ kind, created }) => {
+    const jobs = document.getElementById("jobs");
+    if (kind === "campaign") {
+      jobs.append(h("p", {}, "New campaign ", h("a", { href: `/campaigns/${encodeURIComponent(created.id)}` }, created.name), " uploaded."));
+      followJobs(jobs, created.sessions.filter((s) => s.job_id).map((s) => ({ id: s.job_id, label: s.label })));
+      return;
+    }
+    poll();
+    if (created.job_id) followJobs(jobs, [{ id: created.job_id, label: created.label }], { onChange: () => poll() });
+  },
+});
+poll();

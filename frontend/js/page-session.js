@@ -1,0 +1,232 @@
+// `/sessions/{id}`: one session's state and status, and its results: flap modes per azimuth,
+// time laws, cyclic deltas, lead-lag, hub-frame points, counts and CSV downloads. While the
+// session is pending or processing the page polls it and redraws as results come in.
+
+import { API, getJSON, sleep } from "./api.js";
+import { breadcrumbs, clearMessage, fmt, fmtCollective, h, mountHeader, pathId, showMessage, statusBadge } from "./dom.js";
+import { drawCyclic, drawLeadlag, drawPoints } from "./figures.js";
+import { normCyclic, normLaws, normLeadlag, normModes } from "./shapes.js";
+import { renderCounts, renderCsvLinks, renderFlapTable } from "./session-tables.js";
+import { LawView, ModesView } from "./session-views.js";
+
+const POLL_MS = 2000;
+const sessionId = pathId();
+const enc = encodeURIComponent;
+
+const state = { session: null, campaign: null, results: null, signature: "" };
+const modesView = new ModesView();
+const lawView = new LawView();
+
+function running(session) {
+  return session.status === "pending" || session.status === "processing";
+}
+
+function hasFits(session) {
+  return session.role === "measurement" && (session.status === "succeeded" || session.provisional);
+}
+
+function hasTables(session) {
+  return session.status === "succeeded" || session.provisional;
+}
+
+function renderState(session, campaign) {
+  const items = [
+    ["Role", session.role],
+    ["Rotor speed", `${fmt(session.rotor_speed_rpm, 0)} r/min`],
+    ["Collective", fmtCollective(session)],
+    ["Cyclic", `${fmt(session.cyclic_deg, 1)} deg`],
+    ["Revolutions", session.frames.revolutions],
+    ["Frames", `${session.frames.measured} measured of ${session.frames.total}${session.frames.failed ? `, ${session.frames.failed} failed` : ""}`],
+    ["Status", statusBadge(session.status)],
+  ];
+  if (session.streaming) items.push(["Streamed", session.open ? "open: frames still arriving" : "closed"]);
+  document.getElementById("session-state").replaceChildren(...items.map(([k, v]) => h("div", {}, h("dt", {}, k), h("dd", {}, v))));
+  document.getElementById("session-title").textContent = session.label;
+  document.title = `${session.label} \u00b7 Flapscope`;
+  breadcrumbs([["Campaigns", "/"], [campaign ? campaign.name : "campaign", `/campaigns/${enc(session.campaign_id)}`], [session.label]]);
+
+  const job = session.job;
+  const progress = document.getElementById("session-progress");
+  if (job && running(session)) {
+    progress.replaceChildren(
+      h(
+        "div",
+        { class: "progress-row" },
+        h("span", { class: "label" }, "Processing"),
+        h("progress", { id: "job-progress", max: "1", value: String(job.progress), "aria-label": "Processing progress" }),
+        h("span", {}, `${job.stage || job.status} ${fmt(100 * job.progress, 0)} %`),
+      ),
+    );
+  } else {
+    progress.replaceChildren();
+  }
+
+  const message = document.getElementById("session-message");
+  if (session.status === "failed") {
+    showMessage(
+      message,
+      "error",
+      h("p", {}, h("strong", {}, "Processing failed."), " The job's error:"),
+      h("pre", { id: "job-error" }, (job && job.error) || "no error was recorded"),
+      h("p", {}, "Fix the cause and reprocess the session through the API (POST /api/v1/sessions/{id}/reprocess), or upload it again."),
+    );
+  } else if (running(session) && session.provisional) {
+    showMessage(message, "info", "Results so far are provisional: the session is still ", h("strong", {}, session.status), ". The plots update by themselves as frames are measured.");
+  } else if (running(session)) {
+    showMessage(message, "info", "No results yet: the session is ", h("strong", {}, session.status), `${job ? ` (${job.stage || job.status})` : ""}. This page updates by itself when they arrive.`);
+  } else if (session.role === "reference" && session.status === "succeeded") {
+    showMessage(message, "info", "This is the reference session: it defines the hub frame and the zero of flap, so it has no flap modes, time laws or lead-lag. Its points and counts are below.");
+  } else {
+    clearMessage(message);
+  }
+}
+
+async function fetchResults(session, campaign) {
+  const base = `${API}/sessions/${enc(session.id)}`;
+  const fits = hasFits(session);
+  const tables = hasTables(session);
+  const [flap, points, summary, modes, laws, leadlag, cyclic] = await Promise.all([
+    getJSON(`${base}/flap`),
+    getJSON(`${base}/points`),
+    tables ? getJSON(`${base}/summary`) : null,
+    fits ? getJSON(`${base}/modes`) : null,
+    fits ? getJSON(`${base}/laws`) : null,
+    fits ? getJSON(`${base}/leadlag`) : null,
+    session.role === "measurement" && fits
+      ? getJSON(`${API}/campaigns/${enc(session.campaign_id)}/cyclic`).catch((err) => ({ error: err.message }))
+      : [],
+  ]);
+  const step = 360 / session.azimuths_per_rev;
+  const azimuth0 = (campaign && campaign.spec.azimuth0_deg) || 0;
+  return {
+    flap,
+    points,
+    summary,
+    modes: normModes(modes),
+    laws: normLaws(laws),
+    leadlag: normLeadlag(leadlag),
+    cyclic: cyclic && cyclic.error ? [] : normCyclic(cyclic, (i) => azimuth0 + i * step),
+    cyclicError: cyclic && cyclic.error ? cyclic.error : null,
+    fits,
+  };
+}
+
+function hingeOf(campaign) {
+  const rotor = (campaign && campaign.spec.rotor) || {};
+  return rotor.tip_radius_mm ? rotor.hinge_offset_mm / rotor.tip_radius_mm : 0;
+}
+
+async function renderCyclic(session, entries, error) {
+  const message = document.getElementById("cyclic-message");
+  if (error) {
+    document.getElementById("cyclic-plot").hidden = true;
+    document.getElementById("cyclic-table").replaceChildren();
+    showMessage(message, "error", `The campaign's cyclic-pitch deltas could not be read: ${error}`);
+    return;
+  }
+  const mine = entries.filter((e) => e.label === session.label || e.session_id === session.id || e.base_label === session.label);
+  const tableHolder = document.getElementById("cyclic-table");
+  if (!mine.length) {
+    document.getElementById("cyclic-plot").hidden = true;
+    tableHolder.replaceChildren();
+    const others = entries.length
+      ? h("span", {}, " The campaign's cyclic sessions are on ", h("a", { href: `/campaigns/${enc(session.campaign_id)}` }, "its page"), ".")
+      : " This campaign has no cyclic-pitch sessions.";
+    showMessage(message, "info", `No cyclic-pitch deltas involve this session (cyclic ${fmt(session.cyclic_deg, 1)} deg).`, others);
+    return;
+  }
+  clearMessage(message);
+  document.getElementById("cyclic-plot").hidden = false;
+  await drawCyclic("cyclic-plot", mine, session.cyclic_deg !== 0 ? session.label : null);
+  const rows = mine.map((e) => [e.label, e.base_label ?? "\u2013", fmt(e.cyclic_deg, 1), e.fit ? fmt(e.fit.amplitude_mm, 2) : "\u2013", e.fit ? fmt(e.fit.phase_deg, 1) : "\u2013", e.fit ? fmt(e.fit.offset_mm, 2) : "\u2013", e.fit ? fmt(e.fit.rms_mm, 3) : "\u2013"]);
+  const head = ["Session", "Base (0 cyclic)", "Cyclic (deg)", "Amplitude d0 (mm)", "Phase d2 (deg)", "Offset d3 (mm)", "Fit RMS (mm)"];
+  tableHolder.replaceChildren(
+    h(
+      "table",
+      { class: "data" },
+      h("caption", {}, "Sine fit d0 sin(\u03c8 + d2) + d3 of the deltas"),
+      h("thead", {}, h("tr", {}, head.map((t, i) => h("th", { scope: "col", class: i > 1 ? "num" : null }, t)))),
+      h("tbody", {}, rows.map((r) => h("tr", {}, r.map((c, i) => h("td", { class: i > 1 ? "num" : null }, c))))),
+    ),
+  );
+}
+
+async function renderResults() {
+  const { session, campaign, results } = state;
+  const container = document.getElementById("results");
+  if (!results || (!results.flap.length && !results.points.length)) {
+    container.hidden = true;
+    return;
+  }
+  container.hidden = false;
+  const measurement = session.role === "measurement" && results.fits;
+  for (const id of ["modes-section", "law-section", "cyclic-section", "leadlag-section"]) document.getElementById(id).hidden = !measurement;
+  const hinge = hingeOf(campaign);
+  if (measurement) {
+    await modesView.render({ rows: results.flap, modes: results.modes, hinge, provisional: session.provisional });
+    await lawView.render({ rows: results.flap, laws: results.laws, modes: results.modes, azimuthsPerRev: session.azimuths_per_rev, azimuth0: (campaign && campaign.spec.azimuth0_deg) || 0 });
+    await renderCyclic(session, results.cyclic, results.cyclicError);
+    const llMessage = document.getElementById("leadlag-message");
+    if (results.leadlag.length) {
+      clearMessage(llMessage);
+      await drawLeadlag("leadlag-plot", results.leadlag);
+    } else {
+      showMessage(llMessage, "info", "No lead-lag in this result.");
+    }
+  }
+  const pMessage = document.getElementById("points-message");
+  if (results.points.length) {
+    clearMessage(pMessage);
+    await drawPoints("points-plot", results.points, session.azimuths_per_rev);
+  } else {
+    showMessage(pMessage, "info", "No marker points in this result.");
+  }
+  renderCounts(document.getElementById("counts-table"), session, results);
+  renderCsvLinks(document.getElementById("csv-links"), session, results);
+  renderFlapTable(document.getElementById("flap-table"), results.flap);
+}
+
+function signature(session) {
+  return [session.status, session.provisional, session.frames.measured, session.frames.failed, session.job && session.job.id, session.job && session.job.status].join("|");
+}
+
+async function update() {
+  const session = await getJSON(`${API}/sessions/${enc(sessionId)}`);
+  if (!state.campaign) {
+    try {
+      state.campaign = await getJSON(`${API}/campaigns/${enc(session.campaign_id)}`);
+    } catch {
+      state.campaign = null;
+    }
+  }
+  state.session = session;
+  renderState(session, state.campaign);
+  const sig = signature(session);
+  if (sig !== state.signature) {
+    state.signature = sig;
+    state.results = await fetchResults(session, state.campaign);
+    await renderResults();
+  }
+  document.body.dataset.sessionStatus = session.status;
+  return session;
+}
+
+async function main() {
+  mountHeader("");
+  modesView.bind();
+  lawView.bind();
+  for (;;) {
+    let session;
+    try {
+      session = await update();
+    } catch (err) {
+      showMessage(document.getElementById("session-message"), "error", `This session could not be read: ${err.message}`);
+      document.body.dataset.sessionStatus = "error";
+      return;
+    }
+    if (!running(session)) return;
+    await sleep(POLL_MS);
+  }
+}
+
+main();

@@ -1,0 +1,112 @@
+// The session page's tables: counts used and rejected, the flap table, and the CSV downloads.
+
+import { API } from "./api.js";
+import { csvLink, fmt, h, table } from "./dom.js";
+
+const enc = encodeURIComponent;
+
+function scalarEntries(obj, prefix = "") {
+  const out = [];
+  if (!obj || typeof obj !== "object") return out;
+  for (const [k, v] of Object.entries(obj)) {
+    const key = prefix ? `${prefix}.${k}` : k;
+    if (v === null || typeof v !== "object") out.push([key, v]);
+    else if (!Array.isArray(v)) out.push(...scalarEntries(v, key));
+  }
+  return out;
+}
+
+/** Frames, samples used and rejected (2 sigma), fits, and the summary's own figures. */
+export function renderCounts(holder, session, results) {
+  const f = session.frames;
+  const used = results.flap.reduce((s, r) => s + (r.n_used || 0), 0);
+  const rejected = results.flap.reduce((s, r) => s + (r.n_rejected || 0), 0);
+  const rows = [
+    { what: "Frames received", value: f.total },
+    { what: "Frames measured", value: f.measured },
+    { what: "Frames failed", value: f.failed },
+    { what: "Frames pending", value: f.pending },
+    { what: "Revolutions", value: f.revolutions },
+    { what: "Flap samples used", value: used },
+    { what: "Flap samples rejected (2\u03c3)", value: rejected },
+    { what: "Hub-frame points", value: results.points.length },
+  ];
+  if (results.fits) {
+    rows.push({ what: "Azimuths with a mode fit", value: results.modes.fits.length });
+    if (results.modes.failures.length) rows.push({ what: "Azimuths whose mode fit failed", value: results.modes.failures.length });
+    rows.push({ what: "Markers with a time law", value: results.laws.filter((l) => l.harmonics.length).length });
+  }
+  const summary = scalarEntries(results.summary).map(([k, v]) => ({
+    what: k.replaceAll("_", " ").replaceAll(".", " \u203a "),
+    value: typeof v === "number" && !Number.isInteger(v) ? fmt(v, 3) : v,
+  }));
+  holder.replaceChildren(
+    table(
+      [
+        { key: "what", label: "Count" },
+        { key: "value", label: "Value", numeric: true, format: (v) => (v === null || v === undefined ? "\u2013" : String(v)) },
+      ],
+      rows,
+      { caption: "Counts used and rejected" },
+    ),
+  );
+  holder.querySelector("table").id = "counts";
+  if (summary.length) {
+    holder.append(
+      h(
+        "details",
+        {},
+        h("summary", {}, "Processing summary (summary.csv)"),
+        table(
+          [
+            { key: "what", label: "Figure" },
+            { key: "value", label: "Value", numeric: true, format: (v) => (v === null || v === undefined ? "\u2013" : String(v)) },
+          ],
+          summary,
+          { caption: "As the worker reported it" },
+        ),
+      ),
+    );
+  }
+}
+
+/** Links to every CSV route that has data for this session. */
+export function renderCsvLinks(list, session, results) {
+  const base = `${API}/sessions/${enc(session.id)}`;
+  const links = [
+    [`${base}/flap.csv`, "flap.csv: flap per azimuth and marker"],
+    [`${base}/points.csv`, "points.csv: hub-frame points"],
+  ];
+  if (results.summary) links.push([`${base}/summary.csv`, "summary.csv: counts and figures"]);
+  if (results.fits) {
+    links.push(
+      [`${base}/modes.csv`, "modes.csv: mode fits per azimuth"],
+      [`${base}/laws.csv`, "laws.csv: harmonics per marker"],
+      [`${base}/spectra.csv`, "spectra.csv: spectra per marker"],
+      [`${base}/leadlag.csv`, "leadlag.csv: lead-lag per azimuth"],
+    );
+    if (results.cyclic.length) links.push([`${API}/campaigns/${enc(session.campaign_id)}/cyclic.csv`, "cyclic.csv: the campaign's cyclic deltas"]);
+  }
+  list.replaceChildren(...links.map(([href, label]) => h("li", {}, csvLink(href, label))));
+}
+
+/** The flap table, formats.md's columns. */
+export function renderFlapTable(holder, rows) {
+  holder.replaceChildren(
+    table(
+      [
+        { key: "azimuth_index", label: "azimuth index", numeric: true },
+        { key: "azimuth_deg", label: "\u03c8 (deg)", numeric: true, format: (v) => fmt(v, 1) },
+        { key: "marker_id", label: "marker", numeric: true },
+        { key: "r_mm", label: "r (mm)", numeric: true, format: (v) => fmt(v, 1) },
+        { key: "r_over_R", label: "r/R", numeric: true, format: (v) => fmt(v, 4) },
+        { key: "flap_mm", label: "flap (mm)", numeric: true, format: (v) => fmt(v, 3) },
+        { key: "flap_std_mm", label: "std (mm)", numeric: true, format: (v) => fmt(v, 3) },
+        { key: "n_used", label: "used", numeric: true },
+        { key: "n_rejected", label: "rejected", numeric: true },
+      ],
+      rows,
+      { caption: `${rows.length} rows` },
+    ),
+  );
+}
