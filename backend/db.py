@@ -6,8 +6,8 @@ writes cannot then fail on a snapshot another process moved on, and writers queu
 busy timeout instead. PostgreSQL needs none of this.
 
 Tasks to send after the commit are collected on the ORM session (:func:`enqueue_after_commit`)
-and sent by the after-commit hook only; a rollback drops them. A worker therefore never
-looks for a row that is not committed yet.
+and sent by :meth:`Database.transaction` once the commit has succeeded; a rollback drops
+them. A worker therefore never looks for a row that is not committed yet.
 """
 
 from __future__ import annotations

@@ -104,3 +104,25 @@ def drain(api: Api, *, limit: int = 1000) -> list[str]:
         steps[message.name](ctx, *message.args)
         ran.append(message.name)
     return ran
+
+
+def install_fake_pipeline(monkeypatch: Any) -> Iterator[Any]:
+    """Put support/fake_pipeline.py in the place of flapscope.pipeline for one test."""
+    import importlib.util
+    import sys
+
+    import flapscope
+    from backend.services import processing
+
+    spec = importlib.util.spec_from_file_location(
+        "fake_pipeline", Path(__file__).with_name("fake_pipeline.py")
+    )
+    assert spec is not None and spec.loader is not None
+    fake = importlib.util.module_from_spec(spec)
+    monkeypatch.setitem(sys.modules, "fake_pipeline", fake)
+    spec.loader.exec_module(fake)
+    monkeypatch.setitem(sys.modules, "flapscope.pipeline", fake)
+    monkeypatch.setattr(flapscope, "pipeline", fake, raising=False)
+    processing._MEASURERS.clear()
+    yield fake
+    processing._MEASURERS.clear()
