@@ -322,23 +322,25 @@ def fit_conics(
 def ransac_edges(
     pts: FloatArray, valid: NDArray[np.bool_], *, tol_px: float, rng: np.random.Generator, n_iter: int = 24
 ) -> NDArray[np.bool_]:
-    """Inlier masks (M, K) of conic RANSAC on edge points: 6-point samples, consensus within ``tol_px``."""
+    """Inlier masks (M, K) of conic RANSAC on edge points: 6-point samples, consensus within ``tol_px``.
+
+    All ``n_iter`` samples of all M point sets are fitted in one batch.
+    """
     m, k, _ = pts.shape
-    best = valid.copy()
-    best_count = np.zeros(m, dtype=np.intp)
-    for _ in range(n_iter):
-        keys = rng.random((m, k)) + (~valid) * 2.0
-        pick = np.argsort(keys, axis=1)[:, :6]
-        w = np.zeros((m, k))
-        np.put_along_axis(w, pick, 1.0, axis=1)
-        w *= valid
-        ok = fit_conics(pts, w)[5]
-        inl = _inliers(pts, w, tol_px) & valid & ok[:, None]
-        cnt = inl.sum(axis=1)
-        better = cnt > best_count
-        best[better] = inl[better]
-        best_count = np.where(better, cnt, best_count)
-    return best
+    keys = rng.random((m, n_iter, k)) + (~valid)[:, None, :] * 2.0
+    pick = np.argsort(keys, axis=2)[..., :6]
+    w = np.zeros((m, n_iter, k))
+    np.put_along_axis(w, pick, 1.0, axis=2)
+    w *= valid[:, None, :]
+    rep = np.repeat(pts, n_iter, axis=0)  # (M * n_iter, K, 2)
+    wf = w.reshape(m * n_iter, k)
+    ok = fit_conics(rep, wf)[5]
+    inl = (_inliers(rep, wf, tol_px) & ok[:, None]).reshape(m, n_iter, k) & valid[:, None, :]
+    best = np.argmax(inl.sum(axis=2), axis=1)
+    out = inl[np.arange(m), best]
+    none = out.sum(axis=1) == 0
+    out[none] = valid[none]
+    return np.asarray(out)
 
 
 def _inliers(pts: FloatArray, w: FloatArray, tol_px: float) -> NDArray[np.bool_]:

@@ -35,6 +35,7 @@ from flapscope.vision.touching import split_touching
 FloatArray = NDArray[np.float64]
 Image = NDArray[np.uint8] | NDArray[np.uint16]
 
+Part = tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray, FloatArray]
 WINDOW_SIZES = (20, 24, 28, 32, 36, 40, 48, 56, 64, 80, 96, 128)
 
 
@@ -144,9 +145,9 @@ def _window_size(size_px: float, options: DetectOptions) -> int:
 
 
 def _buckets(sizes: NDArray[np.intp]) -> NDArray[np.intp]:
-    """Window size per candidate: one size for all that the median's fits (one batched call), the rest their own."""
+    """Window size per candidate: the median's for all it fits, the largest for the rest (two batched calls)."""
     main = int(np.median(sizes))
-    return np.where(sizes <= main, main, sizes)
+    return np.where(sizes <= main, main, int(sizes.max()))
 
 
 def _judge(est: CentreEstimates, inside: NDArray[np.bool_], options: DetectOptions) -> NDArray[np.object_]:
@@ -184,7 +185,8 @@ def detect_markers(image: Image, options: DetectOptions | None = None) -> Detect
     if keep.size == 0:
         return Detections.empty({k: v for k, v in rejected.items() if v})
     sizes = _buckets(np.array([_window_size(float(cand.sizes[i]), opts) for i in keep], dtype=np.intp))
-    parts: list[tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray, FloatArray]] = []
+    parts: list[Part] = []
+    failed: list[tuple[NDArray[np.float32], NDArray[np.intp], float, float, FloatArray, str]] = []
     for size in np.unique(sizes):
         idx = keep[sizes == size]
         win, origins, inside = extract_windows(image, cand.centres[idx], int(size))
@@ -206,17 +208,27 @@ def detect_markers(image: Image, options: DetectOptions | None = None) -> Detect
         )
         for i in np.flatnonzero(~good):
             r = str(reason[i])
-            plausible = (
-                est.contrast[i] >= opts.min_snr * est.noise[i]
-                and opts.min_diameter_px <= est.axes[i, 1] <= opts.max_diameter_px
-                and est.axes[i, 0] <= 3.5 * est.axes[i, 1]
-            )
-            if opts.split_touching and inside[i] and plausible and r in ("not_elliptical", "elongated"):
-                split = split_touching(win[i], origins[i], est.contrast[i], est.noise[i], opts)
-                if split is not None:
-                    parts.append(split)
-                    continue
+            if opts.split_touching and inside[i] and r in ("not_elliptical", "elongated"):
+                failed.append(
+                    (win[i], origins[i], float(est.contrast[i]), float(est.noise[i]), est.axes[i], r)
+                )
+            else:
+                rejected[r] += 1
+    # Touching markers: only blobs as wide as the frame's single markers and up to three long.
+    ref = np.concatenate([p[1] for p in parts]) if parts else np.zeros((0, 2))
+    for win_i, origin_i, contrast_i, noise_i, axes_i, r in failed:
+        split = None
+        if contrast_i >= opts.min_snr * noise_i:
+            if ref.shape[0]:
+                minor, major = float(np.median(ref[:, 1])), float(np.median(ref[:, 0]))
+            else:  # no single marker to compare with: the size bounds of the options
+                minor, major = opts.min_diameter_px / 0.7, opts.max_diameter_px / 1.4
+            if 0.7 * minor <= axes_i[1] <= 1.4 * major and axes_i[0] <= 3.3 * major:
+                split = split_touching(win_i, origin_i, contrast_i, noise_i, opts)
+        if split is None:
             rejected[r] += 1
+        else:
+            parts.append(split)
     if not parts:
         return Detections.empty({k: v for k, v in rejected.items() if v})
     cols = [np.concatenate([p[k] for p in parts], axis=0) for k in range(6)]
@@ -224,9 +236,8 @@ def detect_markers(image: Image, options: DetectOptions | None = None) -> Detect
     det, dup = _drop_duplicates(det)
     if dup:
         rejected["duplicate"] += dup
-    return Detections(
-        det.centres, det.axes, det.angle_deg, det.contrast, det.residual, det.sigma_px, dict(rejected)
-    )
+    counts = {k: v for k, v in rejected.items() if v}
+    return Detections(det.centres, det.axes, det.angle_deg, det.contrast, det.residual, det.sigma_px, counts)
 
 
 def _drop_duplicates(det: Detections) -> tuple[Detections, int]:
