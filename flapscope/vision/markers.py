@@ -16,7 +16,7 @@
 from __future__ import annotations
 
 from collections import Counter
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field, replace
 from typing import Any
 
@@ -46,7 +46,7 @@ class DetectOptions:
     stride: int = 4
     min_contrast_dn: float = 25.0  # candidate: top-hat above this, DN
     min_diameter_px: float = 12.0
-    max_diameter_px: float = 40.0
+    max_diameter_px: float = 32.0
     min_axis_ratio: float = 0.55  # minor / major; 0.55 allows 57 deg of tilt
     max_edge_dev_px: float = 0.15  # largest edge-point distance from the ellipse, floor
     max_edge_dev_sigmas: float = 6.0  # ... or this many edge-noise sigmas, whichever is larger
@@ -125,7 +125,8 @@ def find_candidates(image: Image, options: DetectOptions) -> Candidates:
     e = int(np.clip(np.floor(options.min_diameter_px / s), 1, 3))
     if e > 1:
         tophat = cv2.erode(tophat, np.ones((e, e), np.uint8))
-    binary = (tophat > options.min_contrast_dn).astype(np.uint8)
+    _, binary = cv2.threshold(tophat, options.min_contrast_dn, 1, cv2.THRESH_BINARY)
+    binary = binary.astype(np.uint8, copy=False)
     contours, _ = cv2.findContours(binary, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
     if not contours:
         return Candidates(np.zeros((0, 2)), np.zeros(0))
@@ -174,49 +175,85 @@ def _judge(est: CentreEstimates, inside: NDArray[np.bool_], options: DetectOptio
 
 def detect_markers(image: Image, options: DetectOptions | None = None) -> Detections:
     """Sub-pixel centres of the bright circular markers of one frame, (H, W) uint8 or uint16."""
+    return detect_markers_many([image], options)[0]
+
+
+def detect_markers_many(images: Sequence[Image], options: DetectOptions | None = None) -> list[Detections]:
+    """:func:`detect_markers` of several frames (a stereo pair) with their windows measured in one batch.
+
+    Batching both images of a pair halves the fixed cost of the vectorised estimator.
+    """
     opts = options or DetectOptions()
-    if image.ndim != 2:
-        raise ValueError(f"expected a grayscale image (H, W), got shape {image.shape}")
-    cand = find_candidates(image, opts)
-    rejected: Counter[str] = Counter()
-    too_big = cand.sizes > opts.max_diameter_px + 2 * opts.stride
-    rejected["too_large"] += int(too_big.sum())
-    keep = np.flatnonzero(~too_big)
-    if keep.size == 0:
-        return Detections.empty({k: v for k, v in rejected.items() if v})
-    sizes = _buckets(np.array([_window_size(float(cand.sizes[i]), opts) for i in keep], dtype=np.intp))
-    parts: list[Part] = []
-    failed: list[tuple[NDArray[np.float32], NDArray[np.intp], float, float, FloatArray, str]] = []
-    for size in np.unique(sizes):
-        idx = keep[sizes == size]
-        win, origins, inside = extract_windows(image, cand.centres[idx], int(size))
-        hint = cand.sizes[idx] / 2.0 + opts.stride / 2.0 + 1.0
-        est = estimate_centres(
-            win, origins, method=opts.method, blur_hint_px=opts.blur_hint_px, radius_hint_px=hint
-        )
-        reason = _judge(est, inside, opts)
-        good = reason == ""
-        parts.append(
-            (
-                est.centres[good],
-                est.axes[good],
-                est.angle_deg[good],
-                est.contrast[good],
-                est.residual[good],
-                est.sigma_px[good],
+    for image in images:
+        if image.ndim != 2:
+            raise ValueError(f"expected a grayscale image (H, W), got shape {image.shape}")
+    rejected: list[Counter[str]] = [Counter() for _ in images]
+    # Windows of every image, tagged with the image they come from.
+    tags: list[NDArray[np.intp]] = []
+    centres: list[FloatArray] = []
+    sizes_px: list[FloatArray] = []
+    for k, image in enumerate(images):
+        cand = find_candidates(image, opts)
+        too_big = cand.sizes > opts.max_diameter_px + 2 * opts.stride
+        rejected[k]["too_large"] += int(too_big.sum())
+        tags.append(np.full(int((~too_big).sum()), k, dtype=np.intp))
+        centres.append(cand.centres[~too_big])
+        sizes_px.append(cand.sizes[~too_big])
+    tag = np.concatenate(tags)
+    cen_all = np.concatenate(centres).reshape(-1, 2)
+    size_all = np.concatenate(sizes_px)
+    parts: list[list[Part]] = [[] for _ in images]
+    failed: list[tuple[int, NDArray[np.float32], NDArray[np.intp], float, float, FloatArray, str]] = []
+    if tag.size:
+        buckets = _buckets(np.array([_window_size(float(s), opts) for s in size_all], dtype=np.intp))
+        for size in np.unique(buckets):
+            idx = np.flatnonzero(buckets == size)
+            pieces = [
+                extract_windows(images[k], cen_all[idx[tag[idx] == k]], int(size)) for k in range(len(images))
+            ]
+            win = np.concatenate([p[0] for p in pieces])
+            origins = np.concatenate([p[1] for p in pieces])
+            inside = np.concatenate([p[2] for p in pieces])
+            idx = np.concatenate([idx[tag[idx] == k] for k in range(len(images))])
+            hint = size_all[idx] / 2.0 + opts.stride / 2.0 + 1.0
+            est = estimate_centres(
+                win, origins, method=opts.method, blur_hint_px=opts.blur_hint_px, radius_hint_px=hint
             )
-        )
-        for i in np.flatnonzero(~good):
-            r = str(reason[i])
-            if opts.split_touching and inside[i] and r in ("not_elliptical", "elongated"):
-                failed.append(
-                    (win[i], origins[i], float(est.contrast[i]), float(est.noise[i]), est.axes[i], r)
+            reason = _judge(est, inside, opts)
+            good = reason == ""
+            for k in range(len(images)):
+                sel = good & (tag[idx] == k)
+                parts[k].append(
+                    (
+                        est.centres[sel],
+                        est.axes[sel],
+                        est.angle_deg[sel],
+                        est.contrast[sel],
+                        est.residual[sel],
+                        est.sigma_px[sel],
+                    )
                 )
-            else:
-                rejected[r] += 1
-    # Touching markers: only blobs as wide as the frame's single markers and up to three long.
-    ref = np.concatenate([p[1] for p in parts]) if parts else np.zeros((0, 2))
-    for win_i, origin_i, contrast_i, noise_i, axes_i, r in failed:
+            for i in np.flatnonzero(~good):
+                k, r = int(tag[idx[i]]), str(reason[i])
+                if opts.split_touching and inside[i] and r in ("not_elliptical", "elongated"):
+                    failed.append(
+                        (k, win[i], origins[i], float(est.contrast[i]), float(est.noise[i]), est.axes[i], r)
+                    )
+                else:
+                    rejected[k][r] += 1
+    _split_failed(failed, parts, rejected, opts)
+    return [_assemble(p, r) for p, r in zip(parts, rejected, strict=True)]
+
+
+def _split_failed(
+    failed: list[tuple[int, NDArray[np.float32], NDArray[np.intp], float, float, FloatArray, str]],
+    parts: list[list[Part]],
+    rejected: list[Counter[str]],
+    opts: DetectOptions,
+) -> None:
+    """Touching markers: split blobs as wide as the image's single markers and up to three long."""
+    for k, win_i, origin_i, contrast_i, noise_i, axes_i, r in failed:
+        ref = np.concatenate([p[1] for p in parts[k]]) if parts[k] else np.zeros((0, 2))
         split = None
         if contrast_i >= opts.min_snr * noise_i:
             if ref.shape[0]:
@@ -226,9 +263,12 @@ def detect_markers(image: Image, options: DetectOptions | None = None) -> Detect
             if 0.7 * minor <= axes_i[1] <= 1.4 * major and axes_i[0] <= 3.3 * major:
                 split = split_touching(win_i, origin_i, contrast_i, noise_i, opts)
         if split is None:
-            rejected[r] += 1
+            rejected[k][r] += 1
         else:
-            parts.append(split)
+            parts[k].append(split)
+
+
+def _assemble(parts: list[Part], rejected: Counter[str]) -> Detections:
     if not parts:
         return Detections.empty({k: v for k, v in rejected.items() if v})
     cols = [np.concatenate([p[k] for p in parts], axis=0) for k in range(6)]

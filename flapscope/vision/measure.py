@@ -19,7 +19,7 @@ from numpy.typing import NDArray
 from flapscope.formats import Calibration
 from flapscope.vision.bias import correct_bias
 from flapscope.vision.disks import Camera
-from flapscope.vision.markers import Detections, DetectOptions, Image, detect_markers
+from flapscope.vision.markers import Detections, DetectOptions, Image, detect_markers_many
 from flapscope.vision.stereo import MatchOptions, Rectification, match_markers
 from flapscope.vision.triangulate import reprojection_residuals, triangulate_points, triangulate_q
 
@@ -181,9 +181,8 @@ def measure_pair(
                 "image_size",
                 f"the {side} image is {img.shape[1]} x {img.shape[0]}, the calibration's {w} x {h}",
             )
-    return measure_detections(
-        detect_markers(left, opts.detect), detect_markers(right, opts.detect), rig, options=opts
-    )
+    det_l, det_r = detect_markers_many([left, right], opts.detect)
+    return measure_detections(det_l, det_r, rig, options=opts)
 
 
 def refine_with_bias(

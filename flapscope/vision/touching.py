@@ -17,7 +17,8 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-from flapscope.vision.centres import background_planes, edge_points, fit_conics, ransac_edges
+from flapscope.vision.edges import edge_points, fit_conics, ransac_edges
+from flapscope.vision.windows import background_planes
 
 if TYPE_CHECKING:
     from flapscope.vision.markers import DetectOptions

@@ -107,7 +107,7 @@ def triangulate_points(
     calibration: Calibration,
     *,
     sigma_px: FloatArray | float | None = None,
-    iterations: int = 3,
+    iterations: int = 2,
 ) -> Triangulated:
     """Points from distorted centres (N, 2) px of both views; see the module docstring."""
     ul = np.asarray(uv_left, dtype=np.float64).reshape(-1, 2)
