@@ -112,8 +112,6 @@ class Settings(BaseSettings):
             return {}
         queue = self.broker_folder / "queue"
         processed = self.broker_folder / "processed"
-        for folder in (queue, processed):
-            folder.mkdir(parents=True, exist_ok=True)
         # One folder both ways: what the API writes is what the worker reads.
         return {
             "data_folder_in": str(queue),
@@ -122,6 +120,14 @@ class Settings(BaseSettings):
             "store_processed": False,
             "polling_interval": self.broker_polling_interval_s,
         }
+
+
+    def ensure_broker_folders(self) -> None:
+        """Create the filesystem broker's folders (before a worker or a producer uses them)."""
+        for key in ("data_folder_in", "processed_folder"):
+            folder = self.broker_transport_options().get(key)
+            if folder:
+                Path(folder).mkdir(parents=True, exist_ok=True)
 
 
 @functools.lru_cache(maxsize=1)

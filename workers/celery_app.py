@@ -45,6 +45,7 @@ _APPS: dict[tuple[str, str, str], Celery] = {}
 def _app_for(settings: Settings) -> Celery:
     key = (settings.resolved_broker_url, settings.queue, str(settings.var_dir))
     if key not in _APPS:
+        settings.ensure_broker_folders()
         _APPS[key] = create_celery(settings)
     return _APPS[key]
 

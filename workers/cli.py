@@ -10,6 +10,7 @@ def _run_worker(args: argparse.Namespace) -> int:
     from workers.celery_app import app
 
     settings = get_settings()
+    settings.ensure_broker_folders()
     argv = [
         "worker",
         f"--loglevel={args.loglevel}",

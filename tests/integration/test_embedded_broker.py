@@ -1,0 +1,44 @@
+"""The embedded default carries tasks from the API to a real worker process: SQLite and
+kombu's filesystem transport, no server. A hand-made campaign of uniform grey frames (no
+markers in them) goes through every step; each frame ends measured or refused with its
+reason, and the job ends with the pipeline's verdict, never stuck in the queue."""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+from support.formats import labelled, write_campaign_folder
+from support.platform import zip_folder
+from support.stack import Stack
+
+
+def test_tasks_travel_through_the_filesystem_broker_to_the_worker(
+    embedded_stack: Stack, tmp_path: Path
+) -> None:
+    root = write_campaign_folder(tmp_path / "c", sessions={"ref": labelled("ref", "reference")})
+    with embedded_stack.client() as c:
+        r = c.post(
+            "/api/v1/campaigns",
+            files={"file": ("c.zip", zip_folder(root), "application/zip")},
+            headers=embedded_stack.auth,
+        )
+        assert r.status_code == 201, r.text
+        (session,) = r.json()["sessions"]
+        deadline = time.monotonic() + 120
+        while True:
+            embedded_stack.check_alive()
+            job = c.get(f"/api/v1/jobs/{session['job_id']}").json()
+            if job["status"] in ("succeeded", "failed"):
+                break
+            assert time.monotonic() < deadline, f"{job}\n{embedded_stack.tails()}"
+            time.sleep(0.3)
+        s = c.get(f"/api/v1/sessions/{session['id']}").json()
+        frames = c.get(f"/api/v1/sessions/{session['id']}/frames").json()
+    assert job["attempts"] == 1 and job["stage"] in ("done", "fitting")
+    assert s["frames"]["pending"] == 0 and s["frames"]["total"] == 6
+    assert all(f["status"] == "measured" or f["error"] for f in frames)
+    if job["status"] == "failed":
+        assert job["error"] and "ref" in job["error"]
+    queue = embedded_stack.home / "var" / "broker" / "queue"
+    assert queue.is_dir() and not any(queue.iterdir())  # every message was taken and acknowledged
