@@ -136,6 +136,7 @@ class PointRow(BaseModel):
 class FrameOut(BaseModel):
     revolution: int
     azimuth_index: int
+    time_s: float | None
     status: Literal["pending", "measured", "failed"]
     error: str | None
     n_points: int | None

@@ -121,7 +121,6 @@ class Settings(BaseSettings):
             "polling_interval": self.broker_polling_interval_s,
         }
 
-
     def ensure_broker_folders(self) -> None:
         """Create the filesystem broker's folders (before a worker or a producer uses them)."""
         for key in ("data_folder_in", "processed_folder"):

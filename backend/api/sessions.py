@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from typing import Annotated, Any
 
-from fastapi import APIRouter, Path, Request, Response, status
+from fastapi import APIRouter, Path, Query, Request, Response, status
 
 from backend.api.common import CSV_RESPONSE, PAIR_BODY, SessionId, csv_response, errors, in_transaction
 from backend.deps import PlatformDep, ReadToken, WriteToken
@@ -50,6 +50,9 @@ async def put_frame(
     request: Request,
     platform: PlatformDep,
     _token: WriteToken,
+    time_s: Annotated[
+        float | None, Query(allow_inf_nan=False, description="when the pair was taken, s")
+    ] = None,
 ) -> FrameAccepted:
     limit = platform.settings.max_frame_bytes
     content_type = request.headers.get("content-type", "")
@@ -71,6 +74,7 @@ async def put_frame(
             azimuth_index,
             parts["left"],
             parts["right"],
+            time_s=time_s,
         ),
     )
     return FrameAccepted(

@@ -102,6 +102,8 @@ def put_frame(
     azimuth_index: int,
     left: bytes,
     right: bytes,
+    *,
+    time_s: float | None = None,
 ) -> FrameAccepted:
     """Keep one pair of a streamed session and queue its detection."""
     session = _open_stream_session(db, session_id)
@@ -149,6 +151,7 @@ def put_frame(
     frame.left_sha256, frame.right_sha256 = shas["left"], shas["right"]
     frame.status = "pending"
     frame.error = None
+    frame.time_s = time_s
     db.flush()
     repo.save_frame_result(db, frame, None, None, None)
     frame.status = "pending"

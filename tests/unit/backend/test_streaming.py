@@ -101,12 +101,14 @@ def test_a_repeated_put_replaces_the_pair_idempotently(api: Api, tmp_path: Path,
     r = put(api, sid, 0, 0, grey(35))  # the same pair again: nothing to do
     assert r.status_code == 202 and r.json()["replaced"] is True and r.json()["status"] == "measured"
     assert api.recorder.sent == [] and set(api.storage_files()) == files
-    r = put(api, sid, 0, 0, grey(60))  # another pair for the same slot: replaces the first
+    files = {"left": ("l.png", grey(60)), "right": ("r.png", grey(60))}
+    # another pair for the same slot replaces the first
+    r = api.client.put(f"/api/v1/sessions/{sid}/frames/0/0?time_s=0.25", files=files, headers=api.auth)
     assert r.status_code == 202 and r.json()["replaced"] is True and r.json()["status"] == "pending"
     assert len(api.storage_files()) == len(files)  # the old pair's files are gone
     drain(api)
     frames = api.client.get(f"/api/v1/sessions/{sid}/frames").json()
-    assert len(frames) == 1 and frames[0]["status"] == "measured"
+    assert len(frames) == 1 and (frames[0]["status"], frames[0]["time_s"]) == ("measured", 0.25)
 
 
 def test_bad_pairs_are_refused_and_nothing_is_kept(api: Api, tmp_path: Path) -> None:
