@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import multiprocessing
 import os
+import threading
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
@@ -137,9 +138,9 @@ def _results(rig: SyntheticRig, out: Path, jobs: list[Job], workers: int) -> Ite
         for job in jobs:
             yield _run(job)
         return
-    ctx = multiprocessing.get_context(
-        "fork" if "fork" in multiprocessing.get_all_start_methods() else "spawn"
-    )
+    # Fork is fastest (workers inherit the rig) but unsafe once the parent runs threads.
+    fork = "fork" in multiprocessing.get_all_start_methods() and threading.active_count() == 1
+    ctx = multiprocessing.get_context("fork" if fork else "spawn")
     with ctx.Pool(workers, initializer=_init_worker, initargs=(rig, out)) as pool:
         yield from pool.imap_unordered(_run, jobs, chunksize=1)
 
