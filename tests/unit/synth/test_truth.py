@@ -71,3 +71,44 @@ def test_calibration_truth_projects_the_target(rig: SyntheticRig) -> None:
     ts = np.array([rig.calibration_pose(i)[1] for i in range(6)])
     assert np.all((ts[:, 2] > 4300) & (ts[:, 2] < 5800))
     assert len({tuple(np.round(t)) for t in ts}) == 6
+
+
+def test_reference_defines_the_true_hub_frame(rig: SyntheticRig) -> None:
+    # The method (METHOD.md step 5) fits each marker's circle over a reference revolution:
+    # its normal is the shaft axis and its centre lies on it; heights extrapolate to the
+    # hinge radius at the origin. On the noise-free reference this recovers hub_to_rig.
+    from flapscope.synth.blade import surface_frames
+
+    r_h, t_h = rig.hub_to_rig
+    pts = np.array(
+        [
+            surface_frames(rig.rotor, rig.basis, rig.model_shape(rig.reference, a), rig.marker_arc).point
+            for a in range(18)
+        ]
+    )  # (18, 17, 3) hub frame
+    rig_pts = pts @ r_h.T + t_h
+    for j in (0, 8, 16):
+        p = rig_pts[:, j]
+        centroid = p.mean(axis=0)
+        normal = np.linalg.svd(p - centroid)[2][2]
+        normal *= np.sign(normal @ r_h[:, 2])
+        np.testing.assert_allclose(normal, r_h[:, 2], atol=1e-12)
+        # The circle's centre is the centroid of 18 equally spaced points: on the axis.
+        hub = r_h.T @ (centroid - t_h)
+        np.testing.assert_allclose(hub[:2], 0.0, atol=1e-9)
+    # Z against r is linear in the reference, so any polynomial meets 0 at the hinge.
+    z = pts[0, :, 2]
+    fit = np.polyfit(rig.marker_radii, z, 1)
+    assert np.polyval(fit, rig.rotor.hinge_offset_mm) == pytest.approx(0.0, abs=1e-9)
+
+
+def test_clockwise_rotors_turn_the_other_way() -> None:
+    import dataclasses
+
+    from flapscope.synth import RotorConfig
+
+    cw = SyntheticRig(rotor=dataclasses.replace(RotorConfig(), rotation="cw"))
+    assert cw.campaign.rotor.rotation == "cw"
+    t1 = cw.frame_truth(cw.reference, 0, 1)
+    angle = np.degrees(np.arctan2(t1.centre_hub_mm[:, 1], t1.centre_hub_mm[:, 0]))
+    np.testing.assert_allclose(angle, -20.0, atol=0.1)
