@@ -40,14 +40,24 @@ N_FRAMES = 6
 
 
 def _best(fn: Callable[[], object], *, repeats: int = 5, number: int = 1) -> float:
-    """Best seconds per call of ``fn`` over ``repeats`` runs of ``number`` calls."""
+    """Best CPU seconds of this process per call of ``fn`` over ``repeats`` runs of ``number`` calls.
+
+    CPU time, not wall time: with one thread that is the cost on one core, and it does not
+    count the time other processes of a shared machine hold the core.
+    """
     best = np.inf
     for _ in range(repeats):
-        t0 = time.perf_counter()
+        t0 = time.process_time()
         for _ in range(number):
             fn()
-        best = min(best, (time.perf_counter() - t0) / number)
+        best = min(best, (time.process_time() - t0) / number)
     return float(best)
+
+
+def _reference_op_us() -> float:
+    """Microseconds of a fixed small NumPy operation: 4.2 us on this machine when idle."""
+    a = np.ones((17, 36, 36))
+    return 1e6 * _best(lambda: a * a, repeats=5, number=2000)
 
 
 def _rms(err: np.ndarray) -> float:
@@ -65,10 +75,10 @@ def _match_truth(centres: np.ndarray, truth: np.ndarray, tol: float = 2.0) -> np
 
 
 def _blob_detector() -> cv2.SimpleBlobDetector:
+    """OpenCV's defaults (thresholds 50 to 220 in steps of 10), set for bright 20 px disks."""
     p = cv2.SimpleBlobDetector_Params()
     p.filterByColor = True
     p.blobColor = 255
-    p.minThreshold, p.maxThreshold, p.thresholdStep = 60.0, 220.0, 20.0
     p.filterByArea = True
     p.minArea, p.maxArea = 60.0, 1200.0
     p.filterByCircularity = True
@@ -89,7 +99,9 @@ def _blob_centres(det: cv2.SimpleBlobDetector, img: np.ndarray) -> np.ndarray:
 
 
 def _hough_centres(img: np.ndarray) -> np.ndarray:
-    c = cv2.HoughCircles(img, cv2.HOUGH_GRADIENT_ALT, dp=1.0, minDist=15, param1=150, param2=0.8, minRadius=6, maxRadius=14)
+    c = cv2.HoughCircles(
+        img, cv2.HOUGH_GRADIENT_ALT, dp=1.0, minDist=15, param1=150, param2=0.8, minRadius=6, maxRadius=14
+    )
     return np.zeros((0, 2)) if c is None else np.asarray(c[0, :, :2], dtype=np.float64)
 
 
@@ -101,7 +113,10 @@ def main() -> None:
     t0 = time.perf_counter()
     frames = [rig.render_frame(state, 0, az) for az in np.linspace(0, 17, N_FRAMES).astype(int)]
     print(f"rendered {N_FRAMES} paper-preset pairs (2048 x 2048) in {time.perf_counter() - t0:.1f} s")
-    print(f"load average before timing: {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores; cv2 threads 1")
+    print(
+        f"load average before timing: {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores; cv2 threads 1; "
+        f"reference NumPy op {_reference_op_us():.1f} us (4.2 us idle): times below are CPU times"
+    )
 
     # -- our pipeline: speed -------------------------------------------------------------
     def ours_all() -> None:
@@ -110,7 +125,9 @@ def main() -> None:
 
     t_pair = _best(ours_all, repeats=7) / N_FRAMES
     t_det = _best(lambda: [detect_markers(f.left) for f in frames], repeats=7) / N_FRAMES
-    print(f"ours: {1.0 / t_pair:7.1f} pairs/s ({1e3 * t_pair:.2f} ms a pair; detection {1e3 * t_det:.2f} ms an image)")
+    print(
+        f"ours: {1.0 / t_pair:7.1f} pairs/s ({1e3 * t_pair:.2f} ms a pair; detection {1e3 * t_det:.2f} ms an image)"
+    )
 
     # -- accuracy of ours, SimpleBlobDetector, HoughCircles --------------------------------
     blob = _blob_detector()
@@ -189,7 +206,9 @@ def main() -> None:
                 before3.append(fm.xyz_rig_mm - tr.centre_rig_mm[j])
                 after3.append(fb.xyz_rig_mm - tr.centre_rig_mm[j])
     b2, a2 = np.concatenate(before2), np.concatenate(after2)
-    print(f"perspective bias: centre RMS against the projected true centre {_rms(b2):.4f} px -> {_rms(a2):.4f} px")
+    print(
+        f"perspective bias: centre RMS against the projected true centre {_rms(b2):.4f} px -> {_rms(a2):.4f} px"
+    )
     b3, a3 = np.concatenate(before3), np.concatenate(after3)
     print(
         f"                  3D RMS {_rms(b3):.3f} mm -> {_rms(a3):.3f} mm; mean depth error "
@@ -214,7 +233,9 @@ def main() -> None:
             f"decode a 2048 x 2048 frame: PNG {1e3 * t_png:.2f} ms ({png.size / 1e6:.2f} MB), "
             f"uncompressed TIFF {1e3 * t_tif:.2f} ms ({tif.size / 1e6:.2f} MB)"
         )
-    print(f"load average after timing: {os.getloadavg()[0]:.2f}")
+    print(
+        f"load average after timing: {os.getloadavg()[0]:.2f}; reference NumPy op {_reference_op_us():.1f} us"
+    )
 
 
 if __name__ == "__main__":

@@ -146,9 +146,13 @@ def _window_size(size_px: float, options: DetectOptions) -> int:
 
 
 def _buckets(sizes: NDArray[np.intp]) -> NDArray[np.intp]:
-    """Window size per candidate: the median's for all it fits, the largest for the rest (two batched calls)."""
+    """Window size per candidate: one batched call when the largest window is not much bigger than
+    the median's (a few pixels more cost less than a second call), else the median's and the largest."""
     main = int(np.median(sizes))
-    return np.where(sizes <= main, main, int(sizes.max()))
+    top = int(sizes.max())
+    if top <= main + 8:
+        return np.full_like(sizes, top)
+    return np.where(sizes <= main, main, top)
 
 
 def _judge(est: CentreEstimates, inside: NDArray[np.bool_], options: DetectOptions) -> NDArray[np.object_]:
@@ -251,16 +255,20 @@ def _split_failed(
     rejected: list[Counter[str]],
     opts: DetectOptions,
 ) -> None:
-    """Touching markers: split blobs as wide as the image's single markers and up to three long."""
+    """Touching markers: split blobs as wide and as bright as the image's single markers, up to three long."""
     for k, win_i, origin_i, contrast_i, noise_i, axes_i, r in failed:
         ref = np.concatenate([p[1] for p in parts[k]]) if parts[k] else np.zeros((0, 2))
+        ref_c = np.concatenate([p[3] for p in parts[k]]) if parts[k] else np.zeros(0)
         split = None
         if contrast_i >= opts.min_snr * noise_i:
             if ref.shape[0]:
                 minor, major = float(np.median(ref[:, 1])), float(np.median(ref[:, 0]))
+                c_lo, c_hi = 0.6 * float(np.median(ref_c)), 1.5 * float(np.median(ref_c))
             else:  # no single marker to compare with: the size bounds of the options
                 minor, major = opts.min_diameter_px / 0.7, opts.max_diameter_px / 1.4
-            if 0.7 * minor <= axes_i[1] <= 1.4 * major and axes_i[0] <= 3.3 * major:
+                c_lo, c_hi = 0.0, np.inf
+            sized = 0.7 * minor <= axes_i[1] <= 1.4 * major and axes_i[0] <= 3.3 * major
+            if sized and c_lo <= contrast_i <= c_hi:
                 split = split_touching(win_i, origin_i, contrast_i, noise_i, opts)
         if split is None:
             rejected[k][r] += 1

@@ -165,7 +165,7 @@ def extract_windows(
     inside = (ox >= 0) & (oy >= 0) & (ox + size <= w) & (oy + size <= h)
     ox = np.clip(ox, 0, max(w - size, 0))
     oy = np.clip(oy, 0, max(h - size, 0))
-    idx_y = oy[:, None] + np.arange(size)[None, :]
-    idx_x = ox[:, None] + np.arange(size)[None, :]
-    win = image[idx_y[:, :, None], idx_x[:, None, :]].astype(np.float32)
+    win = np.empty((c.shape[0], size, size), dtype=np.float32)
+    for k, (x0, y0) in enumerate(zip(ox.tolist(), oy.tolist(), strict=True)):
+        win[k] = image[y0 : y0 + size, x0 : x0 + size]  # slices: cheaper than one fancy index
     return win, np.stack([ox, oy], axis=1), inside
