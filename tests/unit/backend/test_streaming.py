@@ -101,9 +101,9 @@ def test_a_repeated_put_replaces_the_pair_idempotently(api: Api, tmp_path: Path,
     r = put(api, sid, 0, 0, grey(35))  # the same pair again: nothing to do
     assert r.status_code == 202 and r.json()["replaced"] is True and r.json()["status"] == "measured"
     assert api.recorder.sent == [] and set(api.storage_files()) == files
-    files = {"left": ("l.png", grey(60)), "right": ("r.png", grey(60))}
+    pair = {"left": ("l.png", grey(60)), "right": ("r.png", grey(60))}
     # another pair for the same slot replaces the first
-    r = api.client.put(f"/api/v1/sessions/{sid}/frames/0/0?time_s=0.25", files=files, headers=api.auth)
+    r = api.client.put(f"/api/v1/sessions/{sid}/frames/0/0?time_s=0.25", files=pair, headers=api.auth)
     assert r.status_code == 202 and r.json()["replaced"] is True and r.json()["status"] == "pending"
     assert len(api.storage_files()) == len(files)  # the old pair's files are gone
     drain(api)
