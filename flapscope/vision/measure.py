@@ -10,7 +10,7 @@ usable marker pair raises :class:`FrameError` with the reason.
 from __future__ import annotations
 
 from collections import Counter
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any, Literal
 
 import numpy as np
@@ -41,6 +41,16 @@ class MeasureOptions:
     triangulation: Literal["points", "q"] = "points"
     min_points: int = 1
     max_residual_px: float = 1.0  # a pair reprojecting worse than this is dropped
+
+    @classmethod
+    def for_marker_size(cls, diameter_px: float, **changes: Any) -> MeasureOptions:
+        """Options for markers about ``diameter_px`` across in the images (see :func:`expected_marker_px`)."""
+        return replace(cls(detect=DetectOptions.for_marker_size(diameter_px)), **changes)
+
+
+def expected_marker_px(calibration: Calibration, diameter_mm: float, depth_mm: float) -> float:
+    """The image diameter (px) of a marker of ``diameter_mm`` facing the left camera at ``depth_mm``."""
+    return float(calibration.left.K[0][0] * diameter_mm / depth_mm)
 
 
 @dataclass(frozen=True)

@@ -82,6 +82,20 @@ class Rectification:
             image_size=calibration.image_size,
         )
 
+    def disparity_px(self, depth_mm: float) -> float:
+        """Rectified disparity (px) of a point ``depth_mm`` in front of the rig: f B / Z."""
+        return float(abs(self.P2[0, 3]) / depth_mm)
+
+    def match_options(self, near_mm: float, far_mm: float, **changes: float) -> MatchOptions:
+        """Matching options whose disparity window covers depths ``near_mm`` to ``far_mm``.
+
+        A depth prior settles the one case order cannot: a blade along the baseline seen
+        with different markers missing at its two ends in the two views.
+        """
+        return MatchOptions(
+            min_disparity_px=self.disparity_px(far_mm), max_disparity_px=self.disparity_px(near_mm), **changes
+        )
+
     def rectify_left(self, uv: FloatArray) -> FloatArray:
         """(N, 2) rectified px (x, y) of (N, 2) distorted left-image px."""
         return _rectify(uv, self.K1, self.d1, self.R1, self.P1)

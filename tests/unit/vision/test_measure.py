@@ -13,6 +13,7 @@ from flapscope.vision.measure import (
     FrameMeasurement,
     MeasureOptions,
     StereoRig,
+    expected_marker_px,
     measure_pair,
     refine_with_bias,
 )
@@ -81,3 +82,15 @@ def test_a_frame_without_markers_raises_with_the_reason(setup) -> None:  # type:
     with pytest.raises(FrameError) as err:
         measure_pair(blank[:100], blank, sr)
     assert err.value.reason == "image_size"
+
+
+def test_small_preset_with_options_for_its_marker_size() -> None:
+    """The small preset renders 1024 px frames: 10 px markers need a finer candidate stride."""
+    rig = SyntheticRig.from_preset("small", seed=0)
+    sr = StereoRig.from_calibration(rig.calibration)
+    fr = rig.render_frame(rig.states[1], 0, 3)
+    size = expected_marker_px(rig.calibration, 44.0, 5000.0)
+    assert 9.0 < size < 11.5, size
+    fm = measure_pair(fr.left, fr.right, sr, options=MeasureOptions.for_marker_size(size))
+    err = np.linalg.norm(fm.xyz_rig_mm[:, None, :] - fr.truth.centre_rig_mm[None], axis=2).min(axis=1)
+    assert len(fm) == 17 and float(np.sqrt(np.mean(err**2))) < 0.5, (len(fm), err)

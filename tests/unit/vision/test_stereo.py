@@ -92,3 +92,13 @@ def test_blade_direction_is_oriented() -> None:
 def test_no_detections_in_one_view() -> None:
     m = match_markers(np.zeros((3, 2)), np.zeros((0, 2)))
     assert m.left.size == 0 and m.rejected == {"no_epipolar_partner": 3}
+
+
+def test_disparity_window_from_a_depth_range(rig: SyntheticRig) -> None:
+    """f B / Z in rectified pixels: the rig's true points at ~5 m fall inside a 4.5-5.5 m window."""
+    rect = Rectification.from_calibration(rig.calibration)
+    tr = rig.frame_truth(rig.states[1], 0, 7)
+    d = rect.rectify_left(tr.uv_left)[:, 0] - rect.rectify_right(tr.uv_right)[:, 0]
+    opts = rect.match_options(4500.0, 5500.0)
+    assert np.all((d > opts.min_disparity_px) & (d < opts.max_disparity_px)), (d, opts)
+    assert opts.max_disparity_px / opts.min_disparity_px == pytest.approx(5500.0 / 4500.0)
