@@ -245,7 +245,7 @@ def _label(
         a = assign_ids(m.xyz_rig_mm, axis_point, axis_dir, campaign.markers, blade=blade)
         for k, v in a.unproven.items():
             unproven[k] += v
-        keep = np.array([int(i) in valid_ids for i in a.ids], dtype=bool) & (a.ids != 0)
+        keep = a.proven_mask & np.array([int(i) in valid_ids for i in a.ids], dtype=bool)
         if not keep.any():
             empty += 1
             continue

@@ -28,13 +28,21 @@ class AxisError(ValueError):
 
 @dataclass(frozen=True)
 class IdAssignment:
-    """ids (N,) int (0 where not proven), radius_mm (N,), the common offset (mm), reasons, missing ids."""
+    """ids (N,) int (-1 where not proven), radius_mm (N,), the common offset (mm), reasons, missing ids."""
 
     ids: NDArray[np.int64]
     radius_mm: FloatArray
     offset_mm: float
     unproven: dict[str, int]
     missing: tuple[int, ...]
+    proven: NDArray[np.bool_] | None = None  # (N,) which points have an id (None: none do)
+
+    @property
+    def proven_mask(self) -> NDArray[np.bool_]:
+        """(N,) bool: the points whose id is proven (their ``ids`` entry is meaningful)."""
+        if self.proven is None:
+            return np.zeros(self.ids.shape, dtype=bool)
+        return self.proven
 
 
 def radii_from_axis(points: FloatArray, axis_point: FloatArray, axis_direction: FloatArray) -> FloatArray:
@@ -65,6 +73,9 @@ def assign_ids(
     specs = [m for m in markers if blade is None or m.blade == blade]
     if not specs:
         raise ValueError("no markers in the layout for this blade")
+    # Work on ranks by nominal radius (1..K, 0 for none), so that the order check holds
+    # whatever the campaign's ids are; ranks become ids (-1 for none) at the end.
+    specs = sorted(specs, key=lambda m: m.radius_mm)
     nominal = np.array([m.radius_mm for m in specs], dtype=np.float64)
     id_of = np.array([m.id for m in specs], dtype=np.int64)
     r = radii_from_axis(points, axis_point, axis_direction)
@@ -92,11 +103,12 @@ def assign_ids(
         if claimed[k] > 1:
             reasons["duplicate"] += 1
         else:
-            ids[i] = id_of[k]
+            ids[i] = k + 1
     _enforce_order(ids, reasons)
-    seen = set(int(i) for i in ids if i)
-    missing = tuple(int(i) for i in id_of if int(i) not in seen)
-    return IdAssignment(ids, r, offset, {k: v for k, v in reasons.items() if v}, missing)
+    seen = set(int(i) - 1 for i in ids if i)
+    missing = tuple(int(id_of[k]) for k in range(id_of.size) if k not in seen)
+    out = np.where(ids > 0, id_of[np.maximum(ids, 1) - 1], -1).astype(np.int64)
+    return IdAssignment(out, r, offset, {k: v for k, v in reasons.items() if v}, missing, ids > 0)
 
 
 def _enforce_order(ids: NDArray[np.int64], reasons: Counter[str]) -> None:
