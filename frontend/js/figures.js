@@ -160,7 +160,7 @@ export function drawLaw(id, { title, samples, means, law, paper, modeValues }) {
       x: used.map((s) => s.azimuth_deg),
       y: used.map((s) => s.flap_mm),
       customdata: used.map((s) => s.revolution),
-      marker: { color: "#8c959f", size: 4, opacity: 0.6 },
+      marker: { color: "#57606a", size: 6, symbol: "circle-open", opacity: 0.8 },
       hovertemplate: "revolution %{customdata}<br>\u03c8 %{x:.1f} deg<br>flap %{y:.2f} mm<extra></extra>",
     });
     if (rejected.length) {
