@@ -45,12 +45,12 @@ from flapscope.rotor.leadlag import LeadLagTable, lead_lag
 from flapscope.rotor.points import PointTable
 from flapscope.vision.calibration import calibrate_stereo_images
 from flapscope.vision.ids import AxisError, assign_ids, estimate_axis_from_blade_lines
-from flapscope.vision.markers import DetectOptions
 from flapscope.vision.measure import (
     FrameError,
     FrameMeasurement,
     MeasureOptions,
     StereoRig,
+    expected_marker_px,
     measure_pair,
     refine_with_bias,
 )
@@ -145,12 +145,18 @@ def working_distance_mm(campaign: Campaign, calibration: Calibration) -> float:
     return float(t1)
 
 
-def default_options(campaign: Campaign, calibration: Calibration) -> MeasureOptions:
-    """Detection sized for the campaign's markers as the rig should see them."""
+def default_options(
+    campaign: Campaign, calibration: Calibration, *, rig: StereoRig | None = None, depth_factor: float = 1.5
+) -> MeasureOptions:
+    """Detection sized for the campaign's markers as the rig should see them, and matching
+    limited to disparities of depths within ``depth_factor`` of the working distance."""
     distance = working_distance_mm(campaign, calibration)
-    fx = calibration.left.K[0][0]
-    diameter_px = float(np.median([m.diameter_mm for m in campaign.markers])) * fx / distance
-    return MeasureOptions(detect=DetectOptions.for_marker_size(diameter_px))
+    diameter_mm = float(np.median([m.diameter_mm for m in campaign.markers]))
+    stereo = rig if rig is not None else StereoRig.from_calibration(calibration)
+    return MeasureOptions.for_marker_size(
+        expected_marker_px(calibration, diameter_mm, distance),
+        match=stereo.rectification.match_options(distance / depth_factor, distance * depth_factor),
+    )
 
 
 class Measurer:
@@ -162,7 +168,7 @@ class Measurer:
         self.campaign = campaign
         self.calibration = calibration
         self.rig = StereoRig.from_calibration(calibration)
-        self.options = options or default_options(campaign, calibration)
+        self.options = options or default_options(campaign, calibration, rig=self.rig)
 
     def measure(
         self, left: Image, right: Image, *, revolution: int, azimuth_index: int, name: str = ""
