@@ -239,7 +239,7 @@ def detect_markers_many(images: Sequence[Image], options: DetectOptions | None =
                 )
             for i in np.flatnonzero(~good):
                 k, r = int(tag[idx[i]]), str(reason[i])
-                if opts.split_touching and inside[i] and r in ("not_elliptical", "elongated"):
+                if opts.split_touching and inside[i] and r in ("not_elliptical", "elongated", "fit_failed"):
                     failed.append(
                         (k, win[i], origins[i], float(est.contrast[i]), float(est.noise[i]), est.axes[i], r)
                     )
@@ -269,7 +269,8 @@ def _split_failed(
                 c_lo, c_hi = 0.0, np.inf
             sized = 0.7 * minor <= axes_i[1] <= 1.4 * major and axes_i[0] <= 3.3 * major
             if sized and c_lo <= contrast_i <= c_hi:
-                split = split_touching(win_i, origin_i, contrast_i, noise_i, opts)
+                expect = (major, minor) if ref.shape[0] else None
+                split = split_touching(win_i, origin_i, contrast_i, noise_i, opts, expected_axes=expect)
         if split is None:
             rejected[k][r] += 1
         else:

@@ -18,7 +18,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from flapscope.vision.edges import edge_points, fit_conics, ransac_edges
-from flapscope.vision.windows import background_planes
+from flapscope.vision.windows import ring_planes
 
 if TYPE_CHECKING:
     from flapscope.vision.markers import DetectOptions
@@ -56,8 +56,18 @@ def _measure_part(
     r: float,
     options: DetectOptions,
     rng: np.random.Generator,
+    *,
+    noise: float = 1.0,
+    min_inliers: float = 0.5,
+    hidden_only: bool = False,
 ) -> tuple[FloatArray, FloatArray, float, float, float] | None:
-    """Centre (2,) about the window middle, axes, angle, residual and sigma of part ``k``, or None."""
+    """Centre (2,) about the window middle, axes, angle, residual and sigma of part ``k``, or None.
+
+    None unless at least ``min_inliers`` of the rays give edge points on one ellipse; with
+    ``hidden_only`` also None if any edge point (away from the other parts) lies outside that
+    ellipse by more than the edge noise allows: light was added there (a glint), which would
+    pull the fit; only a dark cover, hiding part of the disk, is measured round.
+    """
     s = v.shape[0]
     mid = (s - 1) / 2.0
     keep_off = 1.5 + 2.5 * options.blur_hint_px
@@ -79,14 +89,26 @@ def _measure_part(
         iy = np.rint(pts[0, :, 1] + mid).astype(np.intp)
         inside = (ix >= 1) & (iy >= 1) & (ix < s - 1) & (iy < s - 1)
         valid[0] &= inside & (far[np.clip(iy, 0, s - 1), np.clip(ix, 0, s - 1)] > keep_off)
-        if valid.sum() < N_RAYS_SPLIT // 2:
+        need = int(np.ceil(min_inliers * N_RAYS_SPLIT))
+        if valid.sum() < need:
             return None
         inl = ransac_edges(pts, valid, tol_px=0.15, rng=rng, n_iter=40)
         cen, axes, ang, resid, _dev, ok = fit_conics(pts, inl.astype(np.float64))
-        if not ok[0] or inl.sum() < N_RAYS_SPLIT // 2:
+        if not ok[0] or inl.sum() < need:
             return None
         centre = cen[0]
         res = (cen[0], axes[0], float(ang[0]), float(resid[0]), int(inl.sum()))
+        if hidden_only:
+            rel = pts[0] - cen[0]
+            theta = np.arctan2(rel[:, 1], rel[:, 0]) - np.radians(ang[0])
+            a, b = axes[0, 0] / 2.0, axes[0, 1] / 2.0
+            r_ell = a * b / np.sqrt((b * np.cos(theta)) ** 2 + (a * np.sin(theta)) ** 2)
+            # Any edge point beyond the ellipse by more than 4 edge-noise sigmas: light was added.
+            slope = contrast / (options.blur_hint_px * np.sqrt(2.0 * np.pi))
+            tol_out = max(0.06, 4.0 * noise / slope)
+            outward = valid[0] & (np.hypot(rel[:, 0], rel[:, 1]) - r_ell > tol_out)
+            if outward.any():
+                return None
     if res is None:
         return None
     c, ax, ang_deg, resid_px, n_in = res
@@ -104,17 +126,29 @@ def split_touching(
     contrast: float,
     noise: float,
     options: DetectOptions,
+    *,
+    expected_axes: tuple[float, float] | None = None,
 ) -> SplitResult | None:
-    """Centres, axes, angles, contrasts, residuals and sigmas of the 2 or 3 disks of one blob, or None.
+    """Centres, axes, angles, contrasts, residuals and sigmas of the disks of one failed blob, or None.
 
-    ``window`` (S, S) float32 DN, ``origin`` its pixel (x, y). None when the blob does not
-    split into 2 or 3 parts of which at least one fits an ellipse from half its rays
-    (a part cut by the window's edge is left to its own candidate's window).
+    ``window`` (S, S) float32 DN, ``origin`` its pixel (x, y). Two or three touching disks
+    are split and each measured from its own edge; a part cut by the window's edge is left
+    to its own candidate's window. A single disk partly hidden (a straight cut, a bump) is
+    measured from the arc that remains when at least 70 % of its rays lie on one ellipse
+    of the frame's marker size (``expected_axes``: full major and minor axes, px, +-15 %).
+    None when nothing can be measured that well.
     """
     s = window.shape[0]
-    coef, _ = background_planes(window[None].astype(np.float64))
+    # The ground: a plane through the window's dark pixels only (not the markers, not the
+    # sky past a blade's edge, not a glint), as the single-disk estimator takes it.
+    w = window.astype(np.float64)
+    ground = float(np.percentile(w, 20.0))
+    q = s // 4
+    peak = float(w[q : s - q, q : s - q].max())
+    dark = w < ground + 0.25 * (peak - ground)
+    coef, _ = ring_planes(w[None], dark[None])
     yy, xx = np.mgrid[0:s, 0:s].astype(np.float64) - (s - 1) / 2.0
-    v = window.astype(np.float64) - (coef[0, 0] + coef[0, 1] * xx + coef[0, 2] * yy)
+    v = w - (coef[0, 0] + coef[0, 1] * xx + coef[0, 2] * yy)
     mask = (v > 0.5 * contrast).astype(np.uint8)
     seeds, r = _seeds(mask)
     if not 1 <= seeds.shape[0] <= 3:
@@ -132,7 +166,10 @@ def split_touching(
         # the parts are the connected pieces of the half-contrast mask.
         _, comp = cv2.connectedComponents(mask, connectivity=8)
         own = comp[round(float(seeds[0, 1])), round(float(seeds[0, 0]))]
-        if own == 0 or not np.any((comp != own) & (comp != 0)):
+        if own == 0:
+            return None
+        alone = not np.any((comp != own) & (comp != 0))
+        if alone and expected_axes is None:
             return None
         labels = np.where(comp == own, 1, np.where(comp != 0, 2, 0)).astype(np.int32)
         seeds = np.vstack([seeds, seeds])  # part 2 (the neighbour's piece) is not measured here
@@ -140,8 +177,15 @@ def split_touching(
     mid = (s - 1) / 2.0
     out: list[tuple[float, ...]] = []
     rng = np.random.default_rng(7)
+    alone = n_measure == 1 and not np.any(labels == 2)
     for k in range(n_measure):
-        part = _measure_part(v, labels, seeds, k, contrast, r, options, rng)
+        part = _measure_part(
+            v, labels, seeds, k, contrast, r, options, rng, min_inliers=0.7 if alone else 0.5
+        )
+        if part is not None and expected_axes is not None:
+            ax = part[1]
+            if abs(ax[0] / expected_axes[0] - 1.0) > 0.15 or abs(ax[1] / expected_axes[1] - 1.0) > 0.15:
+                part = None
         if part is not None:
             c, ax, ang_deg, resid_px, sigma = part
             out.append(

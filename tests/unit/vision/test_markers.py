@@ -91,11 +91,16 @@ CAM = Camera(K, np.array([-0.05, 0.012, 0.0, 0.0, 0.0]), np.eye(3), np.zeros(3))
 NORMAL = np.array([0.05, -0.1, -1.0]) / np.linalg.norm([0.05, -0.1, -1.0])
 
 
-def _scene(centres: np.ndarray, seed: int, occluder: tuple[float, float, float] | None = None) -> np.ndarray:
+def _scene(
+    centres: np.ndarray,
+    seed: int,
+    occluder: tuple[float, float, float] | None = None,
+    occluder_rows: tuple[float, float] = (0.0, 2048.0),
+) -> np.ndarray:
     """A 2048 x 2048 frame: 44 mm disks at ``centres`` (mm) on a 28 DN ground, blur 0.6 px, noise 2 DN.
 
-    ``occluder`` (a, b, c): the half-plane a x + b y > c (pixels) is painted over in ground grey
-    before the blur, as a blade edge or a hand in front of the marker would hide it.
+    ``occluder`` (a, b, c): the half-plane a x + b y > c (pixels), within ``occluder_rows``, is
+    painted over in ground grey before the blur, as an edge in front of the marker would hide it.
     """
     img = np.full((2048, 2048), 28.0)
     render_disks(
@@ -104,7 +109,9 @@ def _scene(centres: np.ndarray, seed: int, occluder: tuple[float, float, float] 
     if occluder is not None:
         a, b, c = occluder
         yy, xx = np.mgrid[0:2048, 0:2048]
-        cover = np.clip(a * xx + b * yy - c + 0.5, 0.0, 1.0)
+        cover = np.clip(a * xx + b * yy - c + 0.5, 0.0, 1.0) * (
+            (yy >= occluder_rows[0]) & (yy < occluder_rows[1])
+        )
         img = img * (1 - cover) + 28.0 * cover
     import cv2
 
@@ -112,7 +119,7 @@ def _scene(centres: np.ndarray, seed: int, occluder: tuple[float, float, float] 
     return finish(img, noise_dn=2.0, rng=np.random.default_rng(seed))
 
 
-@pytest.mark.parametrize("gap_px", [-1.0, 0.0, 1.0, 2.5])
+@pytest.mark.parametrize("gap_px", [-2.0, -1.0, 0.0, 0.5, 1.0, 2.5])
 def test_touching_markers_found_or_refused_never_mislocated(gap_px: float) -> None:
     """Two disks whose images are ``gap_px`` apart (negative: overlapping)."""
     z = 5000.0
@@ -124,20 +131,27 @@ def test_touching_markers_found_or_refused_never_mislocated(gap_px: float) -> No
     err = _nearest(det.centres, truth)
     assert len(det) <= 2
     assert np.all(err < MISLOCATED_PX), f"gap {gap_px} px: centres off by {err} px (refused {det.rejected})"
-    if gap_px >= 1.0:  # apart: both are ordinary markers
-        assert len(det) == 2, f"gap {gap_px} px: {len(det)} found, refused {det.rejected}"
+    # Measured: all found, split by the watershed when they touch (errors <= 0.02 px).
+    assert len(det) == 2, f"gap {gap_px} px: {len(det)} found, refused {det.rejected}"
 
 
 @pytest.mark.parametrize("depth_px", [0.3, 0.7, 1.5, 3.0, 6.0])
 def test_partly_occluded_marker_found_or_refused_never_mislocated(depth_px: float) -> None:
-    """A straight edge cuts ``depth_px`` into the disk's image (sagitta of the hidden cap)."""
-    centres = np.array([[-400.0, 300.0, 5000.0]])
+    """A straight edge cuts ``depth_px`` into one disk's image (sagitta of the hidden cap); two
+    whole disks elsewhere in the frame give the marker size that the remaining arc must match."""
+    centres = np.array([[-400.0, 300.0, 5000.0], [600.0, -500.0, 5000.0], [900.0, 700.0, 5000.0]])
     truth = projected_disk_centroids(CAM, centres, NORMAL, 44.0)
     r_px = 44.0 * K[0, 0] / 5000.0 / 2.0
-    x_cut = truth[0, 0] + r_px - depth_px  # hide x > x_cut
-    det = detect_markers(_scene(centres, seed=7, occluder=(1.0, 0.0, x_cut)))
+    x_cut = truth[0, 0] + r_px - depth_px  # hide x > x_cut, near the first disk only
+    a, c = 1.0, x_cut
+    det = detect_markers(
+        _scene(centres, seed=7, occluder=(a, 0.0, c), occluder_rows=(truth[0, 1] - 30, truth[0, 1] + 30))
+    )
     err = _nearest(det.centres, truth)
-    assert np.all(err < MISLOCATED_PX), f"cut {depth_px} px: centre off by {err} px (refused {det.rejected})"
+    assert np.all(err < MISLOCATED_PX), f"cut {depth_px} px: centres off by {err} px (refused {det.rejected})"
+    assert len(det) >= 2, f"cut {depth_px} px: the whole disks were lost ({det.rejected})"
+    if depth_px <= 3.0:  # measured from the arc that remains (>= 70 % of its rays): found
+        assert len(det) == 3, f"cut {depth_px} px: refused {det.rejected}"
 
 
 def test_refusals_are_counted_by_reason() -> None:
