@@ -13,6 +13,7 @@ short transaction, computes, and writes in another.
 from __future__ import annotations
 
 import hashlib
+import inspect
 import json
 import logging
 from collections import OrderedDict
@@ -317,6 +318,8 @@ def fit_session(ctx: Context, job_id: str, final: bool) -> None:
         points = repo.frame_points(db, session.id)
         errors = [f"r{f.revolution} a{f.azimuth_index}: {f.error}" for f in frames if f.status == "failed"]
         campaign_obj = parse_campaign(campaign.spec, "campaign.json")
+        calibration = repo.get_calibration(db, campaign.id)
+        solved = calibration.solved if calibration is not None else None
     if not ready:
         if final:
             _wait_for_reference(ctx, job_id)
@@ -330,8 +333,12 @@ def fit_session(ctx: Context, job_id: str, final: bool) -> None:
                 + (f"; first problems: {'; '.join(errors[:3])}" if errors else "")
             )
         fps = [pipeline.FramePoints.from_dict(d) for d in points]
+        # The stereo rig corrects the centres' perspective bias, as `flapscope process` does.
+        rig = _rig_option(campaign.spec, solved)
         if session.role == "reference":
-            rr = pipeline.reference_result(campaign_obj, spec, fps)
+            rr = pipeline.reference_result(
+                campaign_obj, spec, fps, **_accepted(pipeline.reference_result, rig)
+            )
             outcome = {
                 "flap": rr.flap_rows(),
                 "points": rr.points_rows(),
@@ -339,7 +346,9 @@ def fit_session(ctx: Context, job_id: str, final: bool) -> None:
             }
         else:
             ref_result = pipeline.ReferenceResult.from_dict(reference)
-            sr = pipeline.session_result(campaign_obj, spec, fps, ref_result)
+            sr = pipeline.session_result(
+                campaign_obj, spec, fps, ref_result, **_accepted(pipeline.session_result, rig)
+            )
             outcome = {
                 "flap": sr.flap_rows(),
                 "points": sr.points_rows(),
@@ -373,6 +382,19 @@ def fit_session(ctx: Context, job_id: str, final: bool) -> None:
         if session_row.role == "reference":
             for waiting in repo.jobs_in_stage(db, session_row.campaign_id, WAITING_REFERENCE):
                 enqueue_after_commit(db, TASK_FIT, waiting.id, True)
+
+
+def _rig_option(campaign_spec: dict[str, Any], solved: dict[str, Any] | None) -> dict[str, Any]:
+    if solved is None:
+        return {}
+    rig = getattr(_measurer(campaign_spec, solved), "rig", None)
+    return {} if rig is None else {"rig": rig}
+
+
+def _accepted(fn: Any, options: dict[str, Any]) -> dict[str, Any]:
+    """The options ``fn`` takes (stage-2 functions take the rig where they can use it)."""
+    params = inspect.signature(fn).parameters
+    return {k: v for k, v in options.items() if k in params}
 
 
 def _rows(result: Any, kind: str) -> list[dict[str, Any]]:

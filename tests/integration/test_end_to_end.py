@@ -1,0 +1,188 @@
+"""End to end through real processes: a campaign uploaded over HTTP to the API, processed
+by a Celery worker, gives the same flap tables as `flapscope process` on the same folder;
+a session streamed pair by pair gives the same as the uploaded one; on PostgreSQL + Redis
+and on the embedded default (SQLite + filesystem broker).
+
+Same code, same frames, same calibration: the tables agree to floating-point rounding
+(the worker sums the same numbers, maybe in another order), so the tolerance is 1e-9 mm
+(and 1e-12 relative) where flap values are tens of millimetres.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import subprocess
+import sys
+import time
+import zipfile
+from pathlib import Path
+from typing import Any
+
+import pytest
+from support.stack import Stack
+from support.tiny import write_tiny_campaign
+
+KEY = ("azimuth_index", "marker_id")
+INTS = ("azimuth_index", "marker_id", "n_used", "n_rejected")
+COLUMNS = "azimuth_index,azimuth_deg,marker_id,r_mm,r_over_R,flap_mm,flap_std_mm,n_used,n_rejected"
+ABS_MM = 1e-9
+REL = 1e-12
+
+
+@pytest.fixture(scope="session")
+def tiny_campaign(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    return write_tiny_campaign(tmp_path_factory.mktemp("tiny") / "campaign")
+
+
+@pytest.fixture(scope="session")
+def processed(tiny_campaign: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """`flapscope process` on the tiny campaign: the reference tables."""
+    out = tmp_path_factory.mktemp("processed") / "out"
+    r = subprocess.run(
+        [sys.executable, "-m", "flapscope.cli", "process", str(tiny_campaign), "--out", str(out), "--quiet"],
+        capture_output=True,
+        text=True,
+        timeout=900,
+    )
+    assert r.returncode == 0, r.stderr
+    return out
+
+
+@pytest.fixture(scope="session")
+def campaign_zip(tiny_campaign: Path) -> bytes:
+    buf = io.BytesIO()
+    with zipfile.ZipFile(buf, "w", zipfile.ZIP_STORED) as zf:
+        for p in sorted(tiny_campaign.rglob("*")):
+            rel = p.relative_to(tiny_campaign).as_posix()
+            if p.is_file() and not rel.startswith("truth/"):
+                zf.write(p, rel)
+    return buf.getvalue()
+
+
+def parse_flap_csv(text: str) -> list[dict[str, Any]]:
+    rows = list(csv.DictReader(io.StringIO(text)))
+    return [{k: (int(v) if k in INTS else float(v)) for k, v in r.items()} for r in rows]
+
+
+def assert_same_table(got: list[dict[str, Any]], want: list[dict[str, Any]], what: str) -> None:
+    assert got, f"{what}: empty flap table"
+    g = {tuple(r[k] for k in KEY): r for r in got}
+    w = {tuple(r[k] for k in KEY): r for r in want}
+    assert set(g) == set(w), f"{what}: rows differ: {sorted(set(g) ^ set(w))[:5]}"
+    for key, wr in w.items():
+        gr = g[key]
+        for col, wv in wr.items():
+            if col in INTS:
+                assert gr[col] == wv, (what, key, col)
+            else:
+                assert gr[col] == pytest.approx(wv, rel=REL, abs=ABS_MM), (what, key, col)
+
+
+def upload(stack: Stack, data: bytes) -> dict[str, Any]:
+    with stack.client() as c:
+        r = c.post(
+            "/api/v1/campaigns", content=data, headers={"Content-Type": "application/zip", **stack.auth}
+        )
+    assert r.status_code == 201, r.text
+    created = dict(r.json())
+    stack.wait_jobs([s["job_id"] for s in created["sessions"]])
+    return created
+
+
+def api_flap(stack: Stack, session_id: str) -> list[dict[str, Any]]:
+    with stack.client() as c:
+        r = c.get(f"/api/v1/sessions/{session_id}/flap.csv")
+        assert r.status_code == 200
+        assert r.text.splitlines()[0] == COLUMNS
+        rows = parse_flap_csv(r.text)
+        as_json = c.get(f"/api/v1/sessions/{session_id}/flap").json()
+    assert_same_table(as_json, rows, "flap as JSON against flap.csv")
+    return rows
+
+
+def check_against_process(stack: Stack, created: dict[str, Any], processed: Path) -> None:
+    for s in created["sessions"]:
+        want = parse_flap_csv((processed / s["label"] / "flap.csv").read_text())
+        assert_same_table(api_flap(stack, s["id"]), want, s["label"])
+
+
+def test_an_uploaded_campaign_gives_the_flap_tables_of_flapscope_process(
+    pg_stack: Stack, campaign_zip: bytes, processed: Path
+) -> None:
+    created = upload(pg_stack, campaign_zip)
+    assert sorted(s["label"] for s in created["sessions"]) == sorted(
+        p.name for p in processed.iterdir() if p.is_dir()
+    )
+    check_against_process(pg_stack, created, processed)
+    with pg_stack.client() as c:
+        campaign = c.get(f"/api/v1/campaigns/{created['id']}").json()
+        assert {s["status"] for s in campaign["sessions"]} == {"succeeded"}
+        cyclic = c.get(f"/api/v1/campaigns/{created['id']}/cyclic").json()
+    want = json.loads((processed / "cyclic.json").read_text())["cyclic"]
+    assert [(e["label"], e["base_label"]) for e in cyclic] == [(e["label"], e["base_label"]) for e in want]
+    for got_e, want_e in zip(cyclic, want, strict=True):
+        # The deltas come from the same flap rows: the same numbers to rounding.
+        assert [d["delta_mm"] for d in got_e["deltas"]] == pytest.approx(
+            [d["delta_mm"] for d in want_e["deltas"]], rel=REL, abs=ABS_MM
+        )
+        assert got_e["fit"]["amplitude_mm"] == pytest.approx(want_e["fit"]["amplitude_mm"], rel=1e-9)
+
+
+def test_a_streamed_session_gives_the_same_table_as_the_uploaded_one(
+    pg_stack: Stack, campaign_zip: bytes, tiny_campaign: Path
+) -> None:
+    created = upload(pg_stack, campaign_zip)
+    uploaded = {s["label"]: s["id"] for s in created["sessions"]}
+    label = "750rpm-col4-down"
+    folder = tiny_campaign / "sessions" / label
+    spec = json.loads((folder / "session.json").read_text())
+    frames = spec["frames"]
+    stream = {**spec, "label": f"{label}-streamed", "frames": []}
+    with pg_stack.client() as c:
+        r = c.post(f"/api/v1/campaigns/{created['id']}/streams", json=stream, headers=pg_stack.auth)
+        assert r.status_code == 201, r.text
+        sid = r.json()["id"]
+
+        def put(frame: dict[str, Any]) -> None:
+            files = {
+                "left": ("left.png", (folder / frame["left"]).read_bytes(), "image/png"),
+                "right": ("right.png", (folder / frame["right"]).read_bytes(), "image/png"),
+            }
+            url = f"/api/v1/sessions/{sid}/frames/{frame['revolution']}/{frame['azimuth_index']}"
+            r = c.put(url, files=files, headers=pg_stack.auth)
+            assert r.status_code == 202, r.text
+
+        first = [f for f in frames if f["revolution"] == 0]
+        rest = [f for f in frames if f["revolution"] != 0]
+        for f in reversed(first):  # out of order, as a rig's retries may send them
+            put(f)
+        put(first[0])  # a repeat of the same pair changes nothing
+        # The table grows while the session runs: provisional once revolution 0 is complete.
+        deadline = time.monotonic() + 300
+        while not c.get(f"/api/v1/sessions/{sid}/flap").json():
+            pg_stack.check_alive()
+            assert time.monotonic() < deadline, pg_stack.tails()
+            time.sleep(0.5)
+        assert c.get(f"/api/v1/sessions/{sid}").json()["provisional"] is True
+        for f in rest:
+            put(f)
+        r = c.post(f"/api/v1/sessions/{sid}/close", headers=pg_stack.auth)
+        assert r.status_code == 202
+        pg_stack.wait_jobs([r.json()["job_id"]])
+        s = c.get(f"/api/v1/sessions/{sid}").json()
+        assert (s["status"], s["provisional"], s["frames"]["total"]) == ("succeeded", False, len(frames))
+    assert_same_table(
+        api_flap(pg_stack, sid), api_flap(pg_stack, uploaded[label]), "streamed against uploaded"
+    )
+
+
+def test_the_embedded_default_gives_the_same_tables(
+    embedded_stack: Stack, campaign_zip: bytes, processed: Path
+) -> None:
+    assert embedded_stack.env.get("FLAPSCOPE_DATABASE_URL") is None  # SQLite, filesystem broker
+    created = upload(embedded_stack, campaign_zip)
+    check_against_process(embedded_stack, created, processed)
+    assert (embedded_stack.home / "var" / "flapscope.db").is_file()
+    assert (embedded_stack.home / "var" / "broker" / "queue").is_dir()
