@@ -35,6 +35,7 @@ from flapscope.vision.measure import (  # noqa: E402
     measure_pair,
     refine_with_bias,
 )
+from flapscope.vision.standard_part import StandardPartSettings, format_table, standard_part_table  # noqa: E402
 
 N_FRAMES = 6
 
@@ -52,6 +53,12 @@ def _best(fn: Callable[[], object], *, repeats: int = 5, number: int = 1) -> flo
             fn()
         best = min(best, (time.process_time() - t0) / number)
     return float(best)
+
+
+def _wall(fn: Callable[[], object]) -> float:
+    t0 = time.perf_counter()
+    fn()
+    return time.perf_counter() - t0
 
 
 def _reference_op_us() -> float:
@@ -124,9 +131,11 @@ def main() -> None:
             measure_pair(f.left, f.right, sr)
 
     t_pair = _best(ours_all, repeats=7) / N_FRAMES
+    t_wall = min(_wall(ours_all) for _ in range(5)) / N_FRAMES
     t_det = _best(lambda: [detect_markers(f.left) for f in frames], repeats=7) / N_FRAMES
     print(
-        f"ours: {1.0 / t_pair:7.1f} pairs/s ({1e3 * t_pair:.2f} ms a pair; detection {1e3 * t_det:.2f} ms an image)"
+        f"ours: {1.0 / t_pair:7.1f} pairs/s on one core ({1e3 * t_pair:.2f} ms CPU a pair, "
+        f"{1e3 * t_wall:.2f} ms wall; detection {1e3 * t_det:.2f} ms an image)"
     )
 
     # -- accuracy of ours, SimpleBlobDetector, HoughCircles --------------------------------
@@ -221,6 +230,12 @@ def main() -> None:
             f"{np.sqrt(np.mean(e3**2, axis=0)).round(3)} mm, max {np.linalg.norm(e3, axis=1).max():.3f} mm "
             f"({len(e3)} points, bias-corrected)"
         )
+
+    # -- the paper's Table 2 on the rig's true calibration ----------------------------------
+    t0 = time.perf_counter()
+    table = standard_part_table(rig.calibration, settings=StandardPartSettings(repeats=50), seed=0)
+    print(f"standard-part test (paper Table 2), 50 repeats a row, {time.perf_counter() - t0:.1f} s:")
+    print(format_table(table))
 
     # -- decoding ----------------------------------------------------------------------------
     img = frames[0].left
