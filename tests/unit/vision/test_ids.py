@@ -52,6 +52,7 @@ def test_common_offset_missing_and_extra_markers(rig: SyntheticRig) -> None:
     assert res.offset_mm == pytest.approx(12.0, abs=1.0)
     assert res.missing == (3, 10, 13)
     assert res.unproven == {"extra": 1, "duplicate": 2}
+    assert res.proven_mask.sum() == 14 and np.array_equal(res.proven_mask, res.ids > 0)
     proven = res.ids[res.ids > 0]
     assert np.all(np.diff(proven) > 0)
     assert set(proven) == set(tr.marker_ids) - {3, 10, 13}
