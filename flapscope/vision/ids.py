@@ -35,11 +35,6 @@ class IdAssignment:
     offset_mm: float
     unproven: dict[str, int]
     missing: tuple[int, ...]
-
-    @property
-    def proven_mask(self) -> NDArray[np.bool_]:
-        """(N,) True where a point's id is proven."""
-        return np.asarray(self.ids > 0)
     proven: NDArray[np.bool_] | None = None  # (N,) which points have an id (None: none do)
 
     @property
