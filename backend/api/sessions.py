@@ -171,16 +171,21 @@ def get_points_csv(session_id: SessionId, platform: PlatformDep, _token: ReadTok
 
 
 # Fits: JSON as stored, CSV flattened (lists of objects one row each).
-_FITS: dict[str, tuple[str, str | None]] = {
-    "modes": ("Flap mode per azimuth: polynomial in r through the hinge, its coefficients and RMS", None),
-    "laws": ("Time law per marker: harmonics (amplitude, phase, standard error) and spectrum", "harmonics"),
-    "leadlag": ("Lead-lag angle per azimuth", None),
-    "spectra": ("FFT spectrum of each marker's flap over the revolutions", "spectrum"),
-    "summary": ("Counts and figures of the session's processing", None),
+# (summary, the list exploded into rows in CSV, top-level keys left out of the CSV)
+_FITS: dict[str, tuple[str, str | None, tuple[str, ...]]] = {
+    "modes": ("Flap mode per azimuth: polynomial in r through the hinge, its coefficients and RMS", None, ()),
+    "laws": (
+        "Time law per marker: harmonics (amplitude, phase, standard error), series, spectrum, the paper's fit",
+        "harmonic_fit.harmonics",
+        ("series", "spectrum", "paper_fit"),
+    ),
+    "leadlag": ("Lead-lag angle per azimuth", None, ()),
+    "spectra": ("FFT amplitude spectrum of each marker's flap over the revolutions", "spectrum", ()),
+    "summary": ("Counts and figures of the session's processing", None, ()),
 }
 
 
-def _fit_routes(kind: str, summary: str, explode: str | None) -> None:
+def _fit_routes(kind: str, summary: str, explode: str | None, drop: tuple[str, ...]) -> None:
     def get_json(session_id: SessionId, platform: PlatformDep, _token: ReadToken) -> Any:
         with platform.database.transaction() as db:
             return results.spectra(db, session_id) if kind == "spectra" else results.fit(db, session_id, kind)
@@ -188,7 +193,7 @@ def _fit_routes(kind: str, summary: str, explode: str | None) -> None:
     def get_csv(session_id: SessionId, platform: PlatformDep, _token: ReadToken) -> Response:
         with platform.database.transaction() as db:
             data = results.spectra(db, session_id) if kind == "spectra" else results.fit(db, session_id, kind)
-        return csv_response(results.to_csv(results.tabulate(data, explode)), f"{kind}.csv")
+        return csv_response(results.to_csv(results.tabulate(data, explode, drop)), f"{kind}.csv")
 
     router.add_api_route(
         f"/{{session_id}}/{kind}",
@@ -210,5 +215,5 @@ def _fit_routes(kind: str, summary: str, explode: str | None) -> None:
     )
 
 
-for _kind, (_summary, _explode) in _FITS.items():
-    _fit_routes(_kind, _summary, _explode)
+for _kind, (_summary, _explode, _drop) in _FITS.items():
+    _fit_routes(_kind, _summary, _explode, _drop)

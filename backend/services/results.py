@@ -239,35 +239,52 @@ def _flatten(value: Any, prefix: str, out: dict[str, Any]) -> None:
         out[prefix] = value
 
 
-def tabulate(rows: Any, explode: str | None = None) -> list[dict[str, Any]]:
-    """Flat rows of a result: nested keys joined, and ``explode`` (a list of objects) one row each."""
+def _pop_path(row: dict[str, Any], path: str) -> Any:
+    """Remove and return the value at a dotted ``path`` of a (copied) nested dict, or None."""
+    *parents, last = path.split(".")
+    node: Any = row
+    for key in parents:
+        if not isinstance(node, dict) or not isinstance(node.get(key), dict):
+            return None
+        node[key] = dict(node[key])
+        node = node[key]
+    return node.pop(last, None) if isinstance(node, dict) else None
+
+
+def tabulate(rows: Any, explode: str | None = None, drop: tuple[str, ...] = ()) -> list[dict[str, Any]]:
+    """Flat rows of a result: nested keys joined with '.', lists of numbers as ``name[i]``.
+
+    ``explode`` (a dotted path) names a list of objects that becomes one row each, or an
+    object of equal-length lists (a spectrum) that becomes one row per index; ``drop``
+    leaves out top-level keys (long series that have their own table).
+    """
     if isinstance(rows, dict):
         rows = [rows]
     flat: list[dict[str, Any]] = []
     for row in rows if isinstance(rows, list) else []:
         if not isinstance(row, dict):
             continue
-        inner = row.get(explode) if explode else None
-        base = {k: v for k, v in row.items() if k != explode}
+        base = {k: v for k, v in row.items() if k not in drop}
+        inner = _pop_path(base, explode) if explode else None
+        head: dict[str, Any] = {}
+        _flatten(base, "", head)
         if isinstance(inner, list) and inner and all(isinstance(i, dict) for i in inner):
             for item in inner:
-                out: dict[str, Any] = {}
-                _flatten(base, "", out)
+                out = dict(head)
                 _flatten(item, explode or "", out)
                 flat.append(out)
-        elif isinstance(inner, dict) and inner and all(isinstance(v, list) for v in inner.values()):
-            # Columns of equal length (a spectrum: frequencies, amplitudes): one row per index.
-            n = max(len(v) for v in inner.values())
-            for i in range(n):
-                out = {}
-                _flatten(base, "", out)
-                for k, v in inner.items():
+        elif isinstance(inner, dict) and any(isinstance(v, list) for v in inner.values()):
+            lists = {k: v for k, v in inner.items() if isinstance(v, list)}
+            scalars = {f"{explode}.{k}": v for k, v in inner.items() if not isinstance(v, list | dict)}
+            for i in range(max(len(v) for v in lists.values())):
+                out = {**head, **scalars}
+                for k, v in lists.items():
                     out[f"{explode}.{k}"] = v[i] if i < len(v) else None
                 flat.append(out)
         else:
-            out = {}
-            _flatten(row, "", out)
-            flat.append(out)
+            if inner is not None:
+                _flatten(inner, explode or "", head)
+            flat.append(head)
     return flat
 
 

@@ -108,6 +108,31 @@ def check_against_process(stack: Stack, created: dict[str, Any], processed: Path
         assert_same_table(api_flap(stack, s["id"]), want, s["label"])
 
 
+def check_results_of_every_kind(c: Any, created: dict[str, Any], processed: Path) -> None:
+    """Modes, laws, spectra, lead-lag and points of each measurement session: as many rows as
+    `flapscope process` wrote, and their CSV forms one row per item."""
+    for s in created["sessions"]:
+        if s["label"] == "50rpm-col0":
+            continue
+        base = f"/api/v1/sessions/{s['id']}"
+        modes = c.get(f"{base}/modes").json()
+        want_modes = list(csv.DictReader(io.StringIO((processed / s["label"] / "modes.csv").read_text())))
+        assert [m["azimuth_index"] for m in modes] == [int(r["azimuth_index"]) for r in want_modes]
+        laws = c.get(f"{base}/laws").json()
+        want_laws = json.loads((processed / s["label"] / "laws.json").read_text())["laws"]
+        assert [law["marker_id"] for law in laws] == [law["marker_id"] for law in want_laws]
+        n_harmonics = sum(len(law["harmonic_fit"]["harmonics"]) for law in laws if law["harmonic_fit"])
+        assert len(c.get(f"{base}/laws.csv").text.splitlines()) >= 1 + n_harmonics
+        spectra = c.get(f"{base}/spectra").json()
+        assert [sp["marker_id"] for sp in spectra] == [law["marker_id"] for law in laws]
+        n_bins = sum(len(sp["spectrum"]["amplitude_mm"]) for sp in spectra if sp["spectrum"])
+        assert len(c.get(f"{base}/spectra.csv").text.splitlines()) == 1 + n_bins
+        assert c.get(f"{base}/leadlag.csv").status_code == 200
+        points = c.get(f"{base}/points.csv").text.splitlines()
+        want_points = (processed / s["label"] / "points.csv").read_text().splitlines()
+        assert len(points) == len(want_points)
+
+
 def test_an_uploaded_campaign_gives_the_flap_tables_of_flapscope_process(
     pg_stack: Stack, campaign_zip: bytes, processed: Path
 ) -> None:
@@ -120,6 +145,7 @@ def test_an_uploaded_campaign_gives_the_flap_tables_of_flapscope_process(
         campaign = c.get(f"/api/v1/campaigns/{created['id']}").json()
         assert {s["status"] for s in campaign["sessions"]} == {"succeeded"}
         cyclic = c.get(f"/api/v1/campaigns/{created['id']}/cyclic").json()
+        check_results_of_every_kind(c, created, processed)
     want = json.loads((processed / "cyclic.json").read_text())["cyclic"]
     assert [(e["label"], e["base_label"]) for e in cyclic] == [(e["label"], e["base_label"]) for e in want]
     for got_e, want_e in zip(cyclic, want, strict=True):

@@ -177,13 +177,17 @@ class SessionResult:
         azimuths = sorted({r["azimuth_index"] for r in self.rows})
         return [{"azimuth_index": a, "coefficients": [0.0, 1.0, 0.5], "rms_mm": 0.1} for a in azimuths]
 
-    def laws(self) -> list[dict[str, Any]]:
+    def laws_rows(self) -> list[dict[str, Any]]:
         markers = sorted({r["marker_id"] for r in self.rows})
         return [
             {
                 "marker_id": m,
-                "harmonics": [{"k": 1, "amplitude_mm": 2.0, "phase_deg": 10.0, "stderr_mm": 0.1}],
-                "spectrum": {"frequency_per_rev": [0.0, 1.0, 2.0], "amplitude_mm": [0.0, 2.0, 0.1]},
+                "harmonic_fit": {
+                    "offset_mm": 1.0,
+                    "harmonics": [{"k": 1, "amplitude_mm": 2.0, "phase_deg": 10.0, "amplitude_se_mm": 0.1}],
+                },
+                "series": {"flap_mm": [1.0, 2.0, 3.0]},
+                "spectrum": {"per_rev": [0.0, 1.0, 2.0], "amplitude_mm": [0.0, 2.0, 0.1], "n_samples": 6},
             }
             for m in markers
         ]

@@ -47,13 +47,17 @@ def test_every_kind_of_result_is_served_as_json_and_csv(api: Api, tmp_path: Path
         "azimuth_index,coefficients[0],coefficients[1],coefficients[2],rms_mm"
     )
     laws_csv = api.client.get(f"/api/v1/sessions/{m1}/laws.csv").text.splitlines()
-    assert laws_csv[0].startswith("marker_id,spectrum.frequency_per_rev[0]")
-    assert "harmonics.amplitude_mm" in laws_csv[0] and len(laws_csv) == 3  # one harmonic x two markers
+    # One row per marker and harmonic; the long series and spectrum have their own tables.
+    assert laws_csv[0] == (
+        "marker_id,harmonic_fit.offset_mm,harmonic_fit.harmonics.k,harmonic_fit.harmonics.amplitude_mm,"
+        "harmonic_fit.harmonics.phase_deg,harmonic_fit.harmonics.amplitude_se_mm"
+    )
+    assert laws_csv[1:] == ["1,1.0,1,2.0,10.0,0.1", "2,1.0,1,2.0,10.0,0.1"]
     spectra = api.client.get(f"/api/v1/sessions/{m1}/spectra").json()
     assert spectra[0]["spectrum"]["amplitude_mm"] == [0.0, 2.0, 0.1]
     spectra_csv = api.client.get(f"/api/v1/sessions/{m1}/spectra.csv").text.splitlines()
-    assert spectra_csv[0] == "marker_id,spectrum.frequency_per_rev,spectrum.amplitude_mm"
-    assert spectra_csv[2] == "1,1.0,2.0"
+    assert spectra_csv[0] == "marker_id,spectrum.n_samples,spectrum.per_rev,spectrum.amplitude_mm"
+    assert spectra_csv[2] == "1,6,1.0,2.0"
     assert len(api.client.get(f"/api/v1/sessions/{m1}/leadlag").json()) == 3
     assert api.client.get(f"/api/v1/sessions/{m1}/summary").json()["revolutions"] == 2
     points = api.client.get(f"/api/v1/sessions/{m1}/points").json()
