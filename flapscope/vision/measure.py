@@ -152,7 +152,14 @@ def measure_detections(
         raise FrameError("no_markers", f"no marker found in the {side} image (refused: {dict(rejected)})")
     rl = rig.rectification.rectify_left(left.centres)
     rr = rig.rectification.rectify_right(right.centres)
-    m = match_markers(rl, rr, sigma_left=left.sigma_px, sigma_right=right.sigma_px, options=opts.match)
+    m = match_markers(
+        rl,
+        rr,
+        sigma_left=left.sigma_px,
+        sigma_right=right.sigma_px,
+        options=opts.match,
+        Q=rig.rectification.Q,
+    )
     for k, v in m.rejected.items():
         rejected[f"match:{k}"] += v
     if m.left.size < opts.min_points:

@@ -127,6 +127,11 @@ class MatchOptions:
     # Change of disparity per pixel along the blade line: a blade at roughly one depth
     # stays far below 0.5; a segment running away from the cameras needs more.
     max_disparity_slope: float = 0.5
+    # The layout's spacing of neighbouring markers (mm), if known: it settles the alignments
+    # that order and rows cannot (a blade along the baseline, a marker missing at one end
+    # of one view), since a pairing shifted by one marker puts the blade at the wrong depth
+    # and so scales its 3D spacing by the ratio of the disparities.
+    pitch_mm: float | None = None
 
 
 @dataclass(frozen=True)
@@ -158,13 +163,15 @@ def match_markers(
     sigma_left: FloatArray | None = None,
     sigma_right: FloatArray | None = None,
     options: MatchOptions | None = None,
+    Q: FloatArray | None = None,
 ) -> Matches:
     """Left-right pairs of rectified marker centres (N, 2) and (M, 2) px; see the module docstring.
 
     Refusal reasons: ``no_epipolar_partner`` (nothing on the other view's row within the
     tolerance), ``off_blade_model`` (partners exist but none fits the blade's disparity),
     ``ambiguous`` (two alignments along the blade explain the views equally well).
-    Counts are of detections, left and right together.
+    Counts are of detections, left and right together. ``Q`` (4, 4), the rectification's
+    reprojection matrix, with ``options.pitch_mm`` lets equal alignments be told apart.
     """
     opts = options or MatchOptions()
     lp = np.asarray(left, dtype=np.float64).reshape(-1, 2)
@@ -193,7 +200,7 @@ def match_markers(
     if np.all(cand.sum(axis=1) <= 1) and np.all(cand.sum(axis=0) <= 1) and ii.size < 2:
         pairs_l, pairs_r = ii, jj
     else:
-        pairs_l, pairs_r, amb = _consensus(ii, jj, s_l, disp[ii, jj], lp, rp, u, opts)
+        pairs_l, pairs_r, amb = _consensus(ii, jj, s_l, disp[ii, jj], lp, rp, u, opts, Q)
         if amb:
             rejected["ambiguous"] += int((~no_partner_l).sum() + (~no_partner_r).sum())
             return Matches(empty, empty, {k: v for k, v in rejected.items() if v})
@@ -214,6 +221,7 @@ def _consensus(
     rp: FloatArray,
     u: FloatArray,
     opts: MatchOptions,
+    Q: FloatArray | None,
 ) -> tuple[IntArray, IntArray, bool]:
     """Pairs agreeing with the best disparity model d(s) = a + b s, and whether it is ambiguous."""
     s_r = rp @ u
@@ -246,12 +254,27 @@ def _consensus(
     best = int(np.argmax(score))
     chosen = inl[best]
     # Ambiguity: another hypothesis as good that pairs some left detection differently.
-    strong = inl.sum(axis=1) == inl[best].sum()
-    for h in np.flatnonzero(strong):
-        if h == best:
-            continue
-        if np.any(inl[h] & ~chosen) and abs(float(np.median(a[h] - a[best]))) > opts.disparity_tol_px:
+    strong = np.flatnonzero(inl.sum(axis=1) == inl[best].sum())
+    rivals = [
+        int(h)
+        for h in strong
+        if np.any(inl[h] & ~chosen) and abs(float(a[h, 0] - a[best, 0])) > opts.disparity_tol_px
+    ]
+    if rivals:
+        if opts.pitch_mm is None or Q is None:
             return np.zeros(0, dtype=np.intp), np.zeros(0, dtype=np.intp), True
+        # The layout's pitch decides: the spacing of each alignment's 3D points (one entry
+        # per distinct alignment; many hypotheses give the same pairs).
+        distinct: dict[bytes, int] = {}
+        for h in (best, *rivals):
+            distinct.setdefault(inl[h].tobytes(), h)
+        options_h = list(distinct.values())
+        errs = np.array([_pitch_error(ii[inl[h]], d[inl[h]], s_l, lp, Q, opts.pitch_mm) for h in options_h])
+        order = np.argsort(errs)
+        if not (errs[order[0]] < 0.03 and errs[order[1]] > 2.0 * errs[order[0]] + 0.02):
+            return np.zeros(0, dtype=np.intp), np.zeros(0, dtype=np.intp), True
+        best = options_h[int(order[0])]
+        chosen = inl[best]
     idx = np.flatnonzero(chosen)
     r = resid[best, idx]
     # One partner per detection: the smallest residual wins.
@@ -266,3 +289,17 @@ def _consensus(
         keep.append(int(k))
     kk = np.array(sorted(keep), dtype=np.intp)
     return ii[kk], jj[kk], False
+
+
+def _pitch_error(
+    left_idx: IntArray, d: FloatArray, s_l: FloatArray, lp: FloatArray, Q: FloatArray, pitch_mm: float
+) -> float:
+    """|median spacing of consecutive 3D points - pitch| / pitch for one alignment (inf if < 3 points)."""
+    if left_idx.size < 3:
+        return float("inf")
+    order = np.argsort(s_l[left_idx])
+    x, y = lp[left_idx[order], 0], lp[left_idx[order], 1]
+    h = np.stack([x, y, d[order], np.ones_like(x)], axis=1) @ Q.T
+    pts = h[:, :3] / h[:, 3:4]
+    spacing = np.linalg.norm(np.diff(pts, axis=0), axis=1)
+    return float(abs(np.median(spacing) - pitch_mm) / pitch_mm)

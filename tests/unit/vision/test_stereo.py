@@ -102,3 +102,28 @@ def test_disparity_window_from_a_depth_range(rig: SyntheticRig) -> None:
     opts = rect.match_options(4500.0, 5500.0)
     assert np.all((d > opts.min_disparity_px) & (d < opts.max_disparity_px)), (d, opts)
     assert opts.max_disparity_px / opts.min_disparity_px == pytest.approx(5500.0 / 4500.0)
+
+
+def _baseline_blade(rig: SyntheticRig) -> tuple[Rectification, np.ndarray, np.ndarray]:
+    """17 markers 90 mm apart on a line along the rectified rows at ~5 m, rectified in both views."""
+    rect = Rectification.from_calibration(rig.calibration)
+    along = rect.R1[0]  # the rectified x axis, in the rig frame
+    start = np.array([-700.0, 150.0, 5000.0])
+    pts = start + np.outer(np.arange(17) * 90.0, along)
+    from flapscope.vision.measure import StereoRig
+
+    sr = StereoRig.from_calibration(rig.calibration)
+    return rect, rect.rectify_left(sr.left.project(pts)), rect.rectify_right(sr.right.project(pts))
+
+
+def test_blade_along_the_baseline_with_one_end_missing(rig: SyntheticRig) -> None:
+    """The tip leaves the left view: left sees 0-15, right 0-16. Shifting the pairing by one
+    marker explains as many detections; the layout's pitch (90 mm) picks the true one, and
+    without it the frame is refused as ambiguous rather than matched wrongly."""
+    rect, lp, rp = _baseline_blade(rig)
+    assert np.ptp(lp[:, 1]) < 5.0  # all on (nearly) one row
+    m = match_markers(lp[:16], rp, Q=rect.Q, options=MatchOptions(pitch_mm=90.0))
+    assert np.array_equal(m.left, m.right) and m.left.size == 16, (m.left, m.right, m.rejected)
+    blind = match_markers(lp[:16], rp)
+    assert blind.left.size == 0 or np.array_equal(blind.left, blind.right), "matched wrongly"
+    assert blind.rejected.get("ambiguous", 0) > 0 or blind.left.size == 16
