@@ -8,9 +8,13 @@
    :func:`flapscope.vision.centres.estimate_centres` (all windows of a size at once).
 3. Refusals: blobs that are not projected disks (too small or large, too elongated, edge
    points off an ellipse, too little contrast, cut by the image edge) are counted by reason.
-   A blob that fails as one disk but holds two or three (touching markers) is split by a
-   marker-controlled watershed and each part is measured from its own edge points, with
-   RANSAC dropping the points near the contact (the paper's way).
+   A blob that fails as one disk but is as wide and as bright as the frame's markers gets a
+   second look (:mod:`flapscope.vision.touching`): two or three touching markers are split
+   by a marker-controlled watershed (the paper's way) and each is measured from its own edge
+   points, RANSAC dropping those near the contact; a marker partly hidden by a dark edge is
+   measured from the arc that remains when at least 70 % of it lies on one ellipse of the
+   frame's marker size. Anything else stays refused: a centre is either within a few
+   hundredths of a pixel or not reported.
 """
 
 from __future__ import annotations
