@@ -6,18 +6,23 @@ with the candidate near the window's middle; ``origins`` (M, 2) give each window
 
 Estimators (``method``):
 
-- ``"soft_moments"`` (default): a local background plane (robust fit to the window's rim),
-  then the centroid of ``f(I - b)`` where ``f`` is a soft threshold (0 below 25 % of the
-  contrast, 1 above 75 %, linear between). A blurred ellipse on a flat background is
-  centrally symmetric about its centre and any pointwise ``f`` keeps that symmetry, so
-  the centroid is the ellipse centre whatever the blur; the threshold makes interior and
-  background pixels noise-free, so only edge pixels add noise.
+- ``"soft_moments"`` (default): a local background plane (fitted to a ring just outside
+  the blob), then the centroid of ``f(I - b)`` where ``f`` is a soft threshold (0 below
+  10 % of the contrast, 1 above 90 %, linear between). A blurred ellipse on a flat
+  background is centrally symmetric about its centre and any pointwise ``f`` keeps that
+  symmetry, so the centroid is the ellipse centre (the area centroid) whatever the blur;
+  the threshold makes interior and background pixels noise-free, so only edge pixels add
+  noise. A narrower ramp (25-75 %) aliases when the blur is under a pixel.
 - ``"moments"``: the centroid of the background-subtracted intensity inside a disk mask
   (the textbook estimator; every masked pixel adds noise, weighted by its lever arm).
 - ``"edge_ellipse"``: the paper's way: sub-pixel edge points (half-contrast crossings along
   rays), a conic fitted by least squares with RANSAC to drop outlying points.
-- ``"model_fit"``: least squares of a blurred-ellipse model (erf edge profile, background
-  plane, eleven parameters) by Gauss-Newton; the most noise-efficient, and the slowest.
+- ``"model_fit"``: least squares of a blurred-ellipse model (erf edge profile, residual
+  background plane, ten parameters) by Gauss-Newton; noise-efficient and the slowest.
+
+Measured on the paper preset (tests/unit/vision/test_centres.py, bench/detect.py): centre
+RMS against the true area centroid 0.0065 px (soft moments), 0.010 (moments), 0.014
+(edge ellipse, 24 rays), 0.008 (model fit), at 28, 28, 250 and 8000 us a marker.
 
 Every estimate carries its quality: full axes (px), angle of the major axis (deg), contrast
 (DN), an edge residual (px RMS of half-contrast crossings about the fitted ellipse), the

@@ -2,8 +2,8 @@
 
 1. Candidates: a strided view of the frame (every ``stride``-th pixel, 1/16 of the data at
    stride 4), a morphological top-hat (bright blobs smaller than its kernel over the local
-   background, whatever that background is), a threshold and external contours. This is
-   the only pass over the whole frame and costs ~0.2 ms at 2048 x 2048.
+   background, whatever that background is), a small erosion, a threshold and external
+   contours. This is the only pass over the whole frame and costs ~0.3 ms at 2048 x 2048.
 2. Centres: windows around the candidates, stacked by size, measured by
    :func:`flapscope.vision.centres.estimate_centres` (all windows of a size at once).
 3. Refusals: blobs that are not projected disks (too small or large, too elongated, edge
