@@ -186,8 +186,16 @@ async function renderResults() {
   renderFlapTable(document.getElementById("flap-table"), results.flap);
 }
 
-function signature(session) {
-  return [session.status, session.provisional, session.frames.measured, session.frames.failed, session.job && session.job.id, session.job && session.job.status].join("|");
+// Results change when the status or the job's stage does and, for a stream, each time a
+// revolution is fitted provisionally: then the (small) summary changes, so it is part of
+// the signature while results are provisional; a measured frame alone changes nothing.
+async function signature(session) {
+  const job = session.job || {};
+  const parts = [session.status, session.provisional, job.id, job.status, job.stage];
+  if (session.provisional && running(session)) {
+    parts.push(JSON.stringify(await getJSON(`${API}/sessions/${enc(session.id)}/summary`)));
+  }
+  return parts.join("|");
 }
 
 async function update() {
@@ -201,7 +209,7 @@ async function update() {
   }
   state.session = session;
   renderState(session, state.campaign);
-  const sig = signature(session);
+  const sig = await signature(session);
   if (sig !== state.signature) {
     state.signature = sig;
     state.results = await fetchResults(session, state.campaign);

@@ -1,0 +1,62 @@
+"""The e2e campaign: the ``small`` preset's rig with four states and two revolutions (the
+reference, 4 deg collective approached from below and from above, and 4 deg (down) with 1 deg
+cyclic), so that it has cyclic deltas and a sweep with both approaches; and a fifth state,
+8 deg collective, rendered beside them but left out of the campaign upload (the upload test
+sends it through the page)."""
+
+from __future__ import annotations
+
+import io
+import json
+import zipfile
+from dataclasses import replace
+from pathlib import Path
+
+from flapscope.synth.campaign import write_campaign
+from flapscope.synth.config import State, preset
+from flapscope.synth.rig import SyntheticRig
+
+REFERENCE = "50rpm-col0"
+DOWN = "750rpm-col4-down"
+UP = "750rpm-col4-up"
+CYCLIC = "750rpm-col4-down-cyc1.0"
+UPLOADED = "750rpm-col8"  # rendered, but uploaded through the page by the upload test
+STREAMED_FROM = UP  # its frames are streamed again, pair by pair, as a new session
+REVOLUTIONS = 2
+
+
+def write_e2e_campaign(out: Path) -> Path:
+    """Render the e2e campaign into ``out`` (campaign.json points at the true calibration.json)."""
+    p = preset("small")
+    states = (
+        State.make(50, 0, role="reference"),
+        State.make(750, 4, approach="down"),
+        State.make(750, 4, approach="up"),
+        State.make(750, 4, approach="down", cyclic_deg=1.0),
+        State.make(750, 8),
+    )
+    rig = SyntheticRig(
+        replace(p.rig, calibration_pairs=4),
+        p.rotor,
+        p.flap,
+        states,
+        seed=0,
+        name="synth-e2e",
+        options=replace(p.options, revolutions=REVOLUTIONS),
+    )
+    write_campaign(out, preset="small", revolutions=REVOLUTIONS, seed=0, workers=2, rig=rig)
+    spec = json.loads((out / "campaign.json").read_text())
+    spec["calibration"] = "calibration.json"
+    (out / "campaign.json").write_text(json.dumps(spec, indent=2) + "\n")
+    return out
+
+
+def zip_tree(root: Path, *, skip: tuple[str, ...] = ()) -> bytes:
+    """A zip of every file under ``root`` except truth/ and the paths starting with ``skip``."""
+    buf = io.BytesIO()
+    with zipfile.ZipFile(buf, "w", zipfile.ZIP_STORED) as zf:
+        for p in sorted(root.rglob("*")):
+            rel = p.relative_to(root).as_posix()
+            if p.is_file() and not rel.startswith(("truth/", *skip)):
+                zf.write(p, rel)
+    return buf.getvalue()

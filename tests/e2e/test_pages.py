@@ -1,0 +1,119 @@
+"""The campaigns, campaign and compare pages on the processed campaign: they load clean (no page
+or console error, checked by the ``page`` fixture), show the API's campaigns and sessions, and
+the compare page's overlays and collective sweep hold the API's numbers."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import pytest
+from e2e.campaign import CYCLIC, DOWN, UP
+from e2e.expected import CURVE_ABS_MM, harmonic_law, polyval, rows_at, tip_flap
+
+pytestmark = pytest.mark.e2e
+
+
+def test_campaigns_page_lists_the_campaign(page: Any, platform: Any) -> None:
+    campaigns = platform.get("/api/v1/campaigns")
+    page.goto("/")
+    page.page.wait_for_selector("#campaigns-table table")
+    links = page.page.eval_on_selector_all(
+        "#campaigns-table a", "as => as.map(a => [a.textContent, a.getAttribute('href')])"
+    )
+    assert [[c["name"], f"/campaigns/{c['id']}"] for c in campaigns] == links
+    page.screenshot("campaigns")
+    page.page.click(f"#campaigns-table a[href='/campaigns/{platform.campaign_id}']")
+    page.page.wait_for_url(f"**/campaigns/{platform.campaign_id}")
+
+
+def test_campaign_page_shows_the_sessions_states(page: Any, platform: Any) -> None:
+    campaign = platform.get(f"/api/v1/campaigns/{platform.campaign_id}")
+    page.goto(f"/campaigns/{platform.campaign_id}")
+    page.page.wait_for_selector("table.sessions")
+    rows = page.page.evaluate(
+        "() => [...document.querySelectorAll('table.sessions tbody tr')].map("
+        "tr => [...tr.cells].map(c => c.textContent.trim()))"
+    )
+    by_label = {r[1]: r for r in rows}
+    assert set(by_label) == {s["label"] for s in campaign["sessions"]}
+    for s in campaign["sessions"]:
+        row = by_label[s["label"]]
+        approach = f" ({s['collective_approach']})" if s["collective_approach"] else ""
+        assert row[2] == s["role"]
+        assert row[3] == f"{s['rotor_speed_rpm']:.0f}"
+        assert row[4] == f"{s['collective_deg']:.1f} deg{approach}"
+        assert row[5] == f"{s['cyclic_deg']:.1f}"
+        assert row[6] == str(s["frames"]["revolutions"])
+        assert row[8] == s["status"]
+        if s["id"] in platform.sessions.values():
+            assert s["status"] == "succeeded"
+    assert page.page.text_content("#campaign-title") == campaign["name"]
+    page.screenshot("campaign")
+
+    # Tick two sessions from the keyboard and compare them.
+    for label in (DOWN, UP):
+        page.page.focus(f"input[aria-label='Select {label} for comparison']")
+        page.page.keyboard.press("Space")
+    assert page.page.is_enabled("#compare-selected")
+    page.page.click("#compare-selected")
+    page.page.wait_for_url("**/compare?sessions=*")
+    page.page.wait_for_selector("body[data-ready='1']")
+    assert page.page.url.endswith(f"sessions={platform.sessions[DOWN]},{platform.sessions[UP]}")
+
+
+def test_compare_page_overlays_and_sweep(page: Any, platform: Any) -> None:
+    labels = (DOWN, UP, CYCLIC)
+    ids = [platform.sessions[label] for label in labels]
+    data = {
+        label: platform.get(f"/api/v1/compare?sessions={platform.sessions[label]}")["sessions"][0]
+        for label in labels
+    }
+    page.goto(f"/compare?sessions={','.join(ids)}")
+    page.page.wait_for_selector("body[data-ready='1']")
+
+    # The sweep: up and down approaches apart, the cyclic session left out.
+    up = page.trace("sweep-plot", "sweep:up")
+    down = page.trace("sweep-plot", "sweep:down")
+    assert up["x"] == [data[UP]["session"]["collective_deg"]]
+    assert up["y"] == [pytest.approx(tip_flap(data[UP]["flap"]), abs=1e-9)]
+    assert down["x"] == [data[DOWN]["session"]["collective_deg"]]
+    assert down["y"] == [pytest.approx(tip_flap(data[DOWN]["flap"]), abs=1e-9)]
+    assert "1 other session left out" in page.page.text_content("#sweep-note")
+
+    # Mode overlays at the first azimuth, time-law overlays at the tip marker.
+    az0 = min(r["azimuth_index"] for r in data[DOWN]["flap"])
+    tip = max(data[DOWN]["laws"], key=lambda law: law["r_over_R"])["marker_id"]
+    assert page.page.input_value("#compare-marker") == str(tip)
+    for label, sid in zip(labels, ids, strict=True):
+        rows = sorted(rows_at(data[label]["flap"], azimuth_index=az0), key=lambda r: r["r_over_R"])
+        measured = page.trace("compare-modes-plot", f"measured:{sid}")
+        assert measured["y"] == [r["flap_mm"] for r in rows]
+        mode = next(m for m in data[label]["modes"] if m["azimuth_index"] == az0)
+        fit = page.trace("compare-modes-plot", f"fit:{sid}")
+        for x, y in zip(fit["x"], fit["y"], strict=True):
+            assert y == pytest.approx(polyval(mode["coefficients"], x), abs=CURVE_ABS_MM)
+        means = sorted(rows_at(data[label]["flap"], marker_id=tip), key=lambda r: r["azimuth_deg"])
+        assert page.trace("compare-laws-plot", f"mean:{sid}")["y"] == [r["flap_mm"] for r in means]
+        law = next(x for x in data[label]["laws"] if x["marker_id"] == tip)
+        curve = page.trace("compare-laws-plot", f"harmonic-fit:{sid}")
+        for x, y in zip(curve["x"], curve["y"], strict=True):
+            assert y == pytest.approx(harmonic_law(law["harmonic_fit"], x), abs=CURVE_ABS_MM)
+    page.screenshot("compare")
+
+    # Another azimuth from the select redraws the mode overlay.
+    other = sorted({r["azimuth_deg"] for r in data[DOWN]["flap"]})[3]
+    before = page.wait_plotted("compare-modes-plot")
+    page.page.select_option("#compare-azimuth", index=3)
+    page.wait_plotted("compare-modes-plot", after=before)
+    rows = sorted(rows_at(data[DOWN]["flap"], azimuth_deg=other), key=lambda r: r["r_over_R"])
+    assert page.trace("compare-modes-plot", f"measured:{ids[0]}")["y"] == [r["flap_mm"] for r in rows]
+
+
+def test_compare_page_without_sessions_offers_the_chooser(page: Any, platform: Any) -> None:
+    page.goto("/compare")
+    page.page.wait_for_selector("#chooser-submit")
+    page.page.check(f"#chooser input[value='{platform.sessions[DOWN]}']")
+    page.page.check(f"#chooser input[value='{platform.sessions[CYCLIC]}']")
+    page.page.click("#chooser-submit")
+    page.page.wait_for_selector("body[data-ready='1']")
+    assert page.page.url.endswith(f"sessions={platform.sessions[DOWN]},{platform.sessions[CYCLIC]}")

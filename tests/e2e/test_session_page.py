@@ -1,0 +1,284 @@
+"""The session page on processed sessions: every figure holds the API's numbers (read back from
+the plotly graphs in the DOM), the controls work from the keyboard, counts and CSV links are
+right, and a reference session says what it is."""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import zipfile
+from typing import Any
+
+import httpx
+import numpy as np
+import pytest
+from e2e.campaign import CYCLIC, DOWN, REFERENCE
+from e2e.expected import (
+    CURVE_ABS_MM,
+    cyclic_sine,
+    harmonic_law,
+    paper_law,
+    polyval,
+    rows_at,
+    split_none,
+)
+
+from flapscope.formats.images import encode_png
+
+pytestmark = pytest.mark.e2e
+
+FLAP_COLUMNS = "azimuth_index,azimuth_deg,marker_id,r_mm,r_over_R,flap_mm,flap_std_mm,n_used,n_rejected"
+
+
+def results(platform: Any, label: str) -> dict[str, Any]:
+    sid = platform.sessions[label]
+    base = f"/api/v1/sessions/{sid}"
+    out = {"id": sid, "campaign": platform.get(f"/api/v1/campaigns/{platform.campaign_id}")}
+    for kind in ("flap", "modes", "laws", "leadlag", "points", "summary"):
+        out[kind] = platform.get(f"{base}/{kind}")
+    return out
+
+
+def open_session(page: Any, sid: str) -> None:
+    page.goto(f"/sessions/{sid}")
+    page.page.wait_for_selector("body[data-session-status='succeeded']")
+
+
+def assert_mode_one(page: Any, r: dict[str, Any], azimuth_index: int, hinge: float) -> None:
+    rows = sorted(rows_at(r["flap"], azimuth_index=azimuth_index), key=lambda x: x["r_over_R"])
+    measured = page.trace("modes-plot", "measured")
+    assert measured["x"] == [x["r_over_R"] for x in rows]
+    assert measured["y"] == [x["flap_mm"] for x in rows]
+    assert measured["error_y"]["array"] == [x["flap_std_mm"] for x in rows]
+    mode = next(m for m in r["modes"] if m["azimuth_index"] == azimuth_index)
+    fit = page.trace("modes-plot", "fit")
+    assert fit["x"][0] == pytest.approx(hinge, abs=1e-12)
+    assert fit["x"][-1] == pytest.approx(max(1.0, rows[-1]["r_over_R"]), abs=1e-12)
+    for x, y in zip(fit["x"], fit["y"], strict=True):
+        assert y == pytest.approx(polyval(mode["coefficients"], x), abs=CURVE_ABS_MM)
+    assert fit["y"][0] == pytest.approx(0.0, abs=1e-6)  # the constraint, as the fit holds it
+    hinge_trace = page.trace("modes-plot", "hinge")
+    assert hinge_trace["x"] == [pytest.approx(hinge, abs=1e-15)] and hinge_trace["y"] == [0]
+    assert f"{mode['rms_mm']:.3f} mm" in page.page.text_content("#modes-rms")
+
+
+def test_flap_mode_per_azimuth(page: Any, platform: Any) -> None:
+    r = results(platform, DOWN)
+    rotor = r["campaign"]["spec"]["rotor"]
+    hinge = rotor["hinge_offset_mm"] / rotor["tip_radius_mm"]
+    azimuths = sorted({x["azimuth_index"] for x in r["flap"]})
+    open_session(page, r["id"])
+    rev = page.wait_plotted("modes-plot")
+    assert_mode_one(page, r, azimuths[0], hinge)
+    page.screenshot("session-modes")
+
+    # The azimuth selector from the keyboard: arrow down in the select, then the Next button.
+    page.page.focus("#azimuth-select")
+    page.page.keyboard.press("ArrowDown")
+    rev = page.wait_plotted("modes-plot", after=rev)
+    assert_mode_one(page, r, azimuths[1], hinge)
+    page.page.focus("#azimuth-next")
+    page.page.keyboard.press("Enter")
+    rev = page.wait_plotted("modes-plot", after=rev)
+    assert_mode_one(page, r, azimuths[2], hinge)
+    # Previous wraps round from the first azimuth to the last.
+    page.page.select_option("#azimuth-select", str(azimuths[0]))
+    rev = page.wait_plotted("modes-plot", after=rev)
+    page.page.click("#azimuth-prev")
+    rev = page.wait_plotted("modes-plot", after=rev)
+    assert_mode_one(page, r, azimuths[-1], hinge)
+
+    # All azimuths: arrow keys move the radio group from "One azimuth" to "All azimuths".
+    page.page.focus("input[name='modes-view'][value='one']")
+    page.page.keyboard.press("ArrowRight")
+    page.wait_plotted("modes-plot", after=rev)
+    data = page.plot_data("modes-plot")
+    fits = {t["meta"]: t for t in data if t["meta"].startswith("fit:")}
+    assert set(fits) == {f"fit:{m['azimuth_index']}" for m in r["modes"]}
+    for m in r["modes"]:
+        t = fits[f"fit:{m['azimuth_index']}"]
+        for x, y in zip(t["x"], t["y"], strict=True):
+            assert y == pytest.approx(polyval(m["coefficients"], x), abs=CURVE_ABS_MM)
+        dots = next(d for d in data if d["meta"] == f"measured:{m['azimuth_index']}")
+        assert sorted(dots["y"]) == sorted(
+            x["flap_mm"] for x in rows_at(r["flap"], azimuth_index=m["azimuth_index"])
+        )
+    low, high = min(m["rms_mm"] for m in r["modes"]), max(m["rms_mm"] for m in r["modes"])
+    assert f"{low:.3f} to {high:.3f} mm" in page.page.text_content("#modes-rms")
+    page.screenshot("session-modes-all")
+
+
+def test_time_law_at_a_marker_and_at_r_over_R(page: Any, platform: Any) -> None:
+    r = results(platform, DOWN)
+    m_per_rev = r["campaign"]["spec"]["azimuths_per_rev"]
+    step = 360.0 / m_per_rev
+    az0 = r["campaign"]["spec"]["azimuth0_deg"]
+    open_session(page, r["id"])
+    rev = page.wait_plotted("law-plot")
+    tip = max(r["laws"], key=lambda law: law["r_over_R"])
+    assert page.page.input_value("#marker-select") == str(tip["marker_id"])
+
+    def check_marker(law: dict[str, Any]) -> None:
+        means = sorted(rows_at(r["flap"], marker_id=law["marker_id"]), key=lambda x: x["azimuth_index"])
+        mean = page.trace("law-plot", "mean")
+        assert mean["x"] == [x["azimuth_deg"] for x in means]
+        assert mean["y"] == [x["flap_mm"] for x in means]
+        assert mean["error_y"]["array"] == [x["flap_std_mm"] for x in means]
+        samples = page.trace("law-plot", "samples")
+        series = law["series"]
+        assert samples["y"] == series["flap_mm"]
+        assert samples["x"] == [az0 + (n % m_per_rev) * step for n in range(len(series["flap_mm"]))]
+        fit = page.trace("law-plot", "harmonic-fit")
+        for x, y in zip(fit["x"], fit["y"], strict=True):
+            assert y == pytest.approx(harmonic_law(law["harmonic_fit"], x), abs=CURVE_ABS_MM)
+        spectrum = page.trace("spectrum-plot", "spectrum")
+        assert spectrum["x"] == law["spectrum"]["per_rev"]
+        assert spectrum["y"] == law["spectrum"]["amplitude_mm"]
+        assert f"{law['harmonic_fit']['rms_mm']:.3f} mm" in page.page.text_content("#law-rms")
+
+    check_marker(tip)
+    page.screenshot("session-time-law")
+
+    # The paper's fit on request: one curve per revolution of the series.
+    page.page.check("#paper-fit")
+    rev = page.wait_plotted("law-plot", after=rev)
+    paper = page.trace("law-plot", "paper-fit")
+    runs_x, runs_y = split_none(paper["x"]), split_none(paper["y"])
+    assert len(runs_x) == len(tip["series"]["revolutions"])
+    for j, (xs, ys) in enumerate(zip(runs_x, runs_y, strict=True)):
+        for x, y in zip(xs, ys, strict=True):
+            n = j * m_per_rev + (x - az0) / step
+            assert y == pytest.approx(paper_law(tip["paper_fit"], n, m_per_rev), abs=CURVE_ABS_MM)
+    page.screenshot("session-time-law-paper")
+
+    # Another marker from the select; then an r/R typed in, evaluated on every mode fit.
+    other = min(r["laws"], key=lambda law: law["r_over_R"])
+    page.page.select_option("#marker-select", str(other["marker_id"]))
+    rev = page.wait_plotted("law-plot", after=rev)
+    page.page.uncheck("#paper-fit")
+    rev = page.wait_plotted("law-plot", after=rev)
+    check_marker(other)
+    page.page.fill("#ror-input", "0.5")
+    page.page.press("#ror-input", "Enter")
+    page.wait_plotted("law-plot", after=rev)
+    at = page.trace("law-plot", "modes-at-r")
+    modes = sorted(r["modes"], key=lambda m: m["azimuth_index"])
+    assert at["x"] == [m["azimuth_deg"] for m in modes]
+    for m, y in zip(modes, at["y"], strict=True):
+        assert y == pytest.approx(polyval(m["coefficients"], 0.5), abs=CURVE_ABS_MM)
+
+
+def test_lead_lag_points_counts_and_csv(page: Any, platform: Any) -> None:
+    r = results(platform, DOWN)
+    open_session(page, r["id"])
+    page.wait_plotted("leadlag-plot")
+    page.wait_plotted("points-plot")
+    ll = page.trace("leadlag-plot", "leadlag")
+    assert ll["x"] == [x["azimuth_deg"] for x in r["leadlag"]]
+    assert ll["y"] == [x["lag_deg"] for x in r["leadlag"]]
+    assert ll["error_y"]["array"] == [x["lag_std_deg"] for x in r["leadlag"]]
+    pts = page.trace("points-plot", "points")
+    assert pts["x"] == [p["x_mm"] for p in r["points"]]
+    assert pts["y"] == [p["y_mm"] for p in r["points"]]
+    assert pts["z"] == [p["z_mm"] for p in r["points"]]
+
+    counts = dict(
+        page.page.evaluate(
+            "() => [...document.querySelectorAll('#counts tbody tr')].map("
+            "tr => [tr.cells[0].textContent, tr.cells[1].textContent])"
+        )
+    )
+    session = platform.get(f"/api/v1/sessions/{r['id']}")
+    assert counts["Frames measured"] == str(session["frames"]["measured"])
+    assert counts["Flap samples used"] == str(sum(x["n_used"] for x in r["flap"]))
+    assert counts["Flap samples rejected (2σ)"] == str(sum(x["n_rejected"] for x in r["flap"]))
+    assert counts["Hub-frame points"] == str(len(r["points"]))
+    assert counts["Azimuths with a mode fit"] == str(len(r["modes"]))
+
+    hrefs = page.page.eval_on_selector_all("#csv-links a", "as => as.map(a => a.getAttribute('href'))")
+    names = {h.rsplit("/", 1)[1] for h in hrefs}
+    assert {
+        "flap.csv",
+        "points.csv",
+        "modes.csv",
+        "laws.csv",
+        "spectra.csv",
+        "leadlag.csv",
+        "summary.csv",
+    } <= names
+    for href in hrefs:
+        got = httpx.get(f"{platform.base_url}{href}", timeout=60.0)
+        assert got.status_code == 200, href
+        assert got.headers["content-type"].startswith("text/csv"), href
+    flap_csv = httpx.get(f"{platform.base_url}/api/v1/sessions/{r['id']}/flap.csv", timeout=60.0).text
+    assert flap_csv.splitlines()[0] == FLAP_COLUMNS
+    assert len(list(csv.DictReader(io.StringIO(flap_csv)))) == len(r["flap"])
+    # A link downloads the file in the browser too.
+    with page.page.expect_download() as info:
+        page.page.click("#csv-links a[href$='/flap.csv']")
+    assert info.value.suggested_filename == "flap.csv"
+    page.screenshot("session-full")
+
+
+def test_cyclic_deltas_with_their_sine_fit(page: Any, platform: Any) -> None:
+    cyclic = platform.get(f"/api/v1/campaigns/{platform.campaign_id}/cyclic")
+    entry = next(c for c in cyclic if c["label"] == CYCLIC)
+    assert entry["base_label"] == DOWN
+    page.goto(f"/sessions/{platform.sessions[CYCLIC]}")
+    page.page.wait_for_selector("body[data-session-status='succeeded']")
+    page.wait_plotted("cyclic-plot")
+    deltas = page.trace("cyclic-plot", f"deltas:{CYCLIC}")
+    assert deltas["x"] == [d["azimuth_deg"] for d in entry["deltas"]]
+    assert deltas["y"] == [d["delta_mm"] for d in entry["deltas"]]
+    fit = page.trace("cyclic-plot", f"sine-fit:{CYCLIC}")
+    for x, y in zip(fit["x"], fit["y"], strict=True):
+        assert y == pytest.approx(cyclic_sine(entry["fit"], x), abs=CURVE_ABS_MM)
+    table = page.page.text_content("#cyclic-table")
+    assert f"{entry['fit']['amplitude_mm']:.2f}" in table and f"{entry['fit']['phase_deg']:.1f}" in table
+    page.page.locator("#cyclic-section").scroll_into_view_if_needed()
+    page.screenshot("session-cyclic")
+
+
+def test_reference_session_says_what_it_is(page: Any, platform: Any) -> None:
+    sid = platform.sessions[REFERENCE]
+    points = platform.get(f"/api/v1/sessions/{sid}/points")
+    open_session(page, sid)
+    page.wait_plotted("points-plot")
+    assert "reference session" in page.page.text_content("#session-message")
+    for section in ("modes-section", "law-section", "cyclic-section", "leadlag-section"):
+        assert page.page.is_hidden(f"#{section}"), section
+    assert page.trace("points-plot", "points")["z"] == [p["z_mm"] for p in points]
+    page.screenshot("session-reference")
+
+
+def test_failed_session_shows_the_job_error(page: Any, platform: Any) -> None:
+    """A session whose frames hold no marker fails; its page says so and quotes the job's error."""
+    spec = json.loads((platform.folder / "sessions" / DOWN / "session.json").read_text())
+    black = encode_png(np.zeros((1024, 1024), dtype=np.uint8), compression=9)
+    frames = [
+        {"revolution": 0, "azimuth_index": a, "left": f"left/a{a:02d}.png", "right": f"right/a{a:02d}.png"}
+        for a in range(spec["azimuths_per_rev"])
+    ]
+    buf = io.BytesIO()
+    with zipfile.ZipFile(buf, "w") as zf:
+        zf.writestr("session.json", json.dumps({**spec, "label": "all-black", "frames": frames}))
+        for f in frames:
+            zf.writestr(f["left"], black)
+            zf.writestr(f["right"], black)
+    r = httpx.post(
+        f"{platform.base_url}/api/v1/campaigns/{platform.campaign_id}/sessions",
+        content=buf.getvalue(),
+        headers={"Content-Type": "application/zip", **platform.stack.auth},
+        timeout=120.0,
+    )
+    assert r.status_code == 202, r.text
+    created = r.json()
+    page.goto(f"/sessions/{created['id']}")
+    page.page.wait_for_selector("body[data-session-status='failed']", timeout=120_000)
+    job = platform.get(f"/api/v1/jobs/{created['job_id']}")
+    assert job["status"] == "failed" and job["error"]
+    assert page.page.text_content("#job-error") == job["error"]
+    assert "Processing failed" in page.page.text_content("#session-message")
+    assert page.page.is_hidden("#results")
+    page.screenshot("session-failed")
