@@ -16,12 +16,6 @@ from support.stack import Stack, platform_env
 PG_ADMIN = "postgresql+psycopg://postgres@127.0.0.1:5432/postgres"
 
 
-def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
-    for item in items:
-        if "tests/integration/" in str(item.fspath).replace("\\", "/"):
-            item.add_marker(pytest.mark.integration)
-
-
 @pytest.fixture(scope="session")
 def pg_url() -> Iterator[str]:
     """A PostgreSQL database made for this run (flapscope_test_<random>), dropped after it."""

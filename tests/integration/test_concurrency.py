@@ -15,6 +15,8 @@ from support.platform import Api, drain, install_fake_pipeline, make_api, zip_fo
 
 from backend.services import processing
 
+pytestmark = pytest.mark.integration
+
 MEASURE, FIT = "flapscope.measure_frames", "flapscope.fit_session"
 
 

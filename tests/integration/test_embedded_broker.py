@@ -8,9 +8,12 @@ from __future__ import annotations
 import time
 from pathlib import Path
 
+import pytest
 from support.formats import labelled, write_campaign_folder
 from support.platform import zip_folder
 from support.stack import Stack
+
+pytestmark = pytest.mark.integration
 
 
 def test_tasks_travel_through_the_filesystem_broker_to_the_worker(

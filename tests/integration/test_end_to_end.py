@@ -24,6 +24,8 @@ import pytest
 from support.stack import Stack
 from support.tiny import write_tiny_campaign
 
+pytestmark = pytest.mark.integration
+
 KEY = ("azimuth_index", "marker_id")
 INTS = ("azimuth_index", "marker_id", "n_used", "n_rejected")
 COLUMNS = "azimuth_index,azimuth_deg,marker_id,r_mm,r_over_R,flap_mm,flap_std_mm,n_used,n_rejected"

@@ -14,6 +14,8 @@ from backend.db import make_engine
 from backend.migrate import downgrade, upgrade
 from backend.models import Base
 
+pytestmark = pytest.mark.integration
+
 TABLES = {
     "api_tokens",
     "calibrations",

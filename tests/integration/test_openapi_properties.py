@@ -8,9 +8,12 @@ schemathesis parametrizes one test per operation; the requests go to the running
 
 from __future__ import annotations
 
+import atexit
+import shutil
 import tempfile
 from pathlib import Path
 
+import pytest
 import schemathesis
 from hypothesis import HealthCheck, settings
 from schemathesis.checks import not_a_server_error
@@ -24,10 +27,13 @@ from support.stack import Stack
 from backend.app import create_app
 from backend.settings import Settings
 
+pytestmark = pytest.mark.integration
+
 # A zip body is bytes on the wire, as application/octet-stream is.
 schemathesis.serializer.alias("application/zip", "application/octet-stream")
 
 _home = Path(tempfile.mkdtemp(prefix="flapscope-openapi-"))
+atexit.register(shutil.rmtree, _home, True)
 schema = schemathesis.openapi.from_dict(
     create_app(Settings(home=_home, _env_file=None), sender=lambda _m: None).openapi()  # type: ignore[call-arg]
 )

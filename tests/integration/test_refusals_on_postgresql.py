@@ -6,8 +6,11 @@ from __future__ import annotations
 import io
 import zipfile
 
+import pytest
 from sqlalchemy import create_engine, text
 from support.stack import Stack
+
+pytestmark = pytest.mark.integration
 
 COUNTED = ("campaigns", "calibrations", "sessions", "frames", "jobs")
 
