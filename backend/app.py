@@ -35,7 +35,9 @@ def create_app(settings: Settings | None = None, *, sender: Sender | None = None
     settings = settings or get_settings()
     database = Database.from_url(settings.resolved_database_url, sender or celery_sender(settings))
     platform = Platform(settings=settings, database=database, storage=Storage(settings.resolved_storage_url))
-    app = FastAPI(title="Flapscope", version="1", description=DESCRIPTION)
+    # A bound on every body (JSON included); uploads and pairs have their own, finer limits.
+    max_body = max(settings.max_upload_bytes, settings.max_frame_bytes)
+    app = FastAPI(title="Flapscope", version="1", description=DESCRIPTION, max_body_size=max_body)
     app.state.platform = platform
     install_handlers(app)
     for module in (campaigns, sessions, jobs, compare):
