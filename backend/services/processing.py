@@ -300,7 +300,7 @@ def fit_session(ctx: Context, job_id: str, final: bool) -> None:
             return
         if not final and not (session.streaming and session.open):
             return
-        reference = None
+        reference: dict[str, Any] | None = None
         ref_id = None
         if session.role == "measurement":
             ref = repo.reference_session(db, campaign.id)
@@ -345,7 +345,7 @@ def fit_session(ctx: Context, job_id: str, final: bool) -> None:
                 "fits": {"result": rr.to_dict(), "summary": rr.summary()},
             }
         else:
-            ref_result = pipeline.ReferenceResult.from_dict(reference)
+            ref_result = pipeline.ReferenceResult.from_dict(reference or {})
             sr = pipeline.session_result(
                 campaign_obj, spec, fps, ref_result, **_accepted(pipeline.session_result, rig)
             )

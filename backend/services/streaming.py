@@ -10,6 +10,7 @@ final fit once every pair is measured.
 
 from __future__ import annotations
 
+import functools
 import json
 from dataclasses import dataclass
 from typing import Any
@@ -137,14 +138,14 @@ def put_frame(
     for side, data in (("left", left), ("right", right)):
         keys[side] = f"{prefix}_{side}_{shas[side][:16]}{_extension(data)}"
         storage.put(keys[side], data)
-        on_rollback(db, lambda k=keys[side]: storage.delete(k))
+        on_rollback(db, functools.partial(storage.delete, keys[side]))
     replaced = frame is not None
     if frame is None:
         frame = Frame(id=new_id(), session_id=session.id, revolution=revolution, azimuth_index=azimuth_index)
         db.add(frame)
     else:
         for old in {frame.left_key, frame.right_key} - set(keys.values()):
-            on_commit(db, lambda k=old: storage.delete(k))
+            on_commit(db, functools.partial(storage.delete, old))
     frame.left_path = keys["left"].rsplit("/", 1)[1]
     frame.right_path = keys["right"].rsplit("/", 1)[1]
     frame.left_key, frame.right_key = keys["left"], keys["right"]
