@@ -110,6 +110,14 @@ async function renderCyclic(campaign) {
     section.append(h("ul", { class: "csv-links" }, h("li", {}, csvLink(`${API}/campaigns/${encodeURIComponent(campaignId)}/cyclic.csv`, "cyclic.csv"))));
   }
   await drawCyclic("cyclic-campaign-plot", entries, null);
+  const where = entries.find((e) => e.r_over_R !== null);
+  const notes = entries.filter((e) => e.failure).map((e) => `${e.label}: ${e.failure}`);
+  let note = section.querySelector(".figure-note");
+  if (!note) {
+    note = h("p", { class: "figure-note" });
+    section.querySelector(".plot").after(note);
+  }
+  note.textContent = [where ? `Flap minus the flap at 0 cyclic, at r/R = ${fmt(where.r_over_R, 2)}, with the sine fit d0 sin(\u03c8 + d2) + d3.` : "", ...notes].join(" ");
 }
 
 async function refresh() {
@@ -137,6 +145,7 @@ async function poll() {
   try {
     for (;;) {
       const campaign = await refresh();
+      document.body.dataset.ready = "1";
       if (!campaign || !busy(campaign)) break;
       await sleep(POLL_MS);
     }

@@ -135,7 +135,11 @@ async function renderCyclic(session, entries, error) {
     showMessage(message, "info", `No cyclic-pitch deltas involve this session (cyclic ${fmt(session.cyclic_deg, 1)} deg).`, others);
     return;
   }
-  clearMessage(message);
+  const where = mine.find((e) => e.r_over_R !== null);
+  const notes = [];
+  if (where) notes.push(`Flap minus the flap at 0 cyclic (same speed, collective and approach), at r/R = ${fmt(where.r_over_R, 2)} through each session's mode fits.`);
+  for (const e of mine.filter((x) => x.failure)) notes.push(`${e.label}: ${e.failure}`);
+  showMessage(message, mine.some((e) => e.failure) ? "warn" : "info", notes.join(" "));
   document.getElementById("cyclic-plot").hidden = false;
   await drawCyclic("cyclic-plot", mine, session.cyclic_deg !== 0 ? session.label : null);
   const rows = mine.map((e) => [e.label, e.base_label ?? "\u2013", fmt(e.cyclic_deg, 1), e.fit ? fmt(e.fit.amplitude_mm, 2) : "\u2013", e.fit ? fmt(e.fit.phase_deg, 1) : "\u2013", e.fit ? fmt(e.fit.offset_mm, 2) : "\u2013", e.fit ? fmt(e.fit.rms_mm, 3) : "\u2013"]);

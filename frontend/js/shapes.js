@@ -206,6 +206,8 @@ export function normCyclic(raw, azimuthDeg) {
       base_label: c.base_label ?? c.base ?? null,
       cyclic_deg: num(c.cyclic_deg),
       marker_id: c.marker_id ?? null,
+      r_over_R: num(c.r_over_R),
+      failure: typeof c.failure === "string" ? c.failure : null,
       deltas,
       fit:
         amplitude !== null && phase !== null

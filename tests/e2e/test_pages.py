@@ -29,7 +29,7 @@ def test_campaigns_page_lists_the_campaign(page: Any, platform: Any) -> None:
 def test_campaign_page_shows_the_sessions_states(page: Any, platform: Any) -> None:
     campaign = platform.get(f"/api/v1/campaigns/{platform.campaign_id}")
     page.goto(f"/campaigns/{platform.campaign_id}")
-    page.page.wait_for_selector("table.sessions")
+    page.page.wait_for_selector("body[data-ready='1']")
     rows = page.page.evaluate(
         "() => [...document.querySelectorAll('table.sessions tbody tr')].map("
         "tr => [...tr.cells].map(c => c.textContent.trim()))"
@@ -48,6 +48,13 @@ def test_campaign_page_shows_the_sessions_states(page: Any, platform: Any) -> No
         if s["id"] in platform.sessions.values():
             assert s["status"] == "succeeded"
     assert page.page.text_content("#campaign-title") == campaign["name"]
+    # The campaign's cyclic deltas, as the API gives them.
+    cyclic = platform.get(f"/api/v1/campaigns/{platform.campaign_id}/cyclic")
+    entry = next(c for c in cyclic if c["label"] == CYCLIC)
+    page.wait_plotted("cyclic-campaign-plot")
+    deltas = page.trace("cyclic-campaign-plot", f"deltas:{CYCLIC}")
+    assert deltas["y"] == [d["delta_mm"] for d in entry["deltas"]]
+    assert f"r/R = {entry['r_over_R']:.2f}" in page.page.text_content("#cyclic-section")
     page.screenshot("campaign")
 
     # Tick two sessions from the keyboard and compare them.

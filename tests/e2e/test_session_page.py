@@ -234,6 +234,7 @@ def test_cyclic_deltas_with_their_sine_fit(page: Any, platform: Any) -> None:
     fit = page.trace("cyclic-plot", f"sine-fit:{CYCLIC}")
     for x, y in zip(fit["x"], fit["y"], strict=True):
         assert y == pytest.approx(cyclic_sine(entry["fit"], x), abs=CURVE_ABS_MM)
+    assert f"r/R = {entry['r_over_R']:.2f}" in page.page.text_content("#cyclic-message")
     table = page.page.text_content("#cyclic-table")
     assert f"{entry['fit']['amplitude_mm']:.2f}" in table and f"{entry['fit']['phase_deg']:.1f}" in table
     page.page.locator("#cyclic-section").scroll_into_view_if_needed()
