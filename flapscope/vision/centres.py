@@ -70,6 +70,7 @@ class CentreEstimates:
     residual: FloatArray  # (M,) px RMS, half-contrast edge points about the ellipse
     sigma_px: FloatArray  # (M,) px, standard error of each centre coordinate
     edge_dev: FloatArray  # (M,) px, largest edge-point distance from the ellipse
+    peak: FloatArray  # (M,) DN over the ground, the brightest pixel within the blob's mask
     ok: NDArray[np.bool_]  # (M,)
 
 
@@ -115,17 +116,20 @@ def estimate_centres(
     # The peak from the window's middle: the candidate's own blob, not something beside it.
     peak = w[:, q : s - q, q : s - q].reshape(m, -1).max(axis=1)
     core = ((w > (ground + 0.65 * (peak - ground))[:, None, None]) & near).astype(np.float32)
-    n_core, c_seed, _, _ = _moments(core)
+    n_core, c_seed, core_axes, _ = _moments(core)
     r_core = np.sqrt(n_core / np.pi)
     cs = c_seed.astype(np.float32)
     d2 = (x1 - cs[:, 0, None, None]) ** 2 + (y1 - cs[:, 1, None, None]) ** 2
-    r_mask = r_core + 0.8 + 2.5 * blur_hint_px
+    # The mask reaches just past where f vanishes (1.28 blur sigmas past the half-contrast
+    # edge, which lies ~0.3 px outside the core's) along the major axis, plus 0.5 px for
+    # the seed: tight, because the blade's edge (and the sky past it) can be close.
+    r_mask = np.maximum(core_axes[:, 0] / 2.0, r_core) + 0.8 + 1.3 * blur_hint_px
     r_ring = np.minimum(r_mask + 1.5, (s - 1) / 2.0)
     rm2 = (r_mask**2).astype(np.float32)[:, None, None]
     mask = d2 <= rm2
     ring = (d2 > rm2) & (d2 <= (r_ring**2).astype(np.float32)[:, None, None])
     # Ring pixels clearly brighter than the ground (a neighbour, sky past an edge) never count.
-    ring &= w < (ground + 0.25 * (peak - ground))[:, None, None]
+    ring &= w < (ground + 0.12 * (peak - ground))[:, None, None]
     coef, noise = ring_planes(w, ring)
     v = _subtract_plane(w, coef)
     interior = (
@@ -180,6 +184,7 @@ def estimate_centres(
         residual=resid,
         sigma_px=sigma,
         edge_dev=e_dev,
+        peak=(v * mask).reshape(m, -1).max(axis=1).astype(np.float64),
         ok=ok,
     )
 

@@ -163,8 +163,11 @@ def _judge(est: CentreEstimates, inside: NDArray[np.bool_], options: DetectOptio
     """Reason (M,) each estimate is refused, or '' when it is accepted. The first failed test wins."""
     reason = np.full(est.ok.shape[0], "", dtype=object)
     # Edge-point noise expected from the image noise and the edge slope (erf of sigma blur).
+    # The noise is the batch's typical one: a window whose ring holds a glint or an edge
+    # measures more "noise", which must not loosen its own shape check.
+    noise = np.minimum(est.noise, 1.5 * float(np.median(est.noise)))
     slope = est.contrast / (options.blur_hint_px * np.sqrt(2.0 * np.pi))
-    edge_sigma = est.noise / np.maximum(slope, 1e-9)
+    edge_sigma = noise / np.maximum(slope, 1e-9)
     dev_limit = np.maximum(options.max_edge_dev_px, options.max_edge_dev_sigmas * edge_sigma)
     ratio = est.axes[:, 1] / np.maximum(est.axes[:, 0], 1e-9)
     tests: list[tuple[str, NDArray[np.bool_]]] = [
@@ -229,6 +232,7 @@ def detect_markers_many(images: Sequence[Image], options: DetectOptions | None =
             )
             reason = _judge(est, inside, opts)
             good = reason == ""
+            typical_noise = float(np.median(est.noise))
             for k in range(len(images)):
                 sel = good & (tag[idx] == k)
                 parts[k].append(
@@ -243,14 +247,28 @@ def detect_markers_many(images: Sequence[Image], options: DetectOptions | None =
                 )
             for i in np.flatnonzero(~good):
                 k, r = int(tag[idx[i]]), str(reason[i])
-                if opts.split_touching and inside[i] and r in ("not_elliptical", "elongated", "fit_failed"):
-                    failed.append(
-                        (k, win[i], origins[i], float(est.contrast[i]), float(est.noise[i]), est.axes[i], r)
-                    )
+                # Split, or measure round from the edge, only without a glint on the blob (a
+                # spot well above its plateau bends the edge) and with the batch's typical
+                # noise, not a ring's inflated one.
+                hot = _hot_spot(win[i], float(est.background[i]), float(est.contrast[i]), typical_noise)
+                second_look = r in ("not_elliptical", "elongated", "fit_failed")
+                if opts.split_touching and inside[i] and second_look and not hot:
+                    noise_i = min(float(est.noise[i]), 1.5 * typical_noise)
+                    failed.append((k, win[i], origins[i], float(est.contrast[i]), noise_i, est.axes[i], r))
                 else:
-                    rejected[k][r] += 1
+                    rejected[k]["hot_spot" if hot and second_look else r] += 1
     _split_failed(failed, parts, rejected, opts)
     return [_assemble(p, r) for p, r in zip(parts, rejected, strict=True)]
+
+
+def _hot_spot(window: NDArray[np.float32], ground: float, contrast: float, noise: float) -> bool:
+    """Whether the blob holds a spot well above its plateau (the median of its bright pixels)."""
+    v = window.astype(np.float64) - ground
+    bright = v[v > 0.5 * contrast]
+    if bright.size < 5:
+        return False
+    plateau = float(np.median(bright))
+    return bool(float(bright.max()) - plateau > max(0.12 * plateau, 6.0 * noise))
 
 
 def _split_failed(

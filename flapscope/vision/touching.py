@@ -164,10 +164,16 @@ def split_touching(
     else:
         # One whole disk and the cut-off part of a neighbour (its own window measures it):
         # the parts are the connected pieces of the half-contrast mask.
-        _, comp = cv2.connectedComponents(mask, connectivity=8)
+        n_comp, comp = cv2.connectedComponents(mask, connectivity=8)
         own = comp[round(float(seeds[0, 1])), round(float(seeds[0, 0]))]
         if own == 0:
             return None
+        # A piece under 30 % of the disk's area is no neighbour marker (a glint, a speck):
+        # leave it in view, so that the check for added light sees it.
+        areas = np.bincount(comp.ravel(), minlength=n_comp)
+        big = (areas >= 0.3 * areas[own]) & (np.arange(n_comp) != own)
+        big[0] = False
+        comp = np.where(big[comp] | (comp == own), comp, 0)
         alone = not np.any((comp != own) & (comp != 0))
         if alone and expected_axes is None:
             return None
