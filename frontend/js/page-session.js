@@ -2,7 +2,7 @@
 // time laws, cyclic deltas, lead-lag, hub-frame points, counts and CSV downloads. While the
 // session is pending or processing the page polls it and redraws as results come in.
 
-import { API, getJSON, sleep } from "./api.js";
+import { API, getJSON, getToken, postEmpty, sleep } from "./api.js";
 import { breadcrumbs, clearMessage, fmt, fmtCollective, h, mountHeader, pathId, showMessage, statusBadge } from "./dom.js";
 import { drawCyclic, drawLeadlag, drawPoints } from "./figures.js";
 import { normCyclic, normLaws, normLeadlag, normModes } from "./shapes.js";
@@ -68,7 +68,13 @@ function renderState(session, campaign) {
       "error",
       h("p", {}, h("strong", {}, "Processing failed."), " The job's error:"),
       h("pre", { id: "job-error" }, (job && job.error) || "no error was recorded"),
-      h("p", {}, "Fix the cause and reprocess the session through the API (POST /api/v1/sessions/{id}/reprocess), or upload it again."),
+      h(
+        "p",
+        {},
+        "Fix the cause and upload the session again, or measure it again from its stored images: ",
+        h("button", { type: "button", id: "reprocess", onclick: reprocess }, "Reprocess"),
+        h("span", { id: "reprocess-state", "aria-live": "polite" }),
+      ),
     );
   } else if (running(session) && session.provisional) {
     showMessage(message, "info", "Results so far are provisional: the session is still ", h("strong", {}, session.status), ". The plots update by themselves as frames are measured.");
@@ -220,13 +226,27 @@ async function update() {
     await renderResults();
   }
   document.body.dataset.sessionStatus = session.status;
+  document.body.dataset.jobId = (session.job && session.job.id) || "";
   return session;
 }
 
-async function main() {
-  mountHeader("");
-  modesView.bind();
-  lawView.bind();
+async function reprocess() {
+  const state = document.getElementById("reprocess-state");
+  if (!getToken()) {
+    state.textContent = " Reprocessing needs an API token: paste one into the API token field at the top of the page.";
+    return;
+  }
+  try {
+    await postEmpty(`${API}/sessions/${enc(sessionId)}/reprocess`);
+  } catch (err) {
+    state.textContent = ` Refused: ${err.message}`;
+    return;
+  }
+  follow();
+}
+
+/** Poll the session while it is pending or processing, redrawing as results arrive. */
+async function follow() {
   for (;;) {
     let session;
     try {
@@ -239,6 +259,13 @@ async function main() {
     if (!running(session)) return;
     await sleep(POLL_MS);
   }
+}
+
+function main() {
+  mountHeader("");
+  modesView.bind();
+  lawView.bind();
+  follow();
 }
 
 main();

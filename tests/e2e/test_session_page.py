@@ -283,3 +283,15 @@ def test_failed_session_shows_the_job_error(page: Any, platform: Any) -> None:
     assert "Processing failed" in page.page.text_content("#session-message")
     assert page.page.is_hidden("#results")
     page.screenshot("session-failed")
+
+    # Reprocess from the page (with the token saved): a new job runs, and fails the same way.
+    page.page.fill("#token-input", platform.stack.token)
+    page.page.click("text=Save token")
+    page.page.click("#reprocess")
+    page.page.wait_for_selector(
+        f"body[data-session-status='failed']:not([data-job-id='{created['job_id']}'])", timeout=120_000
+    )
+    session = platform.get(f"/api/v1/sessions/{created['id']}")
+    assert session["job"]["id"] != created["job_id"] and session["job"]["status"] == "failed"
+    assert page.page.get_attribute("body", "data-job-id") == session["job"]["id"]
+    assert page.page.text_content("#job-error") == session["job"]["error"]
