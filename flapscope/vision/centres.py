@@ -71,6 +71,8 @@ class CentreEstimates:
     sigma_px: FloatArray  # (M,) px, standard error of each centre coordinate
     edge_dev: FloatArray  # (M,) px, largest edge-point distance from the ellipse
     peak: FloatArray  # (M,) DN over the ground, the brightest pixel within the blob's mask
+    edge_shift: FloatArray  # (M,) px, moment centre against the half-contrast edge's centre
+    ring_bright: FloatArray  # (M,) fraction of the ring just outside the blob that is bright
     ok: NDArray[np.bool_]  # (M,)
 
 
@@ -129,7 +131,9 @@ def estimate_centres(
     mask = d2 <= rm2
     ring = (d2 > rm2) & (d2 <= (r_ring**2).astype(np.float32)[:, None, None])
     # Ring pixels clearly brighter than the ground (a neighbour, sky past an edge) never count.
+    n_ring = ring.sum(axis=(1, 2))
     ring &= w < (ground + 0.12 * (peak - ground))[:, None, None]
+    ring_bright = 1.0 - ring.sum(axis=(1, 2)) / np.maximum(n_ring, 1)
     coef, noise = ring_planes(w, ring)
     v = _subtract_plane(w, coef)
     interior = (
@@ -149,7 +153,7 @@ def estimate_centres(
     lever += ramp[:, 0] * (cen[:, 0] ** 2 + cen[:, 1] ** 2) / 2.0
     sigma = noise * scale * np.sqrt(np.maximum(lever, 0.0)) / np.where(m0 > 0, m0, 1.0)
     # The shape check for every method: the half-contrast edge against the moment ellipse.
-    resid, e_dev, valid = edge_check(v * mask, cen, axes, ang, contrast, 1.5)
+    resid, e_dev, valid, e_shift = edge_check(v * mask, cen, axes, ang, contrast, 1.5)
     ok &= valid.sum(axis=1) >= N_RAYS * 3 // 4
     if method == "moments":
         vm = v * mask
@@ -185,6 +189,8 @@ def estimate_centres(
         sigma_px=sigma,
         edge_dev=e_dev,
         peak=(v * mask).reshape(m, -1).max(axis=1).astype(np.float64),
+        edge_shift=e_shift,
+        ring_bright=np.asarray(ring_bright, dtype=np.float64),
         ok=ok,
     )
 

@@ -80,12 +80,15 @@ def edge_check(
     angle_deg: FloatArray,
     contrast: FloatArray,
     band: float,
-) -> tuple[FloatArray, FloatArray, NDArray[np.bool_]]:
-    """Radial deviations of the half-contrast edge from the moment ellipse: RMS (M,), largest (M,), valid rays (M, K).
+) -> tuple[FloatArray, FloatArray, NDArray[np.bool_], FloatArray]:
+    """Radial deviations of the half-contrast edge from the moment ellipse.
 
-    Rays from each centre are searched for the crossing within ``band`` px of the moment
-    ellipse; the mean radial offset (blur and threshold widen the moment ellipse a little,
-    evenly) is removed, so what is left measures the shape: a cut, a bump or a neighbour.
+    Returns their RMS (M,) px, the largest (M,) px, the valid rays (M, K), and the shift
+    (M,) px between the moment centre and the edge's own centre (the first Fourier term of
+    the deviations round the rim). Rays from each centre are searched for the crossing
+    within ``band`` px of the moment ellipse; the mean radial offset (blur and threshold
+    widen the moment ellipse a little, evenly) is removed, so what is left measures the
+    shape: a cut, a bump, a neighbour, or light that moved the moments but not the edge.
     """
     expect = ellipse_radii(axes, angle_deg)
     pts, valid = edge_points(v, centres, contrast, np.maximum(expect - band, 0.5), expect + band)
@@ -94,7 +97,9 @@ def edge_check(
     n = np.maximum(valid.sum(axis=1), 1)
     dev = (dev - (dev.sum(axis=1) / n)[:, None]) * valid
     rms = np.sqrt((dev**2).sum(axis=1) / n)
-    return rms, np.abs(dev).max(axis=1), valid
+    dirs = _ray_dirs(dev.shape[1])
+    shift = np.hypot(*((2.0 / n)[:, None] * (dev @ dirs)).T)
+    return rms, np.abs(dev).max(axis=1), valid, np.asarray(shift, dtype=np.float64)
 
 
 def fit_conics(

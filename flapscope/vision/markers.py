@@ -34,6 +34,7 @@ from flapscope.vision.centres import (
     estimate_centres,
     extract_windows,
 )
+from flapscope.vision.edges import N_RAYS
 from flapscope.vision.touching import split_touching
 
 FloatArray = NDArray[np.float64]
@@ -178,6 +179,16 @@ def _judge(est: CentreEstimates, inside: NDArray[np.bool_], options: DetectOptio
         ("too_large", est.axes[:, 0] > options.max_diameter_px),
         ("elongated", ratio < options.min_axis_ratio),
         ("not_elliptical", est.edge_dev > dev_limit),
+        # Something bright right outside the blob (sky past a near edge, a neighbour): its
+        # blur reaches into the mask, where it would pull the centre.
+        ("bright_surround", est.ring_bright > 0.1),
+        # The moments and the edge disagree on the centre beyond their noise: light inside
+        # the mask that is not the marker's (a glint beside it, a bright edge close by).
+        (
+            "asymmetric",
+            est.edge_shift
+            > np.maximum(0.05, 4.0 * np.hypot(est.sigma_px, edge_sigma * np.sqrt(2.0 / N_RAYS))),
+        ),
     ]
     for name, bad in tests:
         reason[(reason == "") & bad] = name
