@@ -173,3 +173,28 @@ def test_options_for_small_markers() -> None:
 def test_colour_images_are_refused() -> None:
     with pytest.raises(ValueError, match="grayscale"):
         detect_markers(np.zeros((8, 8, 3), dtype=np.uint8))
+
+
+@pytest.mark.parametrize("preset", ["paper", "small"])
+def test_stress_frames_never_mislocated(preset: str) -> None:
+    """Three pairs with 8 glints an image and three under-exposed markers each, at azimuths
+    where the blade lies across, along and diagonal to the baseline. The small preset's
+    markers (10 px) sit 2.3 px from the blade's edge, with the sky past it: some are refused
+    there, none may be off. Measured: worst 0.06 px on both presets."""
+    from flapscope.vision.markers import detect_markers_many
+    from flapscope.vision.measure import expected_marker_px
+
+    rig = SyntheticRig.from_preset(preset, seed=3)
+    opts = DetectOptions.for_marker_size(expected_marker_px(rig.calibration, 44.0, 5000.0))
+    found = total = 0
+    for k, az in enumerate((0, 5, 13)):
+        fr = rig.render_frame(rig.states[k + 1], k, az, glints=8, underexposed=(2 + k, 9, 16 - k))
+        for side, det in zip(("left", "right"), detect_markers_many([fr.left, fr.right], opts), strict=True):
+            truth = getattr(fr.truth, f"centroid_{side}")
+            err = _nearest(det.centres, truth)
+            assert np.all(err < MISLOCATED_PX), (
+                f"{preset} az {az} {side}: {err.max():.3f} px off ({det.rejected})"
+            )
+            found += len(det)
+            total += int(getattr(fr.truth, f"visible_{side}").sum())
+    assert found >= 0.9 * total, f"{preset}: {found} of {total} markers found"
