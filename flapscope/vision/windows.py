@@ -2,8 +2,8 @@
 
 A stack is (M, S, S) float32, one blob per window; coordinates inside a window are taken
 about its middle ((S - 1) / 2), so moments stay small and well conditioned. Helpers:
-window extraction, moment basis, background planes (window rim or a ring around the
-blob), weighted moments and bilinear sampling.
+window extraction, moment basis, background planes (fitted to a ring around the
+blob, or any mask), weighted moments and bilinear sampling.
 """
 
 from __future__ import annotations
@@ -50,39 +50,6 @@ def _basis_for(a: Floats) -> Floats:
     """The moment basis of ``a``'s window size in ``a``'s precision (float32 keeps matmuls cheap)."""
     s = a.shape[1]
     return _basis32(s) if a.dtype == np.float32 else _basis(s)
-
-
-@lru_cache(maxsize=16)
-def _rim(size: int, width: int = 2) -> tuple[NDArray[np.bool_], FloatArray, FloatArray]:
-    """Rim mask (S, S), plane design (n, 3) over the rim, and its pseudo-inverse (3, n)."""
-    m = np.zeros((size, size), dtype=bool)
-    m[:width, :] = m[-width:, :] = True
-    m[:, :width] = m[:, -width:] = True
-    xx, yy = _grid(size)
-    a = np.stack([np.ones(int(m.sum())), xx[m], yy[m]], axis=1)
-    return m, a, np.linalg.pinv(a)
-
-
-def background_planes(windows: FloatArray) -> tuple[FloatArray, FloatArray]:
-    """Planes (M, 3) (b0, bx, by about the window's middle) fitted robustly to each window's rim; noise (M,).
-
-    Least squares over the rim; where some rim pixels lie more than 3 robust sigmas off
-    (a neighbour or an edge crossing the rim) the plane is fitted again without them.
-    Noise is the robust scatter (1.4826 MAD) of the rim about the plane, DN.
-    """
-    rim, a, pinv = _rim(windows.shape[1])
-    v = windows[:, rim].astype(np.float64)
-    coef = v @ pinv.T
-    res = v - coef @ a.T
-    noise = np.maximum(1.4826 * np.median(np.abs(res), axis=1), 0.3)
-    out = np.abs(res) > 3.0 * noise[:, None] + 1.0
-    bad = np.flatnonzero(out.any(axis=1))
-    if bad.size:
-        w = (~out[bad]).astype(np.float64)
-        ata = np.einsum("mk,ki,kj->mij", w, a, a) + np.eye(3)[None] * 1e-6
-        atb = np.einsum("mk,ki,mk->mi", w, a, v[bad])
-        coef[bad] = np.linalg.solve(ata, atb[..., None])[..., 0]
-    return coef, noise
 
 
 def ring_planes(v: Floats, ring: NDArray[np.bool_]) -> tuple[FloatArray, FloatArray]:
