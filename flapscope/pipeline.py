@@ -39,7 +39,7 @@ from flapscope.formats.bundle import Bundle
 from flapscope.formats.exports import FLAP_COLUMNS
 from flapscope.formats.images import Image, ImageError, decode_image
 from flapscope.rotor.errors import FitError
-from flapscope.rotor.flap import FlapResult, ReferenceHeights, compute_flap, reference_heights
+from flapscope.rotor.flap import FlapResult, FlapTable, ReferenceHeights, compute_flap, reference_heights
 from flapscope.rotor.hub import HubFrame, build_hub_frame
 from flapscope.rotor.leadlag import LeadLagTable, lead_lag
 from flapscope.rotor.points import PointTable
@@ -64,6 +64,7 @@ __all__ = [
     "ReferenceResult",
     "SessionResult",
     "cyclic_results",
+    "flap_table_of",
     "reference_result",
     "session_result",
     "solve_calibration",
@@ -545,8 +546,18 @@ class SessionResult:
             "modes": self.modes.to_dict(),
             "laws": self.laws_rows(),
             "leadlag": None if self.leadlag is None else self.leadlag.to_dict(),
+            "flap_table": self.flap.table.to_dict(),
             "summary": self.summary(),
         }
+
+
+def flap_table_of(result: SessionResult | FlapTable | Mapping[str, Any]) -> FlapTable:
+    """The flap table of a live result, a table, or a stored ``SessionResult.to_dict()``."""
+    if isinstance(result, FlapTable):
+        return result
+    if isinstance(result, Mapping):
+        return FlapTable.from_dict(result["flap_table"])
+    return result.flap.table
 
 
 def _laws(flap: FlapResult, campaign: Campaign, marker_ids: Sequence[int]) -> tuple[dict[str, Any], ...]:
@@ -649,7 +660,10 @@ def session_result(
 
 
 def cyclic_results(
-    campaign: Campaign, results: Sequence[tuple[Session, SessionResult]], *, r_over_R: float = 0.7
+    campaign: Campaign,
+    results: Sequence[tuple[Session, SessionResult | FlapTable | Mapping[str, Any]]],
+    *,
+    r_over_R: float = 0.7,
 ) -> list[dict[str, Any]]:
     """Per cyclic session: its 0-cyclic base, the deltas at ``r_over_R`` and the 1/rev sine fit.
 
@@ -657,7 +671,7 @@ def cyclic_results(
     with their sine fit d0 sin(psi + d2) + d3, and the same fit per marker. A cyclic
     session without a unique base is listed with the reason instead.
     """
-    by_label = {s.label: (s, r) for s, r in results}
+    tables = {s.label: flap_table_of(r) for s, r in results}
     pairing = pair_cyclic_sessions(
         [
             SessionDescriptor(
@@ -673,8 +687,8 @@ def cyclic_results(
     hinge = campaign.rotor.hinge_offset_mm
     out: list[dict[str, Any]] = []
     for pair in pairing.pairs:
-        cyc = by_label[pair.label][1].flap.table
-        base = by_label[pair.base_label][1].flap.table
+        cyc = tables[pair.label]
+        base = tables[pair.base_label]
         entry: dict[str, Any] = {
             "label": pair.label,
             "base_label": pair.base_label,

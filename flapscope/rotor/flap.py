@@ -191,6 +191,25 @@ class FlapTable:
         }
 
     @classmethod
+    def from_dict(cls, data: Mapping[str, Any]) -> FlapTable:
+        """The table :meth:`to_dict` wrote, standard errors included."""
+        prop = data.get("flap_se_prop_mm")
+        return cls(
+            azimuth_index=np.array(data["azimuth_index"], dtype=np.int64),
+            azimuth_deg=np.array(data["azimuth_deg"], dtype=np.float64),
+            marker_id=np.array(data["marker_id"], dtype=np.int64),
+            r_mm=np.array(data["r_mm"], dtype=np.float64),
+            r_over_R=np.array(data["r_over_R"], dtype=np.float64),
+            flap_mm=np.array(data["flap_mm"], dtype=np.float64),
+            flap_std_mm=np.array(data["flap_std_mm"], dtype=np.float64),
+            n_used=np.array(data["n_used"], dtype=np.int64),
+            n_rejected=np.array(data["n_rejected"], dtype=np.int64),
+            flap_se_mm=np.array(data["flap_se_mm"], dtype=np.float64),
+            flap_se_prop_mm=None if prop is None else np.array(prop, dtype=np.float64),
+            tip_radius_mm=float(data["tip_radius_mm"]),
+        )
+
+    @classmethod
     def from_rows(cls, rows: Sequence[Mapping[str, Any]], *, tip_radius_mm: float) -> FlapTable:
         """A table from flap.csv rows (the standard errors become flap_std_mm / sqrt(n_used))."""
         try:

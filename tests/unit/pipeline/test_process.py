@@ -26,7 +26,7 @@ import pytest
 from flapscope.cli import main
 from flapscope.formats import read_campaign
 from flapscope.formats.exports import FLAP_COLUMNS, read_csv
-from flapscope.pipeline import ProcessingError, ReferenceResult, session_result
+from flapscope.pipeline import ProcessingError, ReferenceResult, cyclic_results, session_result
 from flapscope.process import process_campaign
 from flapscope.synth.campaign import write_campaign
 
@@ -168,6 +168,17 @@ def test_reference_result_round_trips_and_recovers_the_hub(campaign: Path) -> No
     a = session_result(cb.campaign, entry.session, mframes, reference, rig=rig, n_boot=0)
     b = session_result(cb.campaign, entry.session, mframes, stored, rig=rig, n_boot=0)
     assert a.flap_rows() == b.flap_rows()
+    # Cyclic deltas from results stored as JSON (as the platform keeps them) equal the live ones.
+    cyc = cb.session("750rpm-col4-down-cyc1.0")
+    cframes, _ = measure_session(cyc, None, progress=False)
+    c = session_result(cb.campaign, cyc.session, cframes, reference, rig=rig, n_boot=0)
+    live = cyclic_results(cb.campaign, [(entry.session, a), (cyc.session, c)])
+    stored_results = [
+        (entry.session, json.loads(json.dumps(a.to_dict()))),
+        (cyc.session, json.loads(json.dumps(c.to_dict()))),
+    ]
+    assert cyclic_results(cb.campaign, stored_results) == live
+    assert live[0]["fit"]["amplitude_mm"] > 5.0
 
 
 def test_cyclic_delta_is_fitted(processed: tuple[Path, dict[str, Any]]) -> None:
