@@ -225,7 +225,7 @@ def detect_markers_many(images: Sequence[Image], options: DetectOptions | None =
     cen_all = np.concatenate(centres).reshape(-1, 2)
     size_all = np.concatenate(sizes_px)
     parts: list[list[Part]] = [[] for _ in images]
-    failed: list[tuple[int, NDArray[np.float32], NDArray[np.intp], float, float, FloatArray, str]] = []
+    failed: list[tuple[int, NDArray[np.float32], NDArray[np.intp], float, float, float, FloatArray, str]] = []
     if tag.size:
         buckets = _buckets(np.array([_window_size(float(s), opts) for s in size_all], dtype=np.intp))
         for size in np.unique(buckets):
@@ -258,16 +258,23 @@ def detect_markers_many(images: Sequence[Image], options: DetectOptions | None =
                 )
             for i in np.flatnonzero(~good):
                 k, r = int(tag[idx[i]]), str(reason[i])
-                # Split, or measure round from the edge, only without a glint on the blob (a
-                # spot well above its plateau bends the edge) and with the batch's typical
-                # noise, not a ring's inflated one.
-                hot = _hot_spot(win[i], float(est.background[i]), float(est.contrast[i]), typical_noise)
-                second_look = r in ("not_elliptical", "elongated", "fit_failed")
-                if opts.split_touching and inside[i] and second_look and not hot:
+                if opts.split_touching and inside[i] and r in ("not_elliptical", "elongated", "fit_failed"):
+                    # With the batch's typical noise, not a ring's inflated one.
                     noise_i = min(float(est.noise[i]), 1.5 * typical_noise)
-                    failed.append((k, win[i], origins[i], float(est.contrast[i]), noise_i, est.axes[i], r))
+                    failed.append(
+                        (
+                            k,
+                            win[i],
+                            origins[i],
+                            float(est.background[i]),
+                            float(est.contrast[i]),
+                            noise_i,
+                            est.axes[i],
+                            r,
+                        )
+                    )
                 else:
-                    rejected[k]["hot_spot" if hot and second_look else r] += 1
+                    rejected[k][r] += 1
     _split_failed(failed, parts, rejected, opts)
     return [_assemble(p, r) for p, r in zip(parts, rejected, strict=True)]
 
@@ -283,26 +290,36 @@ def _hot_spot(window: NDArray[np.float32], ground: float, contrast: float, noise
 
 
 def _split_failed(
-    failed: list[tuple[int, NDArray[np.float32], NDArray[np.intp], float, float, FloatArray, str]],
+    failed: list[tuple[int, NDArray[np.float32], NDArray[np.intp], float, float, float, FloatArray, str]],
     parts: list[list[Part]],
     rejected: list[Counter[str]],
     opts: DetectOptions,
 ) -> None:
-    """Touching markers: split blobs as wide and as bright as the image's single markers, up to three long."""
-    for k, win_i, origin_i, contrast_i, noise_i, axes_i, r in failed:
-        ref = np.concatenate([p[1] for p in parts[k]]) if parts[k] else np.zeros((0, 2))
-        ref_c = np.concatenate([p[3] for p in parts[k]]) if parts[k] else np.zeros(0)
-        split = None
-        if contrast_i >= opts.min_snr * noise_i:
+    """A second look at failed blobs as wide and as bright as the image's single markers, up to
+    three long, and without a glint on them (a spot well above the plateau bends the edge)."""
+    refs: dict[int, tuple[float, float, float, float, bool]] = {}
+    for k, win_i, origin_i, ground_i, contrast_i, noise_i, axes_i, r in failed:
+        if k not in refs:
+            ref = np.concatenate([p[1] for p in parts[k]]) if parts[k] else np.zeros((0, 2))
             if ref.shape[0]:
-                minor, major = float(np.median(ref[:, 1])), float(np.median(ref[:, 0]))
-                c_lo, c_hi = 0.6 * float(np.median(ref_c)), 1.5 * float(np.median(ref_c))
+                ref_c = float(np.median(np.concatenate([p[3] for p in parts[k]])))
+                refs[k] = (
+                    float(np.median(ref[:, 1])),
+                    float(np.median(ref[:, 0])),
+                    0.6 * ref_c,
+                    1.5 * ref_c,
+                    True,
+                )
             else:  # no single marker to compare with: the size bounds of the options
-                minor, major = opts.min_diameter_px / 0.7, opts.max_diameter_px / 1.4
-                c_lo, c_hi = 0.0, np.inf
-            sized = 0.7 * minor <= axes_i[1] <= 1.4 * major and axes_i[0] <= 3.3 * major
-            if sized and c_lo <= contrast_i <= c_hi:
-                expect = (major, minor) if ref.shape[0] else None
+                refs[k] = (opts.min_diameter_px / 0.7, opts.max_diameter_px / 1.4, 0.0, np.inf, False)
+        minor, major, c_lo, c_hi, known = refs[k]
+        split = None
+        sized = 0.7 * minor <= axes_i[1] <= 1.4 * major and axes_i[0] <= 3.3 * major
+        if sized and c_lo <= contrast_i <= c_hi and contrast_i >= opts.min_snr * noise_i:
+            if _hot_spot(win_i, ground_i, contrast_i, noise_i):
+                r = "hot_spot"
+            else:
+                expect = (major, minor) if known else None
                 split = split_touching(win_i, origin_i, contrast_i, noise_i, opts, expected_axes=expect)
         if split is None:
             rejected[k][r] += 1
