@@ -154,9 +154,16 @@ def default_options(
     distance = working_distance_mm(campaign, calibration)
     diameter_mm = float(np.median([m.diameter_mm for m in campaign.markers]))
     stereo = rig if rig is not None else StereoRig.from_calibration(calibration)
+    # The layout's marker pitch settles the alignments that order alone cannot (a blade
+    # along the baseline with a marker missing at one end of one view).
+    blade = min(m.blade for m in campaign.markers)
+    radii = np.sort([m.radius_mm for m in campaign.markers if m.blade == blade])
+    pitch = float(np.median(np.diff(radii))) if radii.size > 1 else None
     return MeasureOptions.for_marker_size(
         expected_marker_px(calibration, diameter_mm, distance),
-        match=stereo.rectification.match_options(distance / depth_factor, distance * depth_factor),
+        match=stereo.rectification.match_options(
+            distance / depth_factor, distance * depth_factor, pitch_mm=pitch
+        ),
     )
 
 

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 from collections import Counter
 from dataclasses import dataclass
+from typing import Any
 
 import cv2
 import numpy as np
@@ -86,7 +87,7 @@ class Rectification:
         """Rectified disparity (px) of a point ``depth_mm`` in front of the rig: f B / Z."""
         return float(abs(self.P2[0, 3]) / depth_mm)
 
-    def match_options(self, near_mm: float, far_mm: float, **changes: float) -> MatchOptions:
+    def match_options(self, near_mm: float, far_mm: float, **changes: Any) -> MatchOptions:
         """Matching options whose disparity window covers depths ``near_mm`` to ``far_mm``.
 
         A depth prior settles the one case order cannot: a blade along the baseline seen
