@@ -94,6 +94,8 @@ class Children:
                 )
 
     def stop(self) -> None:
+        # A second Ctrl-C while stopping must not leave the children behind.
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
         for name, proc, _log in reversed(self.procs):
             if proc.poll() is None:
                 say(f"stopping the {name} (pid {proc.pid})")

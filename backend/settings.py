@@ -117,13 +117,15 @@ class Settings(BaseSettings):
             "data_folder_in": str(queue),
             "data_folder_out": str(queue),
             "processed_folder": str(processed),
+            # Exchange tables too, or kombu writes them to ./control in the working directory.
+            "control_folder": str(self.broker_folder / "control"),
             "store_processed": False,
             "polling_interval": self.broker_polling_interval_s,
         }
 
     def ensure_broker_folders(self) -> None:
         """Create the filesystem broker's folders (before a worker or a producer uses them)."""
-        for key in ("data_folder_in", "processed_folder"):
+        for key in ("data_folder_in", "processed_folder", "control_folder"):
             folder = self.broker_transport_options().get(key)
             if folder:
                 Path(folder).mkdir(parents=True, exist_ok=True)
