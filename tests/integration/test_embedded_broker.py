@@ -43,5 +43,9 @@ def test_tasks_travel_through_the_filesystem_broker_to_the_worker(
     assert all(f["status"] == "measured" or f["error"] for f in frames)
     if job["status"] == "failed":
         assert job["error"] and "ref" in job["error"]
+    # Every message was taken and acknowledged (late: just after the task's last commit).
     queue = embedded_stack.home / "var" / "broker" / "queue"
-    assert queue.is_dir() and not any(queue.iterdir())  # every message was taken and acknowledged
+    deadline = time.monotonic() + 30
+    while any(queue.iterdir()) and time.monotonic() < deadline:
+        time.sleep(0.2)
+    assert queue.is_dir() and not any(queue.iterdir())
