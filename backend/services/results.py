@@ -176,6 +176,8 @@ def _session_result(db: DB, pipeline: Any, campaign: Any, session: Session, stor
     from_dict = getattr(pipeline.SessionResult, "from_dict", None)
     if callable(from_dict):
         return from_dict(stored)
+    if isinstance(stored, dict) and "flap_table" in stored:
+        return stored  # cyclic_results reads the flap table of a stored SessionResult.to_dict()
     from types import SimpleNamespace
 
     from flapscope.rotor.flap import FlapTable

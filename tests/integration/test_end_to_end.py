@@ -155,6 +155,9 @@ def test_an_uploaded_campaign_gives_the_flap_tables_of_flapscope_process(
         assert [d["delta_mm"] for d in got_e["deltas"]] == pytest.approx(
             [d["delta_mm"] for d in want_e["deltas"]], rel=REL, abs=ABS_MM
         )
+        assert [d["delta_se_mm"] for d in got_e["deltas"]] == pytest.approx(
+            [d["delta_se_mm"] for d in want_e["deltas"]], rel=REL, abs=ABS_MM
+        )
         assert got_e["fit"]["amplitude_mm"] == pytest.approx(want_e["fit"]["amplitude_mm"], rel=1e-9)
 
 
