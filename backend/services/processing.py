@@ -13,7 +13,6 @@ short transaction, computes, and writes in another.
 from __future__ import annotations
 
 import hashlib
-import inspect
 import json
 import logging
 from collections import OrderedDict
@@ -334,11 +333,9 @@ def fit_session(ctx: Context, job_id: str, final: bool) -> None:
             )
         fps = [pipeline.FramePoints.from_dict(d) for d in points]
         # The stereo rig corrects the centres' perspective bias, as `flapscope process` does.
-        rig = _rig_option(campaign.spec, solved)
+        rig = None if solved is None else _measurer(campaign.spec, solved).rig
         if session.role == "reference":
-            rr = pipeline.reference_result(
-                campaign_obj, spec, fps, **_accepted(pipeline.reference_result, rig)
-            )
+            rr = pipeline.reference_result(campaign_obj, spec, fps, rig=rig)
             outcome = {
                 "flap": rr.flap_rows(),
                 "points": rr.points_rows(),
@@ -346,18 +343,16 @@ def fit_session(ctx: Context, job_id: str, final: bool) -> None:
             }
         else:
             ref_result = pipeline.ReferenceResult.from_dict(reference or {})
-            sr = pipeline.session_result(
-                campaign_obj, spec, fps, ref_result, **_accepted(pipeline.session_result, rig)
-            )
+            sr = pipeline.session_result(campaign_obj, spec, fps, ref_result, rig=rig)
             outcome = {
                 "flap": sr.flap_rows(),
                 "points": sr.points_rows(),
                 "fits": {
                     "result": sr.to_dict(),
                     "summary": sr.summary(),
-                    "modes": _rows(sr, "modes"),
-                    "laws": _rows(sr, "laws"),
-                    "leadlag": _rows(sr, "leadlag"),
+                    "modes": sr.modes_rows(),
+                    "laws": sr.laws_rows(),
+                    "leadlag": sr.leadlag_rows(),
                 },
             }
     except ValueError as exc:  # ProcessingError: a reason a person can act on
@@ -382,27 +377,6 @@ def fit_session(ctx: Context, job_id: str, final: bool) -> None:
         if session_row.role == "reference":
             for waiting in repo.jobs_in_stage(db, session_row.campaign_id, WAITING_REFERENCE):
                 enqueue_after_commit(db, TASK_FIT, waiting.id, True)
-
-
-def _rig_option(campaign_spec: dict[str, Any], solved: dict[str, Any] | None) -> dict[str, Any]:
-    if solved is None:
-        return {}
-    rig = getattr(_measurer(campaign_spec, solved), "rig", None)
-    return {} if rig is None else {"rig": rig}
-
-
-def _accepted(fn: Any, options: dict[str, Any]) -> dict[str, Any]:
-    """The options ``fn`` takes (stage-2 functions take the rig where they can use it)."""
-    params = inspect.signature(fn).parameters
-    return {k: v for k, v in options.items() if k in params}
-
-
-def _rows(result: Any, kind: str) -> list[dict[str, Any]]:
-    """A result's rows of one kind: ``kind_rows()`` where the result has it, else ``kind()``."""
-    method = getattr(result, f"{kind}_rows", None)
-    if not callable(method):
-        method = getattr(result, kind)
-    return list(method())
 
 
 def _wait_for_reference(ctx: Context, job_id: str) -> None:

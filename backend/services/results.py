@@ -162,28 +162,9 @@ def cyclic(db: DB, campaign_id: str) -> list[dict[str, Any]]:
     from flapscope import pipeline
 
     spec = parse_campaign(campaign.spec, "campaign.json")
-    pairs = [
-        (_session_spec(s, []), _session_result(db, pipeline, spec, s, fits[s.id].data))
-        for s in sessions
-        if s.id in fits
-    ]
+    # Each stored result (SessionResult.to_dict) carries its full flap table.
+    pairs = [(_session_spec(s, []), fits[s.id].data) for s in sessions if s.id in fits]
     return list(pipeline.cyclic_results(spec, pairs))
-
-
-def _session_result(db: DB, pipeline: Any, campaign: Any, session: Session, stored: Any) -> Any:
-    """A session's stage-2 result for campaign-wide fits: from its stored dict where the
-    pipeline can rebuild one, else an object carrying what cyclic deltas read (the flap table)."""
-    from_dict = getattr(pipeline.SessionResult, "from_dict", None)
-    if callable(from_dict):
-        return from_dict(stored)
-    if isinstance(stored, dict) and "flap_table" in stored:
-        return stored  # cyclic_results reads the flap table of a stored SessionResult.to_dict()
-    from types import SimpleNamespace
-
-    from flapscope.rotor.flap import FlapTable
-
-    table = FlapTable.from_rows(repo.flap_rows(db, session.id), tip_radius_mm=campaign.rotor.tip_radius_mm)
-    return SimpleNamespace(label=session.label, flap=SimpleNamespace(table=table))
 
 
 def compare(db: DB, ids: Sequence[str]) -> CompareOut:

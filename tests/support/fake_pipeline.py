@@ -63,6 +63,7 @@ class Measurer:
     def __init__(self, campaign: Campaign, calibration: Calibration) -> None:
         self.campaign = campaign
         self.size = calibration.image_size
+        self.rig: Any = None  # the real Measurer's stereo rig; this stand-in measures no geometry
 
     def measure_bytes(
         self, left: bytes, right: bytes, *, revolution: int, azimuth_index: int, name: str = ""
@@ -145,7 +146,9 @@ def _rows(ref: ReferenceResult, flap: dict[int, float], used: dict[int, int]) ->
     return rows
 
 
-def reference_result(campaign: Campaign, session: Session, frames: Sequence[FramePoints]) -> ReferenceResult:
+def reference_result(
+    campaign: Campaign, session: Session, frames: Sequence[FramePoints], *, rig: Any = None
+) -> ReferenceResult:
     if _revolutions(frames) < 2:
         raise ProcessingError(
             f"{session.label}: the hub frame needs at least 2 revolutions, got {_revolutions(frames)}"
@@ -173,7 +176,7 @@ class SessionResult:
     def flap_rows(self) -> list[dict[str, Any]]:
         return [dict(r) for r in self.rows]
 
-    def modes(self) -> list[dict[str, Any]]:
+    def modes_rows(self) -> list[dict[str, Any]]:
         azimuths = sorted({r["azimuth_index"] for r in self.rows})
         return [{"azimuth_index": a, "coefficients": [0.0, 1.0, 0.5], "rms_mm": 0.1} for a in azimuths]
 
@@ -192,7 +195,7 @@ class SessionResult:
             for m in markers
         ]
 
-    def leadlag(self) -> list[dict[str, Any]]:
+    def leadlag_rows(self) -> list[dict[str, Any]]:
         return [
             {"azimuth_index": a, "leadlag_deg": 0.0} for a in sorted({r["azimuth_index"] for r in self.rows})
         ]
@@ -216,7 +219,12 @@ class SessionResult:
 
 
 def session_result(
-    campaign: Campaign, session: Session, frames: Sequence[FramePoints], reference: ReferenceResult
+    campaign: Campaign,
+    session: Session,
+    frames: Sequence[FramePoints],
+    reference: ReferenceResult,
+    *,
+    rig: Any = None,
 ) -> SessionResult:
     if not frames:
         raise ProcessingError(f"{session.label}: no frames")
@@ -226,9 +234,7 @@ def session_result(
     return SessionResult(_rows(reference, flap, used), _revolutions(frames))
 
 
-def cyclic_results(
-    campaign: Campaign, results: Sequence[tuple[Session, SessionResult]]
-) -> list[dict[str, Any]]:
+def cyclic_results(campaign: Campaign, results: Sequence[tuple[Session, Any]]) -> list[dict[str, Any]]:
     return [
         {"label": s.label, "cyclic_deg": s.cyclic_deg, "deltas": [{"azimuth_index": 0, "delta_mm": 0.0}]}
         for s, _r in results
