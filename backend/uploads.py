@@ -11,9 +11,11 @@ from __future__ import annotations
 import io
 import stat
 import zipfile
+import zlib
 from collections.abc import AsyncIterator, Callable
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
+from typing import IO, Literal, cast
 
 from python_multipart.multipart import Field, File, FormParser, parse_options_header
 
@@ -107,10 +109,61 @@ def zip_from_body(body: bytes, content_type: str, limit: int) -> bytes:
     )
 
 
+_CORRUPT = (zipfile.BadZipFile, zlib.error, NotImplementedError, RuntimeError, EOFError)
+
+
+def _corrupt(name: str, exc: Exception) -> BadUpload:
+    # A bad CRC, bad deflate data, an unknown compression method, or encryption.
+    return BadUpload(f"entry {name!r} is corrupt and cannot be read: {exc}")
+
+
+class _CheckedEntry:
+    """An open entry whose read errors leave as :class:`BadUpload` naming the entry."""
+
+    def __init__(self, fh: IO[bytes], name: str) -> None:
+        self._fh = fh
+        self._name = name
+
+    def read(self, n: int = -1) -> bytes:
+        try:
+            return self._fh.read(n)
+        except _CORRUPT as exc:
+            raise _corrupt(self._name, exc) from exc
+
+    def close(self) -> None:
+        self._fh.close()
+
+    def __enter__(self) -> _CheckedEntry:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
 class CheckedZip(zipfile.ZipFile):
-    """A zip archive whose entries passed :func:`open_checked_zip`; reads count their bytes."""
+    """A zip archive whose entries passed :func:`open_checked_zip`; reads count their bytes.
+
+    Reading a corrupt entry raises :class:`BadUpload` (400) rather than zipfile's or zlib's errors.
+    """
 
     limits: ZipLimits
+
+    def open(  # type: ignore[override]
+        self,
+        name: str | zipfile.ZipInfo,
+        mode: Literal["r", "w"] = "r",
+        pwd: bytes | None = None,
+        *,
+        force_zip64: bool = False,
+    ) -> IO[bytes]:
+        if mode != "r":
+            return super().open(name, mode, pwd, force_zip64=force_zip64)
+        info = name if isinstance(name, zipfile.ZipInfo) else self.getinfo(name)
+        try:
+            fh = super().open(info, mode, pwd)
+        except _CORRUPT as exc:
+            raise _corrupt(info.filename, exc) from exc
+        return cast(IO[bytes], _CheckedEntry(fh, info.filename))
 
     def read(self, name: str | zipfile.ZipInfo, pwd: bytes | None = None) -> bytes:
         info = name if isinstance(name, zipfile.ZipInfo) else self.getinfo(name)

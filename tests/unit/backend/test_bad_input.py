@@ -243,3 +243,39 @@ def test_a_session_of_another_campaign_is_refused(api: Api, tmp_path: Path) -> N
     r = api.post_zip(f"/api/v1/campaigns/{cid}/sessions", zip_folder(folder))
     assert r.status_code == 422
     assert "'another-campaign' is not this campaign ('tunnel-2026-hover')" in r.json()["detail"]
+
+
+CORRUPT_ENTRY = "sessions/ref/left/r0000_a00.png"
+
+
+def corrupted(tmp_path: Path, how: str) -> bytes:
+    """The campaign zip with one image entry damaged: its data, or its compression method."""
+    good = zipfile.ZipFile(io.BytesIO(campaign_zip(tmp_path)))
+    method = zipfile.ZIP_STORED if how == "crc" else zipfile.ZIP_DEFLATED
+    buf = io.BytesIO()
+    with zipfile.ZipFile(buf, "w", method) as zf:
+        for n in good.namelist():
+            zf.writestr(n, good.read(n))
+    data = bytearray(buf.getvalue())
+    info = zipfile.ZipFile(io.BytesIO(bytes(data))).getinfo(CORRUPT_ENTRY)
+    start = info.header_offset + 30 + len(info.filename.encode()) + len(info.extra)
+    if how == "crc":  # one flipped byte in stored data: only the CRC-32 can tell
+        data[start + info.compress_size // 2] ^= 0xFF
+    elif how == "deflate":  # bytes that are no deflate stream (block type 3 is reserved)
+        data[start : start + info.compress_size] = b"\xff" * info.compress_size
+    else:  # compression method 99 in the central directory: zipfile has no decoder for it
+        central = bytes(data).index(b"PK\x01\x02")
+        while True:
+            name_len = int.from_bytes(data[central + 28 : central + 30], "little")
+            if data[central + 46 : central + 46 + name_len].decode() == CORRUPT_ENTRY:
+                break
+            extra_len = int.from_bytes(data[central + 30 : central + 32], "little")
+            comment_len = int.from_bytes(data[central + 32 : central + 34], "little")
+            central += 46 + name_len + extra_len + comment_len
+        data[central + 10 : central + 12] = (99).to_bytes(2, "little")
+    return bytes(data)
+
+
+@pytest.mark.parametrize("how", ["crc", "deflate", "method"])
+def test_a_corrupt_entry_is_refused(api: Api, tmp_path: Path, how: str) -> None:
+    refused(api, corrupted(tmp_path, how), 400, f"entry {CORRUPT_ENTRY!r} is corrupt and cannot be read")
