@@ -9,6 +9,7 @@ from __future__ import annotations
 import argparse
 import importlib
 import sys
+import zipfile
 from collections.abc import Callable, Sequence
 from importlib.metadata import entry_points
 from pathlib import Path
@@ -43,6 +44,9 @@ def _cmd_validate(args: argparse.Namespace) -> int:
         return 1
     except (FileNotFoundError, OSError) as exc:
         print(f"error: {exc}", file=sys.stderr)
+        return 2
+    except zipfile.BadZipFile as exc:
+        print(f"error: {root}: is not a readable zip archive ({exc})", file=sys.stderr)
         return 2
     c = cb.campaign
     r = c.rotor

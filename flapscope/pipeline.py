@@ -256,7 +256,12 @@ def _label(
         m = fp.measurement
         if bias and rig is not None and len(m):
             m = refine_with_bias(m, axis_dir, diameter, rig)
-        a = assign_ids(m.xyz_rig_mm, axis_point, axis_dir, campaign.markers, blade=blade)
+        try:
+            a = assign_ids(m.xyz_rig_mm, axis_point, axis_dir, campaign.markers, blade=blade)
+        except ValueError:
+            unproven["too_many_points"] += len(m)
+            empty += 1
+            continue
         for k, v in a.unproven.items():
             unproven[k] += v
         keep = a.proven_mask & np.array([int(i) in valid_ids for i in a.ids], dtype=bool)
@@ -507,7 +512,7 @@ class SessionResult:
 
     def flap_rows(self) -> list[dict[str, Any]]:
         """The flap table, one dict per azimuth and marker with exactly FLAP_COLUMNS keys."""
-        return [{c: row[c] for c in FLAP_COLUMNS} for row in self.flap.table.to_rows()]
+        return self.flap.table.to_rows()
 
     def modes_rows(self) -> list[dict[str, Any]]:
         return [f.to_dict() for f in self.modes.fits]
@@ -737,10 +742,3 @@ def cyclic_results(
     for label, reason in pairing.unpaired:
         out.append({"label": label, "base_label": None, "failure": reason, "deltas": [], "fit": None})
     return out
-
-
-def process_campaign(campaign_dir: Any, out_dir: Any, **options: Any) -> dict[str, Any]:
-    """:func:`flapscope.process.process_campaign` (the whole of ``flapscope process``)."""
-    from flapscope.process import process_campaign as run
-
-    return run(campaign_dir, out_dir, **options)

@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+import zipfile
 from pathlib import Path
 from typing import Any
 
@@ -34,18 +35,42 @@ def _cmd_process(args: argparse.Namespace) -> int:
     except (FileNotFoundError, NotADirectoryError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
-    _print_summary(summary)
+    except zipfile.BadZipFile as exc:
+        print(f"error: {args.campaign_dir}: is not a readable zip archive ({exc})", file=sys.stderr)
+        return 2
+    failed = _print_summary(summary)
+    if failed:
+        print(f"{failed} session(s) could not be processed; see above", file=sys.stderr)
+        return 1
     return 0
 
 
-def _print_summary(summary: dict[str, Any]) -> None:
+def _print_summary(summary: dict[str, Any]) -> int:
+    """Print each session's outcome; the number of sessions that failed."""
+    failed = 0
     for s in summary["sessions"]:
         skipped = s["frames_skipped"]
         extra = f", {len(skipped)} frame(s) skipped" if skipped else ""
         print(f"{s['label']}: {s['role']}, {s['frames_used']} frames used{extra}")
         for sk in skipped:
             print(f"  skipped {sk['frame']}: {sk['reason']}")
+        for w in (s.get("hub_frame") or {}).get("warnings", []):
+            print(f"  warning: {w}")
+        if "error" in s:
+            failed += 1
+            print(f"  failed: {s['error']}", file=sys.stderr)
     print(json.dumps({"out": summary["out"], "wall_s": summary["wall_s"]}))
+    return failed
+
+
+def _at_least_one(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a whole number") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"{value} is less than 1")
+    return value
 
 
 def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
@@ -64,8 +89,10 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p.add_argument("campaign_dir", metavar="CAMPAIGN_DIR", help="campaign folder or zip archive")
     p.add_argument("--out", required=True, metavar="OUT_DIR", help="folder to write the exports into")
     p.add_argument(
-        "--workers", type=int, default=None, help="processes measuring frames (default: every core)"
+        "--workers", type=_at_least_one, default=None, help="processes measuring frames (default: every core)"
     )
-    p.add_argument("--order", type=int, default=4, help="polynomial order of the flap mode fits (default 4)")
+    p.add_argument(
+        "--order", type=_at_least_one, default=4, help="polynomial order of the flap mode fits (default 4)"
+    )
     p.add_argument("--quiet", action="store_true", help="no progress bars")
     p.set_defaults(handler=_cmd_process)

@@ -7,7 +7,6 @@ Results are written as formats.md's Exports say, plus the tables README.md docum
 
 from __future__ import annotations
 
-import json
 import multiprocessing
 import os
 import sys
@@ -21,7 +20,7 @@ from typing import Any
 from tqdm import tqdm
 
 from flapscope.formats import Calibration, CalibrationImages, Campaign, FormatError, read_campaign, write_json
-from flapscope.formats.bundle import open_bundle
+from flapscope.formats.bundle import Bundle, open_bundle
 from flapscope.formats.exports import FLAP_COLUMNS, write_csv, write_flap_csv
 from flapscope.formats.images import ImageError, read_image
 from flapscope.formats.io import SessionEntry
@@ -94,9 +93,16 @@ def _init_worker(source: str, calibration: dict[str, Any], campaign: dict[str, A
     )
 
 
+def _session_bundle(folder: str) -> Bundle:
+    subs: dict[str, Bundle] = _WORKER.setdefault("subs", {})
+    if folder not in subs:
+        subs[folder] = _WORKER["bundle"].sub(folder)
+    return subs[folder]
+
+
 def _measure_task(task: tuple[str, int, int, str, str]) -> FramePoints | SkippedFrame:
     folder, revolution, azimuth, left, right = task
-    bundle = _WORKER["bundle"].sub(folder)
+    bundle = _session_bundle(folder)
     measurer: Measurer = _WORKER["measurer"]
     name = f"{folder}/{left}"
     try:
@@ -107,6 +113,8 @@ def _measure_task(task: tuple[str, int, int, str, str]) -> FramePoints | Skipped
         return SkippedFrame(name, f"unreadable: {exc}")
     except FrameError as exc:
         return SkippedFrame(name, f"{exc.reason}: {exc}")
+    except Exception as exc:  # a frame must never stop the session: report it and go on
+        return SkippedFrame(name, f"failed: {type(exc).__name__}: {exc}")
 
 
 def _tasks(entry: SessionEntry) -> list[tuple[str, int, int, str, str]]:
@@ -145,6 +153,12 @@ def _calibration(cb: Any, out_dir: Path) -> tuple[Calibration, dict[str, Any] | 
         write_json(out_dir / "calibration-report.json", report)
         return calibration, report
     return cb.calibration, None
+
+
+def _clear_session(out: Path) -> None:
+    """Remove a session's exports of an earlier run, so that none survives a failure now."""
+    for name in ("flap.csv", "points.csv", "modes.csv", "laws.json", "leadlag.csv"):
+        (out / name).unlink(missing_ok=True)
 
 
 def _write_session(out: Path, result: SessionResult | ReferenceResult) -> None:
@@ -228,9 +242,15 @@ def process_campaign(
     session, or one that cannot give a hub frame) or CalibrationError.
     """
     t0 = time.perf_counter()
+    if mode_order < 1:
+        raise ProcessingError(f"the mode order must be at least 1, not {mode_order}")
+    if workers is not None and workers < 1:
+        raise ProcessingError(f"workers must be at least 1, not {workers}")
     if not Path(campaign_dir).exists():
         raise FileNotFoundError(f"{campaign_dir}: no such folder or archive")
-    cb = read_campaign(campaign_dir)
+    # Frames' images are checked as they are read: a missing or broken one is a skipped
+    # frame (formats.md), not a reason to refuse the whole campaign.
+    cb = read_campaign(campaign_dir, check_files=False)
     campaign: Campaign = cb.campaign
     ref_entry = cb.reference
     if ref_entry is None:
@@ -258,6 +278,8 @@ def process_campaign(
     sessions_out: list[dict[str, Any]] = []
     measured: list[tuple[Any, SessionResult]] = []
     try:
+        for entry in cb.sessions:
+            _clear_session(out_dir / entry.session.label)
         frames, skipped = measure_session(ref_entry, pool, progress=progress)
         reference = reference_result(campaign, ref_entry.session, frames, rig=rig)
         _write_session(out_dir / ref_entry.session.label, reference)
@@ -315,10 +337,6 @@ def _session_summary(
         "frames_used": len(frames),
         "frames_skipped": [k.to_dict() for k in skipped],
     }
-
-
-def summary_text(summary: dict[str, Any]) -> str:
-    return json.dumps(summary, indent=2)
 
 
 __all__ = ["FLAP_COLUMNS", "FormatError", "process_campaign"]

@@ -30,6 +30,11 @@ def check_relative_path(path: str) -> str | None:
     return None
 
 
+def _normal(path: str) -> str:
+    """``path`` without ``.`` parts or doubled slashes (as a zip names its members)."""
+    return PurePosixPath(path).as_posix()
+
+
 class Bundle(Protocol):
     """Read access to the files of a folder or an archive, by relative ``/`` path."""
 
@@ -38,6 +43,8 @@ class Bundle(Protocol):
     def exists(self, path: str) -> bool: ...
 
     def read_bytes(self, path: str) -> bytes: ...
+
+    def read_head(self, path: str, n: int) -> bytes: ...
 
     def files(self) -> Iterator[str]: ...
 
@@ -61,11 +68,23 @@ class FolderBundle:
         if check_relative_path(path) is not None:
             return False
         p = self.root / path
-        # A symlink could point outside the folder: only regular files inside count.
-        return p.is_file() and not p.is_symlink()
+        # A symlink (of the file or of a folder on its way) could lead outside the folder:
+        # only regular files that resolve inside it count.
+        if not p.is_file() or p.is_symlink():
+            return False
+        return p.resolve().is_relative_to(self.root.resolve())
 
     def read_bytes(self, path: str) -> bytes:
+        if not self.exists(path):
+            raise FileNotFoundError(f"{self.name}: {path!r} is not a file inside the folder")
         return self._path(path).read_bytes()
+
+    def read_head(self, path: str, n: int) -> bytes:
+        """The first ``n`` bytes of a file, without reading the rest."""
+        if not self.exists(path):
+            raise FileNotFoundError(f"{self.name}: {path!r} is not a file inside the folder")
+        with self._path(path).open("rb") as fh:
+            return fh.read(n)
 
     def files(self) -> Iterator[str]:
         for p in sorted(self.root.rglob("*")):
@@ -94,13 +113,21 @@ class ZipBundle:
     def exists(self, path: str) -> bool:
         if check_relative_path(path) is not None:
             return False
-        return self.prefix + path in self._names
+        return self.prefix + _normal(path) in self._names
 
     def read_bytes(self, path: str) -> bytes:
         reason = check_relative_path(path)
         if reason is not None:
             raise ValueError(f"{self.name}: {reason}")
-        return self.archive.read(self.prefix + path)
+        return self.archive.read(self.prefix + _normal(path))
+
+    def read_head(self, path: str, n: int) -> bytes:
+        """The first ``n`` bytes of a member, without inflating the rest."""
+        reason = check_relative_path(path)
+        if reason is not None:
+            raise ValueError(f"{self.name}: {reason}")
+        with self.archive.open(self.prefix + _normal(path)) as fh:
+            return fh.read(n)
 
     def files(self) -> Iterator[str]:
         for n in sorted(self._names):
@@ -128,9 +155,13 @@ def open_bundle(source: Path | str) -> FolderBundle | ZipBundle:
 
 def enter_single_root(bundle: ZipBundle) -> ZipBundle:
     """Return the bundle inside the archive's single top-level folder, if it has exactly one."""
-    tops = {n.split("/", 1)[0] for n in bundle.files()}
+    # Archivers' own folders (macOS's __MACOSX/) and hidden files do not count.
+    names = [
+        n for n in bundle.files() if not n.startswith("__MACOSX/") and not n.split("/")[-1].startswith(".")
+    ]
+    tops = {n.split("/", 1)[0] for n in names}
     if len(tops) == 1:
         top = next(iter(tops))
-        if any("/" in n for n in bundle.files()) and all(n.startswith(top + "/") for n in bundle.files()):
+        if any("/" in n for n in names) and all(n.startswith(top + "/") for n in names):
             return bundle.sub(top)
     return bundle

@@ -6,6 +6,9 @@ A colour image is read as grayscale (formats.md). Undecodable bytes raise
 
 from __future__ import annotations
 
+import zipfile
+import zlib
+
 import cv2
 import numpy as np
 from numpy.typing import NDArray
@@ -24,7 +27,8 @@ def decode_image(data: bytes, name: str) -> Image:
     if not data:
         raise ImageError(f"{name}: is empty")
     buf = np.frombuffer(data, dtype=np.uint8)
-    img = cv2.imdecode(buf, cv2.IMREAD_ANYDEPTH | cv2.IMREAD_GRAYSCALE)
+    # Pixel coordinates must be the sensor's: never turn an image by its EXIF orientation.
+    img = cv2.imdecode(buf, cv2.IMREAD_ANYDEPTH | cv2.IMREAD_GRAYSCALE | cv2.IMREAD_IGNORE_ORIENTATION)
     if img is None:
         raise ImageError(f"{name}: cannot be decoded as a PNG or TIFF image")
     if img.dtype not in (np.uint8, np.uint16):
@@ -39,7 +43,13 @@ def read_image(bundle: Bundle, path: str) -> Image:
     name = f"{bundle.name}/{path}" if bundle.name else path
     if not bundle.exists(path):
         raise ImageError(f"{name}: is not in the bundle")
-    return decode_image(bundle.read_bytes(path), name)
+    try:
+        data = bundle.read_bytes(path)
+    except (OSError, zipfile.BadZipFile, zlib.error, NotImplementedError, RuntimeError, EOFError) as exc:
+        # A file that cannot be read, or a zip member that is corrupt, encrypted or packed
+        # by an unsupported method: a bad frame like any other.
+        raise ImageError(f"{name}: cannot be read: {exc}") from exc
+    return decode_image(data, name)
 
 
 def encode_png(image: Image, *, compression: int = 1) -> bytes:

@@ -9,7 +9,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from flapscope.formats.bundle import Bundle, FolderBundle, ZipBundle, enter_single_root, open_bundle
+from flapscope.formats.bundle import Bundle, ZipBundle, enter_single_root, open_bundle
 from flapscope.formats.errors import FormatError, FormatIssue
 from flapscope.formats.fields import load_json_object
 from flapscope.formats.models import (
@@ -56,7 +56,7 @@ def check_images(
         if not bundle.exists(path):
             issues.append(FormatIssue(file, fld, f"{path!r} is not in the bundle"))
         elif magic:
-            head = bundle.read_bytes(path)[:8]
+            head = bundle.read_head(path, 8)
             if not any(head.startswith(m) for m in _IMAGE_MAGIC):
                 issues.append(FormatIssue(file, fld, f"{path!r} is not a PNG or TIFF image"))
     return issues
@@ -245,7 +245,3 @@ def write_json(path: Path | str, obj: dict[str, Any]) -> None:
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
         raise
-
-
-def folder(path: Path | str) -> FolderBundle:
-    return FolderBundle(path, name="")

@@ -10,7 +10,6 @@ from typing import Any, cast
 
 import numpy as np
 
-from flapscope.formats.errors import FormatError
 from flapscope.formats.fields import Fields
 from flapscope.formats.models import (
     CALIBRATION_FORMAT,
@@ -245,9 +244,3 @@ def parse_session(obj: dict[str, Any], file: str) -> Session:
         frames=tuple(frames),
         collective_approach=cast(Approach | None, approach),
     )
-
-
-def ensure(cond: bool, file: str, field: str, message: str) -> None:
-    """Raise a single-issue FormatError unless ``cond``."""
-    if not cond:
-        raise FormatError.single(file, field, message)

@@ -15,24 +15,15 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from flapscope.formats.exports import FLAP_COLUMNS
 from flapscope.rotor._util import float_list, int_list
 from flapscope.rotor.errors import FitError
 from flapscope.rotor.hub import HubFrame
 from flapscope.rotor.points import PointTable
 from flapscope.rotor.stats import sigma_clip
 
-#: The columns of flap.csv, exactly as formats.md (Exports) gives them.
-FLAP_CSV_COLUMNS: tuple[str, ...] = (
-    "azimuth_index",
-    "azimuth_deg",
-    "marker_id",
-    "r_mm",
-    "r_over_R",
-    "flap_mm",
-    "flap_std_mm",
-    "n_used",
-    "n_rejected",
-)
+#: The columns of flap.csv, exactly as formats.md (Exports) gives them (one definition).
+FLAP_CSV_COLUMNS = FLAP_COLUMNS
 
 
 def _groups(points: PointTable) -> tuple[NDArray[np.int64], NDArray[np.int64], list[NDArray[np.intp]]]:

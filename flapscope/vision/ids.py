@@ -80,6 +80,10 @@ def assign_ids(
     id_of = np.array([m.id for m in specs], dtype=np.int64)
     r = radii_from_axis(points, axis_point, axis_direction)
     n = r.size
+    if n > 4 * len(specs) + 8:
+        # The offset search is (shifts x points x markers): refuse a frame of clutter
+        # rather than let it take the memory of a thousand frames.
+        raise ValueError(f"{n} points for a blade of {len(specs)} markers: not a blade")
     ids = np.zeros(n, dtype=np.int64)
     reasons: Counter[str] = Counter()
     if n == 0:

@@ -224,4 +224,19 @@ def refine_with_bias(
     uv_l = correct_bias(measurement.uv_left, rig.left, xyz, nrm, diameter_mm)
     uv_r = correct_bias(measurement.uv_right, rig.right, xyz, nrm, diameter_mm)
     xyz2, res, cov = triangulate_pairs(uv_l, uv_r, measurement.sigma_px, rig, method)
+    # Keep the first point where the correction cannot be trusted (a disk seen edge-on has
+    # no area to take a centroid of, so its bias is undefined) or made things worse.
+    ok = (
+        np.isfinite(uv_l).all(axis=1)
+        & np.isfinite(uv_r).all(axis=1)
+        & np.isfinite(xyz2).all(axis=1)
+        & np.isfinite(cov).all(axis=(1, 2))
+        & (res <= np.maximum(measurement.residual_px, 1e-12) * 1.5 + 0.05)
+    )
+    if not ok.all():
+        uv_l = np.where(ok[:, None], uv_l, measurement.uv_left)
+        uv_r = np.where(ok[:, None], uv_r, measurement.uv_right)
+        xyz2 = np.where(ok[:, None], xyz2, measurement.xyz_rig_mm)
+        res = np.where(ok, res, measurement.residual_px)
+        cov = np.where(ok[:, None, None], cov, measurement.cov_mm2)
     return FrameMeasurement(uv_l, uv_r, xyz2, res, cov, measurement.sigma_px, dict(measurement.rejected))

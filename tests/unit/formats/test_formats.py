@@ -256,3 +256,32 @@ def test_zip_bundle_refuses_escaping_paths() -> None:
     assert not bundle.exists("../session.json")
     with pytest.raises(ValueError, match="leaves its folder"):
         bundle.read_bytes("../session.json")
+
+
+def test_folder_bundle_refuses_a_symlinked_folder_that_leaves_it(tmp_path: Path) -> None:
+    from flapscope.formats import FolderBundle
+
+    outside = tmp_path / "outside"
+    outside.mkdir()
+    (outside / "a.png").write_bytes(png_bytes())
+    root = tmp_path / "session"
+    root.mkdir()
+    (root / "left").symlink_to(outside, target_is_directory=True)
+    bundle = FolderBundle(root)
+    assert not bundle.exists("left/a.png")
+    with pytest.raises(FileNotFoundError, match="is not a file inside the folder"):
+        bundle.read_bytes("left/a.png")
+
+
+def test_zip_bundle_takes_dot_paths_and_ignores_macos_folders(tmp_path: Path) -> None:
+    import io
+
+    buf = io.BytesIO()
+    with zipfile.ZipFile(buf, "w") as zf:
+        zf.writestr("camp/session.json", "{}")
+        zf.writestr("camp/left/a.png", png_bytes())
+        zf.writestr("__MACOSX/camp/._session.json", "junk")
+    bundle = open_session_archive(buf.getvalue())
+    assert bundle.exists("session.json")
+    assert bundle.exists("./left/a.png")
+    assert bundle.read_head("./left/a.png", 8) == png_bytes()[:8]

@@ -42,6 +42,8 @@ def campaign(tmp_path_factory: pytest.TempPathFactory) -> Path:
     session = json.loads((out / "sessions/750rpm-col8/session.json").read_text())
     victim = out / "sessions/750rpm-col8" / session["frames"][5]["left"]
     victim.write_bytes(victim.read_bytes()[:200])
+    # And a missing image: `validate` refuses the campaign, `process` skips that frame.
+    (out / "sessions/750rpm-col8" / session["frames"][9]["right"]).unlink()
     return out
 
 
@@ -113,9 +115,12 @@ def test_every_export_is_written(processed: tuple[Path, dict[str, Any]]) -> None
 def test_bad_frame_is_reported_and_skipped(processed: tuple[Path, dict[str, Any]]) -> None:
     _, summary = processed
     s = next(s for s in summary["sessions"] if s["label"] == "750rpm-col8")
-    reasons = [k["reason"] for k in s["frames_skipped"]]
-    assert len(reasons) == 1 and reasons[0].startswith("unreadable: ")
-    assert s["frames_used"] == s["frames_total"] - 1
+    reasons = sorted(k["reason"] for k in s["frames_skipped"])
+    assert len(reasons) == 2, reasons
+    assert all(r.startswith("unreadable: ") for r in reasons)
+    assert any(r.endswith("is not in the bundle") for r in reasons)
+    assert any("cannot be decoded" in r for r in reasons)
+    assert s["frames_used"] == s["frames_total"] - 2
 
 
 def _hub_errors(hub: dict[str, Any], campaign: Path) -> tuple[float, float, float]:
@@ -148,7 +153,7 @@ def test_reference_result_round_trips_and_recovers_the_hub(campaign: Path) -> No
     from flapscope.pipeline import Measurer, reference_result
     from flapscope.process import _init_worker, measure_session
 
-    cb = read_campaign(campaign)
+    cb = read_campaign(campaign, check_files=False)  # one image is missing on purpose
     calibration = parse_calibration(
         json.loads((campaign / "calibration.json").read_text()), "calibration.json"
     )
@@ -191,6 +196,16 @@ def test_cyclic_delta_is_fitted(processed: tuple[Path, dict[str, Any]]) -> None:
     # 1 deg of cyclic gives a clear 1/rev delta; its fit follows the deltas closely.
     assert c["fit"]["amplitude_mm"] > 5.0
     assert c["fit"]["rms_mm"] < 0.2 * c["fit"]["amplitude_mm"]
+
+
+def test_validate_refuses_the_campaign_with_the_missing_image(
+    campaign: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    assert main(["validate", str(campaign)]) == 1
+    assert (
+        "sessions/750rpm-col8/session.json: frames[9].right: 'right/r0000_a09.png' is not in the bundle"
+        in (capsys.readouterr().err)
+    )
 
 
 def test_campaign_without_reference_says_why(campaign: Path, tmp_path: Path) -> None:
