@@ -3,14 +3,13 @@
 from __future__ import annotations
 
 import json
-import os
-import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 from flapscope.formats.bundle import Bundle, ZipBundle, enter_single_root, open_bundle
 from flapscope.formats.errors import FormatError, FormatIssue
+from flapscope.formats.exports import write_text
 from flapscope.formats.fields import load_json_object
 from flapscope.formats.models import (
     CALIBRATION_FORMAT,
@@ -234,14 +233,4 @@ def open_session_archive(data: bytes, name: str = "session.zip") -> ZipBundle:
 
 def write_json(path: Path | str, obj: dict[str, Any]) -> None:
     """Write ``obj`` as indented UTF-8 JSON, atomically (a temporary file renamed over)."""
-    target = Path(path)
-    target.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=target.parent, prefix=f".{target.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as fh:
-            json.dump(obj, fh, indent=2)
-            fh.write("\n")
-        os.replace(tmp, target)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    write_text(path, json.dumps(obj, indent=2) + "\n")
