@@ -115,8 +115,18 @@ def fail_job(ctx: Context, job_id: str, reason: str) -> None:
             session, job = _locked(db, job_id)
         except JobGone:
             return
-        if job.status != "succeeded":
-            _fail(job, session, reason)
+        if job.status == "succeeded":
+            return
+        _fail(job, session, reason)
+        if job.kind == "calibration":
+            # Nothing else would ever settle the calibration or the sessions waiting on it.
+            calibration = repo.get_calibration(db, job.campaign_id, lock=True)
+            if calibration is not None and calibration.status == "pending":
+                calibration.status = "failed"
+                calibration.error = f"the calibration could not be solved: {reason}"
+                for j in repo.jobs_in_stage(db, job.campaign_id, WAITING_CALIBRATION):
+                    s = repo.get_session(db, j.session_id) if j.session_id else None
+                    _fail(j, s, f"the campaign's calibration failed: {reason}")
 
 
 # Calibration -------------------------------------------------------------------------

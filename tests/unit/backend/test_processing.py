@@ -12,6 +12,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import pytest
 from sqlalchemy import func, select
 from support.formats import CALIBRATION, CALIBRATION_IMAGES, labelled, write_campaign_folder
 from support.platform import Api, drain, zip_folder
@@ -230,9 +231,8 @@ def test_delete_removes_rows_and_stored_files(api: Api, tmp_path: Path, fake_pip
         assert "no longer exists" in str(exc)
 
 
-def test_a_calibration_is_solved_once_before_its_sessions(
-    api: Api, tmp_path: Path, fake_pipeline: Any
-) -> None:
+def upload_with_calibration_images(api: Api, tmp_path: Path) -> dict[str, Any]:
+    """A campaign whose calibration is to be solved from images, with a reference session."""
     root = write_campaign_folder(tmp_path / "c", sessions={"ref": labelled("ref", "reference")})
     (root / "calibration.json").unlink()
     write_json(root / "calibration-images.json", CALIBRATION_IMAGES)
@@ -241,7 +241,15 @@ def test_a_calibration_is_solved_once_before_its_sessions(
     (root / "calib").mkdir()
     for side in ("left", "right"):
         (root / f"calib/{side}_00.png").write_bytes(grey(90))
-    created = api.post_zip("/api/v1/campaigns", zip_folder(root)).json()
+    r = api.post_zip("/api/v1/campaigns", zip_folder(root))
+    assert r.status_code == 201, r.text
+    return dict(r.json())
+
+
+def test_a_calibration_is_solved_once_before_its_sessions(
+    api: Api, tmp_path: Path, fake_pipeline: Any
+) -> None:
+    created = upload_with_calibration_images(api, tmp_path)
     assert [m.name for m in api.recorder.sent] == ["flapscope.solve_calibration"]
     c = api.client.get(f"/api/v1/campaigns/{created['id']}").json()
     assert (c["calibration"]["kind"], c["calibration"]["status"]) == ("images", "pending")
@@ -261,3 +269,27 @@ def test_a_calibration_is_solved_once_before_its_sessions(
     c = api.client.get(f"/api/v1/campaigns/{created['id']}").json()
     assert (c["calibration"]["status"], c["calibration"]["rms_px"]) == ("succeeded", 0.12)
     assert c["sessions"][0]["status"] == "succeeded"
+
+
+def test_a_calibration_task_that_fails_unexpectedly_fails_the_calibration_and_its_sessions(
+    api: Api, tmp_path: Path, fake_pipeline: Any, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    created = upload_with_calibration_images(api, tmp_path)
+
+    def broken(*_args: Any) -> None:
+        raise RuntimeError("the solver crashed")
+
+    monkeypatch.setattr(fake_pipeline, "solve_calibration", broken)
+    ctx = processing.Context(api.platform.database, api.platform.storage, api.platform.settings)
+    with pytest.raises(RuntimeError, match="the solver crashed"):
+        drain(api)
+    c = api.client.get(f"/api/v1/campaigns/{created['id']}").json()
+    assert c["calibration"]["status"] == "pending"  # until the worker records the failure:
+    reason = "flapscope.solve_calibration failed: RuntimeError: the solver crashed"
+    processing.fail_job(ctx, c["calibration"]["job_id"], reason)
+    c = api.client.get(f"/api/v1/campaigns/{created['id']}").json()
+    assert c["calibration"]["status"] == "failed"
+    assert c["calibration"]["error"] == f"the calibration could not be solved: {reason}"
+    job = c["sessions"][0]["job"]
+    assert (job["status"], job["error"]) == ("failed", f"the campaign's calibration failed: {reason}")
+    assert c["sessions"][0]["status"] == "failed"
