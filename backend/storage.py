@@ -100,6 +100,10 @@ class StoredBundle:
         key, sha = self._files[path]
         return self.storage.get(key, sha=sha)
 
+    def read_head(self, path: str, n: int) -> bytes:
+        """The first ``n`` bytes of a stored file (read whole: stored files are checked by hash)."""
+        return self.read_bytes(path)[:n]
+
     def files(self) -> Iterator[str]:
         yield from sorted(self._files)
 
