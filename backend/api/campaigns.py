@@ -16,7 +16,14 @@ from backend.api.common import (
     zip_upload,
 )
 from backend.deps import PlatformDep, ReadToken, WriteToken
-from backend.schemas import CampaignCreated, CampaignOut, CampaignSummary, SessionCreated, StreamOpened
+from backend.schemas import (
+    CampaignCreated,
+    CampaignOut,
+    CampaignSummary,
+    ErrorOut,
+    SessionCreated,
+    StreamOpened,
+)
 from backend.services import ingest, manage, results, streaming
 
 router = APIRouter(prefix="/api/v1/campaigns", tags=["campaigns"])
@@ -94,7 +101,16 @@ async def create_session(
     "/{campaign_id}/streams",
     status_code=status.HTTP_201_CREATED,
     response_model=StreamOpened,
-    responses=errors(400, 401, 404, 409, 422),
+    responses={
+        **errors(400, 401, 404, 409, 422),
+        409: {
+            "model": ErrorOut,
+            "description": (
+                "the label or the reference role is taken, or the campaign's calibration is not solved: "
+                "still pending (try again when it is solved) or failed (a stream cannot be measured)"
+            ),
+        },
+    },
     summary="Open a session for streaming: a session.json whose frames is empty",
 )
 def open_stream(

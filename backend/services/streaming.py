@@ -47,7 +47,14 @@ class FrameAccepted:
 
 def open_stream(db: DB, campaign_id: str, obj: Any) -> tuple[Session, Job]:
     """A session open for streaming, from a session.json whose ``frames`` is empty."""
-    campaign, _calibration = campaign_calibration(db, campaign_id)
+    campaign, calibration = campaign_calibration(db, campaign_id)  # a failed calibration: 409
+    if calibration.status != "succeeded":
+        # Frames are measured as they arrive, which needs the solved calibration.
+        raise Conflict(
+            "the campaign's calibration is not solved yet (it is being solved from its images); "
+            "a stream can be opened once it is: try again when it is solved "
+            f"(GET /api/v1/campaigns/{campaign_id} shows calibration.status)"
+        )
     if not isinstance(obj, dict):
         raise InvalidContent("the body must be a session.json object")
     if "\\u0000" in json.dumps(obj):

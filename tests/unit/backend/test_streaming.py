@@ -7,9 +7,10 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from support.formats import labelled, write_campaign_folder
+from support.formats import CALIBRATION_IMAGES, labelled, write_campaign_folder
 from support.platform import Api, drain, zip_folder
 
+from flapscope.formats import write_json
 from flapscope.formats.images import encode_png
 
 FIT = "flapscope.fit_session"
@@ -162,3 +163,32 @@ def test_a_stream_opens_only_without_frames_and_closes_only_with_some(api: Api, 
     uploaded = api.client.get(f"/api/v1/campaigns/{cid}").json()["sessions"][0]["id"]
     r = api.client.post(f"/api/v1/sessions/{uploaded}/close", headers=api.auth)
     assert r.status_code == 409 and "uploaded whole, not opened as a stream" in r.json()["detail"]
+
+
+def test_a_stream_is_refused_until_the_calibration_is_solved(
+    api: Api, tmp_path: Path, fake_pipeline: Any
+) -> None:
+    root = write_campaign_folder(tmp_path / "c")
+    (root / "calibration.json").unlink()
+    write_json(root / "calibration-images.json", CALIBRATION_IMAGES)
+    campaign = (root / "campaign.json").read_text().replace("calibration.json", "calibration-images.json")
+    (root / "campaign.json").write_text(campaign)
+    (root / "calib").mkdir()
+    for side in ("left", "right"):
+        (root / f"calib/{side}_00.png").write_bytes(grey(90))
+    r = api.post_zip("/api/v1/campaigns", zip_folder(root))
+    assert r.status_code == 201, r.text
+    cid = r.json()["id"]
+    sj = {**labelled("s1"), "frames": []}
+    r = api.client.post(f"/api/v1/campaigns/{cid}/streams", json=sj, headers=api.auth)
+    assert r.status_code == 409
+    assert "calibration is not solved yet" in r.json()["detail"]
+    assert "try again when it is solved" in r.json()["detail"]
+    drain(api)  # the stand-in cannot solve it: the calibration fails
+    r = api.client.post(f"/api/v1/campaigns/{cid}/streams", json=sj, headers=api.auth)
+    assert r.status_code == 409
+    assert "the campaign's calibration failed (the calibration could not be solved" in r.json()["detail"]
+    assert api.client.get(f"/api/v1/campaigns/{cid}").json()["sessions"] == []
+    doc = api.client.get("/openapi.json").json()
+    described = doc["paths"]["/api/v1/campaigns/{campaign_id}/streams"]["post"]["responses"]["409"]
+    assert "try again when it is solved" in described["description"]
