@@ -18,6 +18,7 @@ from backend import repository as repo
 from backend.db import enqueue_after_commit, on_rollback
 from backend.errors import BadUpload, Conflict, InvalidContent, NotFound
 from backend.models import Calibration, Campaign, Job, Session, new_id
+from backend.services.textcheck import check_campaign_text, check_session_text
 from backend.settings import Settings
 from backend.storage import Storage
 from backend.uploads import CheckedZip, PairCheck, PairLoader, ZipLimits, check_pairs, open_checked_zip
@@ -155,6 +156,9 @@ def register_campaign(db: DB, storage: Storage, settings: Settings, data: bytes)
     except (zipfile.BadZipFile, OSError, EOFError) as exc:
         raise BadUpload(f"the campaign archive cannot be read: {exc}") from exc
     cal = cb.calibration
+    check_campaign_text(cb.campaign, cal, cb.campaign.calibration)
+    for entry in cb.sessions:
+        check_session_text(entry.session, f"{entry.folder}/session.json")
     size = (int(cal.image_size[0]), int(cal.image_size[1]))
     if isinstance(cal, CalibrationImages):
         check_pairs(
@@ -268,6 +272,7 @@ def register_session(
     except (zipfile.BadZipFile, OSError, EOFError) as exc:
         raise BadUpload(f"the session archive cannot be read: {exc}") from exc
     check_new_session(db, campaign, spec, "session.json")
+    check_session_text(spec, "session.json")
     _check_session_images(bundle, spec, (calibration.image_width, calibration.image_height), "session.json")
     row = _store_session(db, storage, campaign.id, spec, bundle, status="pending")
     key = f"campaigns/{campaign.id}/sessions/{row.id}/archive.zip"

@@ -22,6 +22,7 @@ from backend.db import enqueue_after_commit, on_commit, on_rollback
 from backend.errors import Conflict, InvalidContent, NotFound
 from backend.models import Frame, Job, Session, new_id, utcnow
 from backend.services.ingest import _format_error, _session_row, campaign_calibration, check_new_session
+from backend.services.textcheck import check_session_text
 from backend.settings import Settings
 from backend.storage import Storage, sha256
 from backend.uploads import PairCheck, check_pair
@@ -69,6 +70,7 @@ def open_stream(db: DB, campaign_id: str, obj: Any) -> tuple[Session, Job]:
             "PUT each pair to /api/v1/sessions/{id}/frames/{revolution}/{azimuth_index}"
         )
     check_new_session(db, campaign, spec, "session.json")
+    check_session_text(spec, "session.json")
     row = _session_row(new_id(), campaign.id, spec, status="processing")
     row.streaming = True
     row.open = True

@@ -7,10 +7,12 @@ message, and that no row (but the test's token) and no stored file were left beh
 from __future__ import annotations
 
 import io
+import json
 import stat
 import zipfile
 from collections.abc import Iterator
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -279,3 +281,67 @@ def corrupted(tmp_path: Path, how: str) -> bytes:
 @pytest.mark.parametrize("how", ["crc", "deflate", "method"])
 def test_a_corrupt_entry_is_refused(api: Api, tmp_path: Path, how: str) -> None:
     refused(api, corrupted(tmp_path, how), 400, f"entry {CORRUPT_ENTRY!r} is corrupt and cannot be read")
+
+
+def with_json(data: bytes, name: str, change: Any) -> bytes:
+    """The zip ``data`` with the JSON entry ``name`` changed by ``change(obj)``."""
+    good = zipfile.ZipFile(io.BytesIO(data))
+    entries: list[tuple[zipfile.ZipInfo | str, bytes]] = []
+    for n in good.namelist():
+        body = good.read(n)
+        if n == name:
+            obj = json.loads(body)
+            change(obj)
+            body = json.dumps(obj).encode()
+        entries.append((n, body))
+    return zip_of(entries)
+
+
+def renamed(data: bytes, name: str) -> bytes:
+    """The campaign zip with the campaign's name changed, in campaign.json and its session."""
+    data = with_json(data, "campaign.json", lambda c: c.update(name=name))
+    return with_json(data, "sessions/ref/session.json", lambda c: c.update(campaign=name))
+
+
+def test_a_campaign_name_too_long_for_its_column_is_refused(api: Api, tmp_path: Path) -> None:
+    data = renamed(campaign_zip(tmp_path), "n" * 201)
+    refused(api, data, 422, "campaign.json: name: is 201 characters long; at most 200")
+
+
+def test_a_nul_in_a_campaign_name_is_refused(api: Api, tmp_path: Path) -> None:
+    data = renamed(campaign_zip(tmp_path), "tunnel\0")
+    refused(api, data, 422, "campaign.json: name: contains a NUL character")
+
+
+def test_a_nul_in_an_uploaded_session_label_is_refused(api: Api, tmp_path: Path) -> None:
+    cid = api.post_zip("/api/v1/campaigns", zip_folder(write_campaign_folder(tmp_path / "c"))).json()["id"]
+    before = api.storage_files()
+    folder = write_campaign_folder(tmp_path / "s", sessions={"m1": labelled("m1")}) / "sessions" / "m1"
+    data = with_json(zip_folder(folder), "session.json", lambda s: s.update(label="m\0"))
+    r = api.post_zip(f"/api/v1/campaigns/{cid}/sessions", data)
+    assert r.status_code == 422, r.text
+    assert "session.json: label: contains a NUL character" in r.json()["detail"]
+    assert api.storage_files() == before
+
+
+def test_a_session_file_inside_another_file_path_is_refused(api: Api, tmp_path: Path) -> None:
+    data = campaign_zip(tmp_path)
+    png = zipfile.ZipFile(io.BytesIO(data)).read("sessions/ref/left/r0000_a00.png")
+
+    def nest(s: dict[str, Any]) -> None:
+        s["frames"][1]["left"] = "left/r0000_a00.png/b.png"
+
+    data = with_json(data, "sessions/ref/session.json", nest)
+    data = zip_of([*zipfile_entries(data), ("sessions/ref/left/r0000_a00.png/b.png", png)])
+    refused(
+        api,
+        data,
+        422,
+        "sessions/ref/session.json: frames[1].left: 'left/r0000_a00.png/b.png' is inside "
+        "'left/r0000_a00.png', which is a file too",
+    )
+
+
+def zipfile_entries(data: bytes) -> list[tuple[zipfile.ZipInfo | str, bytes]]:
+    zf = zipfile.ZipFile(io.BytesIO(data))
+    return [(n, zf.read(n)) for n in zf.namelist()]
