@@ -47,15 +47,13 @@ class ZipLimits:
         )
 
 
-async def read_limited(stream: AsyncIterator[bytes], limit: int, what: str) -> bytes:
-    """The whole body, refused (413) once it passes ``limit`` bytes."""
+async def read_limited(stream: AsyncIterator[bytes], limit: int, what: str, *, setting: str) -> bytes:
+    """The whole body, refused (413, naming the ``setting`` that sets it) once it passes ``limit`` bytes."""
     buf = bytearray()
     async for chunk in stream:
         buf.extend(chunk)
         if len(buf) > limit:
-            raise UploadTooLarge(
-                f"{what} is larger than the limit of {limit} bytes (FLAPSCOPE_MAX_UPLOAD_BYTES)"
-            )
+            raise UploadTooLarge(f"{what} is larger than the limit of {limit} bytes ({setting})")
     return bytes(buf)
 
 

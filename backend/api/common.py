@@ -85,7 +85,7 @@ PAIR_BODY: dict[str, Any] = {
 async def zip_upload(request: Request, platform: Platform) -> bytes:
     """The zip of an upload, raw or multipart, read into memory up to the upload limit."""
     limit = platform.settings.max_upload_bytes
-    body = await read_limited(request.stream(), limit, "the upload")
+    body = await read_limited(request.stream(), limit, "the upload", setting="FLAPSCOPE_MAX_UPLOAD_BYTES")
     return zip_from_body(body, request.headers.get("content-type", ""), limit)
 
 

@@ -58,7 +58,7 @@ async def put_frame(
     content_type = request.headers.get("content-type", "")
     if content_type.split(";", 1)[0].strip().lower() != "multipart/form-data":
         raise UnsupportedMediaType("send the pair as multipart/form-data with parts 'left' and 'right'")
-    body = await read_limited(request.stream(), limit, "the frame pair")
+    body = await read_limited(request.stream(), limit, "the frame pair", setting="FLAPSCOPE_MAX_FRAME_BYTES")
     parts = multipart_parts(body, content_type, limit)
     missing = [p for p in ("left", "right") if p not in parts]
     if missing:

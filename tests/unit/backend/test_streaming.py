@@ -8,7 +8,7 @@ from typing import Any
 
 import numpy as np
 from support.formats import CALIBRATION_IMAGES, labelled, write_campaign_folder
-from support.platform import Api, drain, zip_folder
+from support.platform import Api, drain, make_api, zip_folder
 
 from flapscope.formats import write_json
 from flapscope.formats.images import encode_png
@@ -192,3 +192,14 @@ def test_a_stream_is_refused_until_the_calibration_is_solved(
     doc = api.client.get("/openapi.json").json()
     described = doc["paths"]["/api/v1/campaigns/{campaign_id}/streams"]["post"]["responses"]["409"]
     assert "try again when it is solved" in described["description"]
+
+
+def test_a_pair_over_the_frame_limit_names_its_setting(tmp_path: Path) -> None:
+    for small in make_api(tmp_path / "small", max_frame_bytes=2000):
+        sid = open_stream(small, campaign_with_reference(small, tmp_path))
+        noise = np.random.default_rng(0).integers(0, 256, (48, 64), dtype=np.uint8)
+        r = put(small, sid, 0, 0, encode_png(noise))  # two ~3 kB PNGs: over 2000 bytes
+        assert r.status_code == 413
+        assert r.json()["detail"] == (
+            "the frame pair is larger than the limit of 2000 bytes (FLAPSCOPE_MAX_FRAME_BYTES)"
+        )
