@@ -19,9 +19,11 @@ COPY backend ./backend
 COPY workers ./workers
 COPY migrations ./migrations
 COPY frontend ./frontend
+# Every path compose mounts a volume at exists in the image, owned by the app user: Docker
+# would otherwise create it root-owned and the app (uid 1000) could not write uploads.
 RUN pip install --no-deps --no-build-isolation -e . \
     && useradd --create-home --uid 1000 flapscope \
-    && mkdir -p /data && chown flapscope /data
+    && mkdir -p /data/storage && chown -R flapscope:flapscope /data
 
 USER flapscope
 VOLUME ["/data"]

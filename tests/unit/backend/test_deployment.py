@@ -72,3 +72,25 @@ def test_the_image_installs_from_the_lock_file() -> None:
     assert "COPY requirements.lock ./" in lines
     assert any(line.strip() == "RUN pip install -r requirements.lock" for line in lines)
     assert any("--no-deps" in line for line in lines)
+
+
+def test_every_mounted_path_is_created_for_the_app_user_before_it_runs() -> None:
+    # Docker creates a missing mount point root-owned; the app runs as uid 1000 and must write there.
+    text = (ROOT / "Dockerfile").read_text()
+    before_user = text.split("\nUSER ", 1)[0]
+    made = {
+        path
+        for line in before_user.replace("\\\n", " ").splitlines()
+        if "mkdir -p" in line and "chown" in line
+        for path in line.split("mkdir -p", 1)[1].split("&&", 1)[0].split()
+    }
+    owned = [line for line in before_user.splitlines() if "chown -R flapscope:flapscope /data" in line]
+    assert owned, "the image gives /data (and all under it) to the app user"
+    mounts = {
+        volume.split(":", 1)[1]
+        for name in ("api", "worker")
+        for volume in compose()["services"][name]["volumes"]
+    }
+    assert mounts == {"/data/storage"}
+    for mount in mounts:
+        assert mount in made and mount.startswith("/data/")
