@@ -42,8 +42,13 @@ class TaskMessage:
 Sender = Callable[[TaskMessage], None]
 
 
-def make_engine(url: str) -> Engine:
-    """An engine for ``url``; a SQLite file's folder is created."""
+def make_engine(url: str, *, foreign_keys: bool = True) -> Engine:
+    """An engine for ``url``; a SQLite file's folder is created.
+
+    ``foreign_keys=False`` leaves SQLite's foreign keys off (for migrations: batch mode copies
+    tables, and dropping the old copy would cascade). The pragma must be set on connect: it
+    does nothing inside a transaction, and every transaction here begins at once.
+    """
     u = make_url(url)
     if u.get_backend_name() == "sqlite":
         if u.database:
@@ -56,7 +61,7 @@ def make_engine(url: str) -> Engine:
             cur = dbapi_conn.cursor()
             cur.execute("PRAGMA journal_mode=WAL")
             cur.execute("PRAGMA busy_timeout=30000")
-            cur.execute("PRAGMA foreign_keys=ON")
+            cur.execute(f"PRAGMA foreign_keys={'ON' if foreign_keys else 'OFF'}")
             cur.execute("PRAGMA synchronous=NORMAL")
             cur.close()
 

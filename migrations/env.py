@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 from alembic import context
-from sqlalchemy import text
 
 from backend.db import make_engine
 from backend.models import Base
@@ -24,13 +23,9 @@ def run_migrations_offline() -> None:
 
 
 def run_migrations_online() -> None:
-    engine = make_engine(url)
-    sqlite = engine.dialect.name == "sqlite"
+    # Batch mode copies tables on SQLite: with foreign keys on, dropping the old copy would cascade.
+    engine = make_engine(url, foreign_keys=False)
     with engine.connect() as connection:
-        if sqlite:
-            # Batch mode copies tables: with foreign keys on, dropping the old copy would cascade.
-            connection.execute(text("PRAGMA foreign_keys=OFF"))
-            connection.commit()
         context.configure(
             connection=connection,
             target_metadata=Base.metadata,
@@ -39,9 +34,6 @@ def run_migrations_online() -> None:
         )
         with context.begin_transaction():
             context.run_migrations()
-        if sqlite:
-            connection.execute(text("PRAGMA foreign_keys=ON"))
-            connection.commit()
     engine.dispose()
 
 

@@ -4,6 +4,7 @@ outside the database undone on rollback."""
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
 import pytest
 
@@ -63,3 +64,36 @@ def test_stored_files_are_checked_against_their_checksum(tmp_path: Path) -> None
         storage.put("../escape", b"")
     bundle = StoredBundle(storage, {"calib/l.png": ("x/y.png", storage.put("x/y.png", b"p"))}, "cal")
     assert bundle.sub("calib").read_bytes("l.png") == b"p" and list(bundle.files()) == ["calib/l.png"]
+
+
+def test_migrations_run_on_sqlite_with_foreign_keys_off(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from sqlalchemy import Engine, event
+
+    import backend.db
+
+    seen: list[int] = []  # PRAGMA foreign_keys at each CREATE TABLE of the migrations
+    real = backend.db.make_engine
+
+    def recording(url: str, **options: bool) -> Engine:
+        engine = real(url, **options)
+
+        @event.listens_for(engine, "before_cursor_execute")
+        def _ddl(conn: Any, _cursor: Any, statement: str, *_args: Any) -> None:
+            if statement.lstrip().upper().startswith("CREATE TABLE"):
+                seen.append(conn.connection.dbapi_connection.execute("PRAGMA foreign_keys").fetchone()[0])
+
+        return engine
+
+    monkeypatch.setattr(backend.db, "make_engine", recording)  # migrations/env.py imports it when run
+    url = f"sqlite:///{tmp_path / 'm.db'}"
+    upgrade(url)
+    assert len(seen) >= 10 and set(seen) == {0}  # ten tables and alembic_version, all with keys off
+    monkeypatch.undo()
+    app = backend.db.make_engine(url)
+    try:
+        with app.connect() as c:
+            assert c.exec_driver_sql("PRAGMA foreign_keys").scalar() == 1  # the app's engine keeps them on
+    finally:
+        app.dispose()
