@@ -144,8 +144,11 @@ def put_frame(
         f"campaigns/{session.campaign_id}/sessions/{session.id}/frames/r{revolution:06d}_a{azimuth_index:03d}"
     )
     keys = {}
+    current = set() if frame is None else {frame.left_key, frame.right_key}
     for side, data in (("left", left), ("right", right)):
         keys[side] = f"{prefix}_{side}_{shas[side][:16]}{_extension(data)}"
+        if keys[side] in current:
+            continue  # this side is unchanged: its file is the committed row's, kept on a rollback
         storage.put(keys[side], data)
         on_rollback(db, functools.partial(storage.delete, keys[side]))
     replaced = frame is not None

@@ -7,6 +7,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import pytest
 from support.formats import CALIBRATION_IMAGES, labelled, write_campaign_folder
 from support.platform import Api, drain, make_api, zip_folder
 
@@ -203,3 +204,25 @@ def test_a_pair_over_the_frame_limit_names_its_setting(tmp_path: Path) -> None:
         assert r.json()["detail"] == (
             "the frame pair is larger than the limit of 2000 bytes (FLAPSCOPE_MAX_FRAME_BYTES)"
         )
+
+
+def test_a_failed_commit_of_a_half_changed_pair_keeps_the_committed_files(
+    api: Api, tmp_path: Path, fake_pipeline: Any
+) -> None:
+    from backend.services import streaming
+
+    cid = campaign_with_reference(api, tmp_path)
+    drain(api)
+    sid = open_stream(api, cid)
+    assert put(api, sid, 0, 0, grey(35)).status_code == 202
+    files = set(api.storage_files())
+    platform = api.platform
+    # The same left, a new right; then the commit fails.
+    with pytest.raises(RuntimeError, match="the commit failed"), platform.database.transaction() as db:
+        streaming.put_frame(db, platform.storage, platform.settings, sid, 0, 0, grey(35), grey(36))
+        raise RuntimeError("the commit failed")
+    assert set(api.storage_files()) == files  # the new right is gone, the committed left is not
+    frames = api.client.get(f"/api/v1/sessions/{sid}/frames").json()
+    assert len(frames) == 1
+    drain(api)  # the committed pair still measures: both its files are there
+    assert api.client.get(f"/api/v1/sessions/{sid}/frames").json()[0]["status"] == "measured"
