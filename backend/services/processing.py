@@ -3,7 +3,8 @@
 Every step is safe to run twice. Results of a frame are replaced, never added; the step
 that moves a job on (last frame measured -> fit; reference fitted -> waiting sessions
 fitted) decides under the session's and the job's row locks, so that two workers finishing
-at once queue the next step once. Rows are locked in one order everywhere (the reference
+at once queue the next step once; a redelivered step sends again what the stored state says
+is next (its first delivery's messages may be lost), and a step run twice does nothing more. Rows are locked in one order everywhere (the reference
 session, then the session, then its job) so that no two steps can deadlock.
 
 Long work (decoding, detection, fitting) runs outside any transaction: a step reads in one
@@ -185,7 +186,10 @@ def start_session(ctx: Context, job_id: str) -> None:
         if session is None or job.status in ("succeeded", "failed"):
             return
         if job.status == "running" and job.stage != "queued":
-            return  # started already: this is a redelivered message
+            # Started already: a redelivered message. Send again what the stored state says is
+            # next, in case the first delivery committed but its messages were lost.
+            _resend(ctx, db, job, session)
+            return
         calibration = repo.get_calibration(db, job.campaign_id, lock=True)
         if calibration is None or calibration.status == "pending":
             job.stage = WAITING_CALIBRATION
@@ -204,6 +208,22 @@ def start_session(ctx: Context, job_id: str) -> None:
             job.stage = STAGE_FITTING
             enqueue_after_commit(db, TASK_FIT, job.id, True)
         _progress(db, job, session)
+
+
+def _resend(ctx: Context, db: DB, job: Job, session: Session) -> None:
+    """The pending chunks of a measuring job, or the final fit of a fitting one with none pending."""
+    if job.stage not in (STAGE_MEASURING, STAGE_FITTING):
+        return  # streaming or waiting: the next step comes from elsewhere
+    pending = repo.frame_ids(db, session.id, ["pending"])
+    if job.stage == STAGE_MEASURING:
+        n = ctx.settings.chunk_frames
+        for i in range(0, len(pending), n):
+            enqueue_after_commit(db, TASK_MEASURE, job.id, pending[i : i + n])
+        if pending:
+            return
+        job.stage = STAGE_FITTING
+    if not pending:
+        enqueue_after_commit(db, TASK_FIT, job.id, True)
 
 
 def _progress(db: DB, job: Job, session: Session) -> dict[str, int]:
@@ -268,7 +288,9 @@ def measure_frames(ctx: Context, job_id: str, frame_ids: list[str]) -> None:
                 if complete and (rev + 1) % every == 0:
                     enqueue_after_commit(db, TASK_FIT, job.id, False)
                     break
-        elif job.stage == STAGE_MEASURING and counts["pending"] == 0:
+        elif job.stage in (STAGE_MEASURING, STAGE_FITTING) and counts["pending"] == 0:
+            # Fitting already: a redelivered last chunk, whose first delivery may not have sent the
+            # fit. A second fit replaces the first's results, and one after success does nothing.
             job.stage = STAGE_FITTING
             enqueue_after_commit(db, TASK_FIT, job.id, True)
 

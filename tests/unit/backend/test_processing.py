@@ -99,15 +99,17 @@ def test_a_chunk_run_twice_leaves_one_result_and_one_fit(
     (chunk,) = api.recorder.sent
     assert chunk.name == MEASURE
     processing.measure_frames(ctx, *chunk.args)
-    processing.measure_frames(ctx, *chunk.args)  # redelivered
-    processing.start_session(ctx, job_id)  # a redelivered start queues nothing more
+    processing.measure_frames(ctx, *chunk.args)  # redelivered: its first delivery's fit may be lost
+    processing.start_session(ctx, job_id)  # a redelivered start sends the fit again too
     with api.platform.database.transaction() as db:
         n_points = db.scalar(select(func.count()).select_from(models.FramePoints))
     assert n_points == 6
-    assert [m.name for m in api.recorder.sent] == [MEASURE, FIT]  # the fit is queued once
+    assert [m.name for m in api.recorder.sent] == [MEASURE, FIT, FIT, FIT]
     api.recorder.sent.pop(0)
-    drain(api)
+    drain(api)  # the first fit succeeds; the others find the job done and do nothing
     assert api.client.get(f"/api/v1/jobs/{job_id}").json()["status"] == "succeeded"
+    with api.platform.database.transaction() as db:
+        assert db.scalar(select(func.count()).select_from(models.Fit).where(models.Fit.kind == "result")) == 1
 
 
 def test_a_measurement_waits_for_its_reference(api: Api, tmp_path: Path, fake_pipeline: Any) -> None:
@@ -293,3 +295,36 @@ def test_a_calibration_task_that_fails_unexpectedly_fails_the_calibration_and_it
     job = c["sessions"][0]["job"]
     assert (job["status"], job["error"]) == ("failed", f"the campaign's calibration failed: {reason}")
     assert c["sessions"][0]["status"] == "failed"
+
+
+def test_a_redelivered_start_sends_the_chunks_whose_messages_were_lost(
+    api: Api, tmp_path: Path, fake_pipeline: Any
+) -> None:
+    created = upload(api, tmp_path, {"ref": labelled("ref", "reference")}, {"ref": 30})
+    ctx = processing.Context(api.platform.database, api.platform.storage, api.platform.settings)
+    job_id = created["sessions"][0]["job_id"]
+    drain(api, limit=1)  # the start commits "measuring" ...
+    (lost,) = api.recorder.sent
+    api.recorder.sent.clear()  # ... but its chunk never reaches the broker
+    processing.start_session(ctx, job_id)  # the start is redelivered
+    assert [(m.name, m.args) for m in api.recorder.sent] == [(MEASURE, lost.args)]
+    drain(api)
+    assert api.client.get(f"/api/v1/jobs/{job_id}").json()["status"] == "succeeded"
+
+
+def test_a_redelivered_last_chunk_sends_the_fit_whose_message_was_lost(
+    api: Api, tmp_path: Path, fake_pipeline: Any
+) -> None:
+    created = upload(api, tmp_path, {"ref": labelled("ref", "reference")}, {"ref": 30})
+    ctx = processing.Context(api.platform.database, api.platform.storage, api.platform.settings)
+    job_id = created["sessions"][0]["job_id"]
+    drain(api, limit=1)
+    (chunk,) = api.recorder.sent
+    drain(api, limit=1)  # the only chunk: the stage is "fitting" ...
+    assert api.client.get(f"/api/v1/jobs/{job_id}").json()["stage"] == "fitting"
+    assert [m.name for m in api.recorder.sent] == [FIT]
+    api.recorder.sent.clear()  # ... but the fit never reaches the broker
+    processing.measure_frames(ctx, *chunk.args)  # the chunk is redelivered
+    assert [(m.name, m.args) for m in api.recorder.sent] == [(FIT, (job_id, True))]
+    drain(api)
+    assert api.client.get(f"/api/v1/jobs/{job_id}").json()["status"] == "succeeded"
