@@ -54,6 +54,8 @@ class Settings(BaseSettings):
     task_max_retries: int = Field(default=3, ge=0)
     task_retry_backoff_max_s: int = Field(default=60, gt=0)
     broker_polling_interval_s: float = Field(default=0.2, gt=0.0)
+    # A running job whose row has not changed for this long may be retried (its messages lost).
+    stalled_job_after_s: float = Field(default=600.0, gt=0.0)
 
     @model_validator(mode="after")
     def _refuse_unsafe(self) -> Settings:

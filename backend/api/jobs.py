@@ -28,8 +28,9 @@ def get_job(job_id: JobId, platform: PlatformDep, _token: ReadToken) -> JobOut:
     status_code=status.HTTP_202_ACCEPTED,
     response_model=JobOut,
     responses=errors(401, 404, 409),
-    summary="Run a failed job again (failed frames are measured again)",
+    summary="Run a failed (or stalled running) job again (failed frames are measured again)",
 )
 def retry_job(job_id: JobId, platform: PlatformDep, _token: WriteToken) -> JobOut:
     with platform.database.transaction() as db:
-        return results.job_out(manage.retry_job(db, job_id))
+        job = manage.retry_job(db, job_id, stalled_after_s=platform.settings.stalled_job_after_s)
+        return results.job_out(job)

@@ -2,12 +2,14 @@
 
 from __future__ import annotations
 
+from datetime import UTC
+
 from sqlalchemy.orm import Session as DB
 
 from backend import repository as repo
 from backend.db import enqueue_after_commit, on_commit
 from backend.errors import Conflict, NotFound
-from backend.models import Job, Session
+from backend.models import Job, Session, utcnow
 from backend.services.ingest import TASK_SOLVE, TASK_START, WAITING_CALIBRATION
 from backend.storage import Storage
 
@@ -60,15 +62,36 @@ def reprocess_session(db: DB, session_id: str) -> Job:
     return job
 
 
-def retry_job(db: DB, job_id: str) -> Job:
-    """Run a failed job again (a queued one is sent again); failed frames are measured again."""
+def _stalled_for(job: Job) -> float:
+    """Seconds since the job's row last changed (its stage or progress)."""
+    updated = job.updated_at if job.updated_at.tzinfo else job.updated_at.replace(tzinfo=UTC)
+    return (utcnow() - updated).total_seconds()
+
+
+def retry_job(db: DB, job_id: str, *, stalled_after_s: float = 600.0) -> Job:
+    """Run a failed job again (a queued one is sent again); failed frames are measured again.
+
+    A running job whose row has not changed for ``stalled_after_s`` is retried too: its
+    messages may have been lost, and measured frames are kept.
+    """
     job = repo.get_job(db, job_id)
     if job is None:
         raise NotFound(f"no job {job_id!r}")
     session = _session(db, job.session_id) if job.session_id else None
     job = repo.get_job(db, job_id, lock=True) or job
-    if job.status not in ("failed", "queued"):
-        raise Conflict(f"job {job.id} is {job.status}; only a failed (or a queued) job can be retried")
+    if job.status == "running":
+        if session is not None and session.streaming and session.open:
+            raise Conflict(f"job {job.id} is streaming; close the stream first")
+        idle = _stalled_for(job)
+        if idle < stalled_after_s:
+            raise Conflict(
+                f"job {job.id} is running (stage {job.stage!r}, last moved {idle:.0f} s ago); a running job "
+                f"can be retried once it has not moved for {stalled_after_s:g} s (FLAPSCOPE_STALLED_JOB_AFTER_S)"
+            )
+    elif job.status not in ("failed", "queued"):
+        raise Conflict(
+            f"job {job.id} is {job.status}; only a failed (or a queued, or a stalled running) job can be retried"
+        )
     if session is not None:
         latest = repo.latest_job(db, session.id)
         if latest is not None and latest.id != job.id:

@@ -4,8 +4,8 @@ Every step is safe to run twice. Results of a frame are replaced, never added; t
 that moves a job on (last frame measured -> fit; reference fitted -> waiting sessions
 fitted) decides under the session's and the job's row locks, so that two workers finishing
 at once queue the next step once; a redelivered step sends again what the stored state says
-is next (its first delivery's messages may be lost), and a step run twice does nothing more. Rows are locked in one order everywhere (the reference
-session, then the session, then its job) so that no two steps can deadlock.
+is next (its first delivery's messages may be lost). Rows are locked in one order everywhere
+(the reference session, then the session, then its job) so that no two steps can deadlock.
 
 Long work (decoding, detection, fitting) runs outside any transaction: a step reads in one
 short transaction, computes, and writes in another.

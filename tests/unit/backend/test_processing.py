@@ -208,7 +208,10 @@ def test_reprocess_measures_every_frame_again_as_a_new_job(
     assert api.client.get(f"/api/v1/sessions/{sid}").json()["job"]["id"] == new_job
     r = api.client.post(f"/api/v1/jobs/{new_job}/retry", headers=api.auth)
     assert r.status_code == 409
-    assert "is succeeded; only a failed (or a queued) job can be retried" in r.json()["detail"]
+    assert (
+        "is succeeded; only a failed (or a queued, or a stalled running) job can be retried"
+        in r.json()["detail"]
+    )
 
 
 def test_delete_removes_rows_and_stored_files(api: Api, tmp_path: Path, fake_pipeline: Any) -> None:
@@ -326,5 +329,29 @@ def test_a_redelivered_last_chunk_sends_the_fit_whose_message_was_lost(
     api.recorder.sent.clear()  # ... but the fit never reaches the broker
     processing.measure_frames(ctx, *chunk.args)  # the chunk is redelivered
     assert [(m.name, m.args) for m in api.recorder.sent] == [(FIT, (job_id, True))]
+    drain(api)
+    assert api.client.get(f"/api/v1/jobs/{job_id}").json()["status"] == "succeeded"
+
+
+def test_a_running_job_that_stalled_can_be_retried(api: Api, tmp_path: Path, fake_pipeline: Any) -> None:
+    from datetime import UTC, datetime, timedelta
+
+    from sqlalchemy import update
+
+    created = upload(api, tmp_path, {"ref": labelled("ref", "reference")}, {"ref": 30})
+    job_id = created["sessions"][0]["job_id"]
+    drain(api, limit=1)  # the start commits "measuring" ...
+    api.recorder.sent.clear()  # ... and its chunk is lost: nothing will move the job on
+    r = api.client.post(f"/api/v1/jobs/{job_id}/retry", headers=api.auth)
+    assert r.status_code == 409
+    assert "is running (stage 'measuring', last moved 0 s ago)" in r.json()["detail"]
+    assert "not moved for 600 s (FLAPSCOPE_STALLED_JOB_AFTER_S)" in r.json()["detail"]
+    eleven_minutes_ago = datetime.now(UTC) - timedelta(minutes=11)
+    with api.platform.database.transaction() as db:
+        db.execute(update(models.Job).where(models.Job.id == job_id).values(updated_at=eleven_minutes_ago))
+    r = api.client.post(f"/api/v1/jobs/{job_id}/retry", headers=api.auth)
+    assert r.status_code == 202, r.text
+    assert (r.json()["status"], r.json()["stage"]) == ("queued", "queued")
+    assert [m.name for m in api.recorder.sent] == [START]
     drain(api)
     assert api.client.get(f"/api/v1/jobs/{job_id}").json()["status"] == "succeeded"
