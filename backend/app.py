@@ -45,7 +45,7 @@ def create_app(settings: Settings | None = None, *, sender: Sender | None = None
 
     @app.get("/api/v1/health", response_model=Health, tags=["health"], summary="Liveness and the database")
     def health(p: PlatformDep) -> Health:
-        with p.database.transaction() as db:
+        with p.database.transaction(read_only=True) as db:
             db.execute(text("SELECT 1"))
         return Health(
             status="ok",

@@ -42,6 +42,9 @@ class TaskMessage:
 Sender = Callable[[TaskMessage], None]
 
 
+READ_ONLY = "flapscope_read_only"  # the execution option of a read-only transaction
+
+
 def make_engine(url: str, *, foreign_keys: bool = True) -> Engine:
     """An engine for ``url``; a SQLite file's folder is created.
 
@@ -67,7 +70,10 @@ def make_engine(url: str, *, foreign_keys: bool = True) -> Engine:
 
         @event.listens_for(engine, "begin")
         def _sqlite_begin(conn: Any) -> None:
-            conn.exec_driver_sql("BEGIN IMMEDIATE")
+            # A writer takes the write lock at once (no deadlock upgrading a read); a reader
+            # takes none, so reads never wait for a writer nor hold writers up.
+            read = conn.get_execution_options().get(READ_ONLY, False)
+            conn.exec_driver_sql("BEGIN" if read else "BEGIN IMMEDIATE")
 
         return engine
     return create_engine(url, pool_pre_ping=True)
@@ -89,8 +95,11 @@ class Database:
         return cls(make_engine(url), sender)
 
     @contextmanager
-    def transaction(self) -> Iterator[Session]:
+    def transaction(self, *, read_only: bool = False) -> Iterator[Session]:
         """A session in one transaction: committed on success, rolled back on any error.
+
+        ``read_only`` transactions must not write: on SQLite they begin deferred, taking no
+        write lock (a write in one could fail at once if another writer came first).
 
         After a commit, the tasks queued with :func:`enqueue_after_commit` are sent and the
         :func:`on_commit` callbacks run; after a rollback, the :func:`on_rollback` callbacks
@@ -98,6 +107,8 @@ class Database:
         """
         s = self.factory()
         try:
+            if read_only:
+                s.connection(execution_options={READ_ONLY: True})
             yield s
             s.commit()
         except BaseException:

@@ -51,7 +51,7 @@ async def create_campaign(request: Request, platform: PlatformDep, _token: Write
 
 @router.get("", response_model=list[CampaignSummary], responses=errors(401), summary="The campaigns")
 def list_campaigns(platform: PlatformDep, _token: ReadToken) -> list[CampaignSummary]:
-    with platform.database.transaction() as db:
+    with platform.database.transaction(read_only=True) as db:
         return results.list_campaigns(db)
 
 
@@ -62,7 +62,7 @@ def list_campaigns(platform: PlatformDep, _token: ReadToken) -> list[CampaignSum
     summary="One campaign: its calibration and its sessions with their state and status",
 )
 def get_campaign(campaign_id: CampaignId, platform: PlatformDep, _token: ReadToken) -> CampaignOut:
-    with platform.database.transaction() as db:
+    with platform.database.transaction(read_only=True) as db:
         return results.campaign_out(db, campaign_id)
 
 
@@ -131,7 +131,7 @@ def open_stream(
     summary="Cyclic-pitch deltas: per cyclic session, flap minus its 0-cyclic base, and the sine fit",
 )
 def get_cyclic(campaign_id: CampaignId, platform: PlatformDep, _token: ReadToken) -> list[dict[str, Any]]:
-    with platform.database.transaction() as db:
+    with platform.database.transaction(read_only=True) as db:
         return results.cyclic(db, campaign_id)
 
 
@@ -142,6 +142,6 @@ def get_cyclic(campaign_id: CampaignId, platform: PlatformDep, _token: ReadToken
     summary="Cyclic-pitch deltas as CSV (one row per cyclic session and azimuth)",
 )
 def get_cyclic_csv(campaign_id: CampaignId, platform: PlatformDep, _token: ReadToken) -> Response:
-    with platform.database.transaction() as db:
+    with platform.database.transaction(read_only=True) as db:
         rows = results.cyclic(db, campaign_id)
     return csv_response(results.to_csv(results.tabulate(rows, "deltas")), "cyclic.csv")

@@ -25,5 +25,5 @@ def compare(
     _token: ReadToken,
     sessions: Annotated[list[str], Query(description="session ids, comma separated or repeated")],
 ) -> CompareOut:
-    with platform.database.transaction() as db:
+    with platform.database.transaction(read_only=True) as db:
         return results.compare(db, join_ids(sessions))

@@ -19,7 +19,7 @@ router = APIRouter(prefix="/api/v1/jobs", tags=["jobs"])
     summary="A job: status (queued, running, succeeded, failed), progress 0-1, stage, error",
 )
 def get_job(job_id: JobId, platform: PlatformDep, _token: ReadToken) -> JobOut:
-    with platform.database.transaction() as db:
+    with platform.database.transaction(read_only=True) as db:
         return results.get_job(db, job_id)
 
 

@@ -19,7 +19,7 @@ router = APIRouter(prefix="/api/v1/sessions", tags=["sessions"])
 
 @router.get("/{session_id}", response_model=SessionOut, responses=errors(401, 404), summary="One session")
 def get_session(session_id: SessionId, platform: PlatformDep, _token: ReadToken) -> SessionOut:
-    with platform.database.transaction() as db:
+    with platform.database.transaction(read_only=True) as db:
         return results.session_out(db, results.get_session(db, session_id))
 
 
@@ -119,7 +119,7 @@ def reprocess_session(session_id: SessionId, platform: PlatformDep, _token: Writ
 def list_frames(session_id: SessionId, platform: PlatformDep, _token: ReadToken) -> list[FrameOut]:
     from backend import repository as repo
 
-    with platform.database.transaction() as db:
+    with platform.database.transaction(read_only=True) as db:
         session = results.get_session(db, session_id)
         return [FrameOut.model_validate(f, from_attributes=True) for f in repo.list_frames(db, session.id)]
 
@@ -131,7 +131,7 @@ def list_frames(session_id: SessionId, platform: PlatformDep, _token: ReadToken)
     summary="The flap table: rows as in formats.md flap.csv",
 )
 def get_flap(session_id: SessionId, platform: PlatformDep, _token: ReadToken) -> list[dict[str, Any]]:
-    with platform.database.transaction() as db:
+    with platform.database.transaction(read_only=True) as db:
         return results.flap(db, session_id)
 
 
@@ -142,7 +142,7 @@ def get_flap(session_id: SessionId, platform: PlatformDep, _token: ReadToken) ->
     summary="The flap table as CSV: exactly formats.md's columns",
 )
 def get_flap_csv(session_id: SessionId, platform: PlatformDep, _token: ReadToken) -> Response:
-    with platform.database.transaction() as db:
+    with platform.database.transaction(read_only=True) as db:
         rows = results.flap(db, session_id)
     return csv_response(results.to_csv(rows, FLAP_FIELDS), "flap.csv")
 
@@ -154,7 +154,7 @@ def get_flap_csv(session_id: SessionId, platform: PlatformDep, _token: ReadToken
     summary="Marker points in the hub frame (mm), per revolution, azimuth and marker",
 )
 def get_points(session_id: SessionId, platform: PlatformDep, _token: ReadToken) -> list[dict[str, Any]]:
-    with platform.database.transaction() as db:
+    with platform.database.transaction(read_only=True) as db:
         return results.points(db, session_id)
 
 
@@ -165,7 +165,7 @@ def get_points(session_id: SessionId, platform: PlatformDep, _token: ReadToken) 
     summary="Marker points in the hub frame as CSV",
 )
 def get_points_csv(session_id: SessionId, platform: PlatformDep, _token: ReadToken) -> Response:
-    with platform.database.transaction() as db:
+    with platform.database.transaction(read_only=True) as db:
         rows = results.points(db, session_id)
     return csv_response(results.to_csv(rows, POINT_FIELDS), "points.csv")
 
@@ -187,11 +187,11 @@ _FITS: dict[str, tuple[str, str | None, tuple[str, ...]]] = {
 
 def _fit_routes(kind: str, summary: str, explode: str | None, drop: tuple[str, ...]) -> None:
     def get_json(session_id: SessionId, platform: PlatformDep, _token: ReadToken) -> Any:
-        with platform.database.transaction() as db:
+        with platform.database.transaction(read_only=True) as db:
             return results.spectra(db, session_id) if kind == "spectra" else results.fit(db, session_id, kind)
 
     def get_csv(session_id: SessionId, platform: PlatformDep, _token: ReadToken) -> Response:
-        with platform.database.transaction() as db:
+        with platform.database.transaction(read_only=True) as db:
             data = results.spectra(db, session_id) if kind == "spectra" else results.fit(db, session_id, kind)
         return csv_response(results.to_csv(results.tabulate(data, explode, drop)), f"{kind}.csv")
 

@@ -97,3 +97,33 @@ def test_migrations_run_on_sqlite_with_foreign_keys_off(
             assert c.exec_driver_sql("PRAGMA foreign_keys").scalar() == 1  # the app's engine keeps them on
     finally:
         app.dispose()
+
+
+def test_read_requests_begin_deferred_and_do_not_wait_for_a_writer(tmp_path: Path) -> None:
+    import sqlite3
+
+    from sqlalchemy import event
+    from support.formats import write_campaign_folder
+    from support.platform import make_api, zip_folder
+
+    begins: list[str] = []
+    for api in make_api(tmp_path / "api"):
+        r = api.post_zip("/api/v1/campaigns", zip_folder(write_campaign_folder(tmp_path / "c")))
+        assert r.status_code == 201, r.text
+        cid = r.json()["id"]
+
+        @event.listens_for(api.platform.database.engine, "before_cursor_execute")
+        def _begins(_conn: Any, _cursor: Any, statement: str, *_args: Any) -> None:
+            if statement.startswith("BEGIN"):
+                begins.append(statement)
+
+        writer = sqlite3.connect(api.platform.database.engine.url.database or "", isolation_level=None)
+        try:
+            writer.execute("BEGIN IMMEDIATE")  # another process holds the write lock
+            for path in (f"/api/v1/campaigns/{cid}", "/api/v1/campaigns", "/api/v1/health"):
+                r = api.client.get(path)  # no token: reads are open
+                assert r.status_code == 200, r.text
+        finally:
+            writer.execute("ROLLBACK")
+            writer.close()
+        assert begins == ["BEGIN", "BEGIN", "BEGIN"]  # deferred: no write lock asked for
