@@ -4,10 +4,14 @@ row and no stored file (the unit tests cover every class on SQLite)."""
 from __future__ import annotations
 
 import io
+import json
 import zipfile
+from pathlib import Path
 
 import pytest
 from sqlalchemy import create_engine, text
+from support.formats import labelled, write_campaign_folder
+from support.platform import make_api, zip_folder
 from support.stack import Stack
 
 pytestmark = pytest.mark.integration
@@ -56,3 +60,26 @@ def test_bad_uploads_leave_nothing_behind_on_postgresql(pg_stack: Stack, pg_url:
         assert r.status_code == 401
     assert counts(pg_url) == before_rows
     assert stored(pg_stack) == before_files
+
+
+def test_text_postgresql_cannot_keep_is_refused_before_it_is_written(
+    tmp_path: Path, fresh_pg_url: str
+) -> None:
+    """A NUL (PostgreSQL text refuses it) or a name longer than its String(200) column: 422, not 500."""
+    for api in make_api(tmp_path / "home", database_url=fresh_pg_url):
+        for name, fragment in (
+            ("tunnel\0", "campaign.json: name: contains a NUL character"),
+            ("n" * 201, "campaign.json: name: is 201 characters long; at most 200"),
+        ):
+            root = write_campaign_folder(
+                tmp_path / f"c{len(name)}", sessions={"ref": labelled("ref", "reference")}
+            )
+            for file, field in (("campaign.json", "name"), ("sessions/ref/session.json", "campaign")):
+                obj = json.loads((root / file).read_text())
+                obj[field] = name
+                (root / file).write_text(json.dumps(obj))
+            r = api.post_zip("/api/v1/campaigns", zip_folder(root))
+            assert r.status_code == 422, r.text
+            assert fragment in r.json()["detail"]
+        assert counts(fresh_pg_url) == {t: 0 for t in COUNTED}
+        assert api.storage_files() == []
