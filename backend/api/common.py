@@ -89,11 +89,11 @@ async def zip_upload(request: Request, platform: Platform) -> bytes:
     return zip_from_body(body, request.headers.get("content-type", ""), limit)
 
 
-async def in_transaction(platform: Platform, work: Callable[[DB], T]) -> T:
+async def in_transaction(platform: Platform, work: Callable[[DB], T], *, read_only: bool = False) -> T:
     """Run ``work`` in one transaction, in a thread (it may decode images or touch storage)."""
 
     def run() -> T:
-        with platform.database.transaction() as db:
+        with platform.database.transaction(read_only=read_only) as db:
             return work(db)
 
     return await run_in_threadpool(run)

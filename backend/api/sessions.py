@@ -63,6 +63,14 @@ async def put_frame(
     missing = [p for p in ("left", "right") if p not in parts]
     if missing:
         raise BadUpload(f"the multipart body lacks the part(s) {', '.join(repr(m) for m in missing)}")
+    # Decoded first in a read-only transaction (no write lock), then kept in a short write one.
+    await in_transaction(
+        platform,
+        lambda db: streaming.check_frame(
+            db, platform.settings, session_id, revolution, azimuth_index, parts["left"], parts["right"]
+        ),
+        read_only=True,
+    )
     accepted = await in_transaction(
         platform,
         lambda db: streaming.put_frame(
@@ -75,6 +83,7 @@ async def put_frame(
             parts["left"],
             parts["right"],
             time_s=time_s,
+            pair_checked=True,
         ),
     )
     return FrameAccepted(

@@ -94,8 +94,8 @@ def _extension(data: bytes) -> str:
     return ".img"
 
 
-def _open_stream_session(db: DB, session_id: str) -> Session:
-    session = repo.get_session(db, session_id, lock=True)
+def _open_stream_session(db: DB, session_id: str, *, lock: bool = True) -> Session:
+    session = repo.get_session(db, session_id, lock=lock)
     if session is None:
         raise NotFound(f"no session {session_id!r}")
     if not session.streaming:
@@ -103,20 +103,11 @@ def _open_stream_session(db: DB, session_id: str) -> Session:
     return session
 
 
-def put_frame(
-    db: DB,
-    storage: Storage,
-    settings: Settings,
-    session_id: str,
-    revolution: int,
-    azimuth_index: int,
-    left: bytes,
-    right: bytes,
-    *,
-    time_s: float | None = None,
-) -> FrameAccepted:
-    """Keep one pair of a streamed session and queue its detection."""
-    session = _open_stream_session(db, session_id)
+def _stream_checks(
+    db: DB, settings: Settings, session_id: str, revolution: int, azimuth_index: int, *, lock: bool
+) -> tuple[Session, tuple[int, int] | None]:
+    """The open stream session a pair is for, its slot checked; and the calibration's image size."""
+    session = _open_stream_session(db, session_id, lock=lock)
     if not session.open:
         raise Conflict(f"session {session.label!r} is closed; it takes no more frames")
     if not 0 <= azimuth_index < session.azimuths_per_rev:
@@ -130,9 +121,53 @@ def put_frame(
         )
     calibration = repo.get_calibration(db, session.campaign_id)
     size = None if calibration is None else (calibration.image_width, calibration.image_height)
+    return session, size
+
+
+def _decode_check(
+    left: bytes, right: bytes, revolution: int, azimuth_index: int, size: tuple[int, int] | None
+) -> None:
     reason = check_pair(left, right, f"revolution {revolution}, azimuth {azimuth_index}", PairCheck(size))
     if reason is not None:
         raise InvalidContent(reason)
+
+
+def check_frame(
+    db: DB,
+    settings: Settings,
+    session_id: str,
+    revolution: int,
+    azimuth_index: int,
+    left: bytes,
+    right: bytes,
+) -> None:
+    """The checks of :func:`put_frame`, the pair decoded, taking no lock: run it in a read-only
+    transaction before the write, so that decoding holds up no writer."""
+    _session, size = _stream_checks(db, settings, session_id, revolution, azimuth_index, lock=False)
+    _decode_check(left, right, revolution, azimuth_index, size)
+
+
+def put_frame(
+    db: DB,
+    storage: Storage,
+    settings: Settings,
+    session_id: str,
+    revolution: int,
+    azimuth_index: int,
+    left: bytes,
+    right: bytes,
+    *,
+    time_s: float | None = None,
+    pair_checked: bool = False,
+) -> FrameAccepted:
+    """Keep one pair of a streamed session and queue its detection.
+
+    ``pair_checked``: :func:`check_frame` decoded the pair already; the calibration's image
+    size it checked against never changes, and the slot is checked again here, under the lock.
+    """
+    session, size = _stream_checks(db, settings, session_id, revolution, azimuth_index, lock=True)
+    if not pair_checked:
+        _decode_check(left, right, revolution, azimuth_index, size)
     frame = repo.get_frame(db, session.id, revolution, azimuth_index)
     shas = {"left": sha256(left), "right": sha256(right)}
     if frame is not None and (frame.left_sha256, frame.right_sha256) == (shas["left"], shas["right"]):

@@ -226,3 +226,36 @@ def test_a_failed_commit_of_a_half_changed_pair_keeps_the_committed_files(
     assert len(frames) == 1
     drain(api)  # the committed pair still measures: both its files are there
     assert api.client.get(f"/api/v1/sessions/{sid}/frames").json()[0]["status"] == "measured"
+
+
+def test_a_pair_is_decoded_while_no_write_lock_is_held(
+    api: Api, tmp_path: Path, fake_pipeline: Any, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    import sqlite3
+
+    from backend.services import streaming
+
+    cid = campaign_with_reference(api, tmp_path)
+    sid = open_stream(api, cid)
+    path = api.platform.database.engine.url.database or ""
+    locks: list[str] = []  # could another writer take the lock while the pair was decoded?
+    real = streaming.check_pair
+
+    def probing(*args: Any) -> str | None:
+        other = sqlite3.connect(path, timeout=0, isolation_level=None)
+        try:
+            other.execute("BEGIN IMMEDIATE")
+            other.execute("ROLLBACK")
+            locks.append("free")
+        except sqlite3.OperationalError as exc:
+            locks.append(str(exc))
+        finally:
+            other.close()
+        return real(*args)
+
+    monkeypatch.setattr(streaming, "check_pair", probing)
+    assert put(api, sid, 0, 0, grey(35)).status_code == 202
+    assert locks == ["free"]  # decoded once, before the write transaction began
+    r = put(api, sid, 0, 1, b"not an image")
+    assert r.status_code == 422 and "cannot be decoded" in r.json()["detail"]
+    assert locks == ["free", "free"]
