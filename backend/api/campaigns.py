@@ -90,9 +90,17 @@ async def create_session(
     campaign_id: CampaignId, request: Request, platform: PlatformDep, _token: WriteToken
 ) -> SessionCreated:
     data = await zip_upload(request, platform)
+    # Decoded first in a read-only transaction (no write lock), then kept in the write one.
+    await in_transaction(
+        platform,
+        lambda db: ingest.check_session_upload(db, platform.settings, campaign_id, data),
+        read_only=True,
+    )
     created = await in_transaction(
         platform,
-        lambda db: ingest.register_session(db, platform.storage, platform.settings, campaign_id, data),
+        lambda db: ingest.register_session(
+            db, platform.storage, platform.settings, campaign_id, data, images_checked=True
+        ),
     )
     return SessionCreated(id=created.id, label=created.label, job_id=created.job_id)
 

@@ -247,11 +247,11 @@ def check_new_session(db: DB, campaign: Campaign, spec: SessionSpec, where: str)
             )
 
 
-def campaign_calibration(db: DB, campaign_id: str) -> tuple[Campaign, Calibration]:
+def campaign_calibration(db: DB, campaign_id: str, *, lock: bool = True) -> tuple[Campaign, Calibration]:
     campaign = repo.get_campaign(db, campaign_id)
     if campaign is None:
         raise NotFound(f"no campaign {campaign_id!r}")
-    calibration = repo.get_calibration(db, campaign_id, lock=True)
+    calibration = repo.get_calibration(db, campaign_id, lock=lock)
     if calibration is None:  # pragma: no cover - added with its campaign
         raise NotFound(f"campaign {campaign_id!r} has no calibration")
     if calibration.status == "failed":
@@ -259,11 +259,10 @@ def campaign_calibration(db: DB, campaign_id: str) -> tuple[Campaign, Calibratio
     return campaign, calibration
 
 
-def register_session(
-    db: DB, storage: Storage, settings: Settings, campaign_id: str, data: bytes
-) -> SessionCreated:
-    """Check and keep one session archive (session.json and its images) of a campaign."""
-    campaign, calibration = campaign_calibration(db, campaign_id)
+def _read_session_upload(
+    db: DB, settings: Settings, campaign_id: str, data: bytes, *, lock: bool
+) -> tuple[Campaign, Calibration, CheckedZip, Bundle, SessionSpec]:
+    campaign, calibration = campaign_calibration(db, campaign_id, lock=lock)
     zf, bundle = _bundle(data, settings, "the session archive")
     try:
         spec = read_session(bundle, display="session.json")
@@ -273,7 +272,38 @@ def register_session(
         raise BadUpload(f"the session archive cannot be read: {exc}") from exc
     check_new_session(db, campaign, spec, "session.json")
     check_session_text(spec, "session.json")
+    return campaign, calibration, zf, bundle, spec
+
+
+def check_session_upload(db: DB, settings: Settings, campaign_id: str, data: bytes) -> None:
+    """The checks of :func:`register_session`, images decoded, taking no lock: run it in a
+    read-only transaction before the write, so that decoding holds up no writer."""
+    _campaign, calibration, zf, bundle, spec = _read_session_upload(
+        db, settings, campaign_id, data, lock=False
+    )
     _check_session_images(bundle, spec, (calibration.image_width, calibration.image_height), "session.json")
+    zf.close()
+
+
+def register_session(
+    db: DB,
+    storage: Storage,
+    settings: Settings,
+    campaign_id: str,
+    data: bytes,
+    *,
+    images_checked: bool = False,
+) -> SessionCreated:
+    """Check and keep one session archive (session.json and its images) of a campaign.
+
+    ``images_checked``: :func:`check_session_upload` decoded the images already (against the
+    calibration's image size, which never changes); the rest is checked again here.
+    """
+    campaign, calibration, zf, bundle, spec = _read_session_upload(db, settings, campaign_id, data, lock=True)
+    if not images_checked:
+        _check_session_images(
+            bundle, spec, (calibration.image_width, calibration.image_height), "session.json"
+        )
     row = _store_session(db, storage, campaign.id, spec, bundle, status="pending")
     key = f"campaigns/{campaign.id}/sessions/{row.id}/archive.zip"
     row.archive_key = key

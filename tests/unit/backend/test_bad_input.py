@@ -345,3 +345,37 @@ def test_a_session_file_inside_another_file_path_is_refused(api: Api, tmp_path: 
 def zipfile_entries(data: bytes) -> list[tuple[zipfile.ZipInfo | str, bytes]]:
     zf = zipfile.ZipFile(io.BytesIO(data))
     return [(n, zf.read(n)) for n in zf.namelist()]
+
+
+def test_a_session_upload_is_decoded_while_no_write_lock_is_held(
+    api: Api, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    import sqlite3
+    import threading
+
+    import backend.uploads
+
+    cid = api.post_zip("/api/v1/campaigns", zip_folder(write_campaign_folder(tmp_path / "c"))).json()["id"]
+    path = api.platform.database.engine.url.database or ""
+    locks: list[str] = []  # could another writer take the lock while each pair was decoded?
+    real = backend.uploads.check_pair
+    one_probe = threading.Lock()  # pairs are decoded in threads: one probe at a time
+
+    def probing(*args: Any) -> str | None:
+        with one_probe:
+            other = sqlite3.connect(path, timeout=0, isolation_level=None)
+            try:
+                other.execute("BEGIN IMMEDIATE")
+                other.execute("ROLLBACK")
+                locks.append("free")
+            except sqlite3.OperationalError as exc:
+                locks.append(str(exc))
+            finally:
+                other.close()
+        return real(*args)
+
+    monkeypatch.setattr(backend.uploads, "check_pair", probing)
+    folder = write_campaign_folder(tmp_path / "s", sessions={"m1": labelled("m1")}) / "sessions" / "m1"
+    r = api.post_zip(f"/api/v1/campaigns/{cid}/sessions", zip_folder(folder))
+    assert r.status_code == 202, r.text
+    assert locks == ["free"] * 6  # six pairs, each decoded once, before the write transaction began
