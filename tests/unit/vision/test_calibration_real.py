@@ -3,38 +3,15 @@ own defaults give on the same images, computed here."""
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import cv2
 import numpy as np
 import pytest
 from numpy.typing import NDArray
+from support.photos import ACIRCLES, ACIRCLES_GRIDS, CHESS, CHESS_IDS, gray
 
 from flapscope.formats import CalibrationImages, FolderBundle, ImagePair, Target
 from flapscope.vision.calibration import View, calibrate_camera, calibrate_stereo_images
 from flapscope.vision.targets import TargetPoints, find_target
-
-DATA = Path(__file__).parents[3].parent / "shared" / "data"
-CHESS = DATA / "opencv_stereo_chessboard_9x6"
-ACIRCLES = DATA / "opencv_acircles_grid"
-CHESS_IDS = ("01", "02", "03", "04", "05", "06", "07", "08", "09", "11", "12", "13", "14")
-ACIRCLES_GRIDS = {
-    1: (7, 13),
-    2: (7, 13),
-    3: (7, 13),
-    4: (5, 5),
-    5: (5, 5),
-    6: (5, 5),
-    7: (3, 9),
-    8: (3, 9),
-    9: (3, 9),
-}
-
-
-def gray(path: Path) -> NDArray[np.uint8]:
-    img = cv2.imread(str(path), cv2.IMREAD_GRAYSCALE)
-    assert img is not None, f"{path} is missing: the real photographs are test data"
-    return img  # type: ignore[no-any-return]
 
 
 def opencv_sample_rms() -> dict[str, float]:

@@ -3,12 +3,11 @@ and every real photograph of ../shared/data found with the grid size its SOURCES
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import cv2
 import numpy as np
 import pytest
 from numpy.typing import NDArray
+from support.photos import ACIRCLES, ACIRCLES_GRIDS, CHESS, CHESS_IDS, CIRCLES, gray
 
 from flapscope.formats import Target
 from flapscope.formats.images import Image
@@ -21,30 +20,6 @@ from flapscope.vision.targets import (
     symmetric_orders,
     target_object_points,
 )
-
-DATA = Path(__file__).parents[3].parent / "shared" / "data"
-CHESS = DATA / "opencv_stereo_chessboard_9x6"
-CIRCLES = DATA / "opencv_circles_grid_7x7"
-ACIRCLES = DATA / "opencv_acircles_grid"
-CHESS_IDS = ("01", "02", "03", "04", "05", "06", "07", "08", "09", "11", "12", "13", "14")
-# SOURCES.md: acircles 1-3 are (7, 13), 4-6 (5, 5), 7-9 (3, 9) in OpenCV's (points per row, rows).
-ACIRCLES_GRIDS = {
-    1: (7, 13),
-    2: (7, 13),
-    3: (7, 13),
-    4: (5, 5),
-    5: (5, 5),
-    6: (5, 5),
-    7: (3, 9),
-    8: (3, 9),
-    9: (3, 9),
-}
-
-
-def gray(path: Path) -> NDArray[np.uint8]:
-    img = cv2.imread(str(path), cv2.IMREAD_GRAYSCALE)
-    assert img is not None, f"{path} is missing: the real photographs are test data"
-    return img  # type: ignore[no-any-return]
 
 
 def render_chessboard(
