@@ -34,7 +34,7 @@ from flapscope.analysis.cyclic import (
 from flapscope.analysis.harmonics import amplitude_spectrum, fit_marker_law, marker_series
 from flapscope.analysis.modes import ModeSet, fit_modes
 from flapscope.analysis.paper_law import fit_free_sines, moving_average_3
-from flapscope.formats import Calibration, CalibrationImages, Campaign, Session
+from flapscope.formats import Calibration, CalibrationImages, Campaign, Frame, Session
 from flapscope.formats.bundle import Bundle
 from flapscope.formats.exports import FLAP_COLUMNS
 from flapscope.formats.images import Image, ImageError, decode_image
@@ -50,10 +50,10 @@ from flapscope.vision.measure import (
     FrameMeasurement,
     MeasureOptions,
     StereoRig,
-    expected_marker_px,
     measure_pair,
     refine_with_bias,
 )
+from flapscope.vision.scene import SceneError, ScenePrior, layout_pitch_mm, probe_scene
 
 __all__ = [
     "FLAP_COLUMNS",
@@ -62,9 +62,12 @@ __all__ = [
     "Measurer",
     "ProcessingError",
     "ReferenceResult",
+    "ScenePrior",
     "SessionResult",
     "cyclic_results",
     "flap_table_of",
+    "measure_scene",
+    "probe_frames",
     "reference_result",
     "session_result",
     "solve_calibration",
@@ -120,63 +123,66 @@ def solve_calibration(images: CalibrationImages, bundle: Bundle) -> tuple[Calibr
     return solved.calibration, solved.report.to_dict()
 
 
-def working_distance_mm(campaign: Campaign, calibration: Calibration) -> float:
-    """The rig's likely distance to the rotor (mm), before anything is measured.
+PROBE_FRAMES = 8
 
-    A toed-in rig aims its optical axes at the rotor: the point where they pass closest
-    gives the distance. A parallel rig is assumed to frame the rotor disk (2 R) in 90 %
-    of the image width.
+
+def probe_frames(frames: Sequence[Frame], azimuths_per_rev: int, *, count: int = PROBE_FRAMES) -> list[Frame]:
+    """Up to ``count`` frames to measure the scene from: the first revolution's, spread evenly
+    over its azimuths (the blade's depth and size change with azimuth on an oblique rig)."""
+    if not frames:
+        return []
+    ordered = sorted(frames, key=lambda f: (f.revolution, f.azimuth_index))
+    first = [f for f in ordered if f.revolution == ordered[0].revolution]
+    pool = first if len(first) >= min(count, azimuths_per_rev) else ordered
+    if len(pool) <= count:
+        return list(pool)
+    pick = np.linspace(0, len(pool) - 1, count).round().astype(int)
+    return [pool[int(i)] for i in sorted(set(pick.tolist()))]
+
+
+def measure_scene(
+    campaign: Campaign,
+    calibration: Calibration,
+    pairs: Sequence[tuple[Image, Image]],
+    *,
+    where: str,
+    rig: StereoRig | None = None,
+) -> ScenePrior:
+    """The scene prior (marker sizes, depths) of a campaign's rig from a few decoded frame pairs.
+
+    ``where`` names the frames (e.g. "8 frames of session '50rpm-col0'"). Raises
+    ProcessingError, saying what was tried, when no pair shows a stereo marker pair.
     """
-    fx = calibration.left.K[0][0]
-    width = calibration.image_size[0]
-    framing = 2.0 * campaign.rotor.tip_radius_mm * fx / (0.9 * width)
-    # Right camera centre and optical axis in the left camera's frame.
-    R, T = calibration.R_array, calibration.T_array
-    c2 = -R.T @ T
-    d1 = np.array([0.0, 0.0, 1.0])
-    d2 = R.T @ d1
-    b = float(d1 @ d2)
-    if 1.0 - b * b < 1e-6:
-        return framing
-    w0 = -c2  # from the right camera's centre to the left's (at the origin)
-    # Closest points of the lines t1 d1 and c2 + t2 d2: t1 = (b e - d) / (1 - b^2).
-    t1 = (b * float(d2 @ w0) - float(d1 @ w0)) / (1.0 - b * b)
-    if not 0.2 * framing < t1 < 5.0 * framing:
-        return framing
-    return float(t1)
-
-
-def default_options(
-    campaign: Campaign, calibration: Calibration, *, rig: StereoRig | None = None, depth_factor: float = 1.5
-) -> MeasureOptions:
-    """Detection sized for the campaign's markers as the rig should see them, and matching
-    limited to disparities of depths within ``depth_factor`` of the working distance."""
-    distance = working_distance_mm(campaign, calibration)
-    diameter_mm = float(np.median([m.diameter_mm for m in campaign.markers]))
-    stereo = rig if rig is not None else StereoRig.from_calibration(calibration)
-    # The layout's marker pitch settles the alignments that order alone cannot (a blade
-    # along the baseline with a marker missing at one end of one view).
-    blade = min(m.blade for m in campaign.markers)
-    radii = np.sort([m.radius_mm for m in campaign.markers if m.blade == blade])
-    pitch = float(np.median(np.diff(radii))) if radii.size > 1 else None
-    return MeasureOptions.for_marker_size(
-        expected_marker_px(calibration, diameter_mm, distance),
-        match=stereo.rectification.match_options(
-            distance / depth_factor, distance * depth_factor, pitch_mm=pitch
-        ),
-    )
+    try:
+        return probe_scene(pairs, campaign, calibration, rig=rig, where=where)
+    except SceneError as exc:
+        raise ProcessingError(str(exc)) from exc
 
 
 class Measurer:
-    """Stage 1 for one campaign and calibration: built once, then called per frame."""
+    """Stage 1 for one campaign, calibration and scene prior: built once, then called per frame.
+
+    ``scene``: what the frames are expected to show (:func:`measure_scene`); ``options``
+    override it whole (tests). One of the two is needed: no rig is assumed.
+    """
 
     def __init__(
-        self, campaign: Campaign, calibration: Calibration, *, options: MeasureOptions | None = None
+        self,
+        campaign: Campaign,
+        calibration: Calibration,
+        scene: ScenePrior | None = None,
+        *,
+        options: MeasureOptions | None = None,
     ) -> None:
         self.campaign = campaign
         self.calibration = calibration
+        self.scene = scene
         self.rig = StereoRig.from_calibration(calibration)
-        self.options = options or default_options(campaign, calibration, rig=self.rig)
+        if options is None:
+            if scene is None:
+                raise ValueError("a Measurer needs the scene prior (measure_scene) or explicit options")
+            options = scene.measure_options(self.rig, pitch_mm=layout_pitch_mm(campaign))
+        self.options = options
 
     def measure(
         self, left: Image, right: Image, *, revolution: int, azimuth_index: int, name: str = ""
@@ -655,6 +661,8 @@ def session_result(
         ll = None
     counts = _frame_counts(frames, labelled)
     counts["missing_reference"] = [list(k) for k in flap.missing_reference]
+    coning = coning_warning(flap.table, collective_deg=session.collective_deg, rotation=campaign.rotor.rotation)
+    counts["warnings"] = [coning] if coning else []
     return SessionResult(
         session.label,
         flap,
@@ -666,6 +674,32 @@ def session_result(
         hub,
         counts,
     )
+
+
+def coning_warning(table: FlapTable, *, collective_deg: float, rotation: str) -> str | None:
+    """A warning when flap under positive collective is clearly negative, else None.
+
+    Thrust cones the blades up, and the hub frame's up is fixed by the campaign's rotation
+    (seen from +Z): a blade that droops under positive collective most likely means the
+    rotation in campaign.json is the wrong way round, which turns the frame upside down.
+    Judged on the outer half of the blade (r/R > 0.5), all azimuths: the mean flap must be
+    below zero by more than three of its standard errors.
+    """
+    if collective_deg <= 0.0:
+        return None
+    outer = table.r_over_R > 0.5
+    if int(outer.sum()) < 2:
+        return None
+    flap = table.flap_mm[outer]
+    mean = float(flap.mean())
+    se = float(np.sqrt(np.sum(table.flap_se_mm[outer] ** 2))) / flap.size
+    if mean < 0.0 and abs(mean) > 3.0 * max(se, 1e-9):
+        return (
+            f"the blade flaps down (mean {mean:.1f} mm over its outer half) under positive collective "
+            f"{collective_deg:g} deg: campaign.json's rotation ({rotation!r}, seen from above the rotor) "
+            "may be the wrong way round, which turns the hub frame upside down"
+        )
+    return None
 
 
 # ---- campaign: cyclic deltas -----------------------------------------------------------------

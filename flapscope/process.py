@@ -23,15 +23,18 @@ from flapscope.formats import Calibration, CalibrationImages, Campaign, FormatEr
 from flapscope.formats.bundle import Bundle, open_bundle
 from flapscope.formats.exports import FLAP_COLUMNS, write_csv, write_flap_csv
 from flapscope.formats.images import ImageError, read_image
-from flapscope.formats.io import SessionEntry
+from flapscope.formats.io import CampaignBundle, SessionEntry
 from flapscope.pipeline import (
     FrameError,
     FramePoints,
     Measurer,
     ProcessingError,
     ReferenceResult,
+    ScenePrior,
     SessionResult,
     cyclic_results,
+    measure_scene,
+    probe_frames,
     reference_result,
     session_result,
     solve_calibration,
@@ -81,7 +84,9 @@ class SkippedFrame:
 _WORKER: dict[str, Any] = {}
 
 
-def _init_worker(source: str, calibration: dict[str, Any], campaign: dict[str, Any]) -> None:
+def _init_worker(
+    source: str, calibration: dict[str, Any], campaign: dict[str, Any], scene: dict[str, Any]
+) -> None:
     import cv2
 
     from flapscope.formats import parse_calibration, parse_campaign
@@ -89,7 +94,9 @@ def _init_worker(source: str, calibration: dict[str, Any], campaign: dict[str, A
     cv2.setNumThreads(1)  # one core a process: the pool is the parallelism
     _WORKER["bundle"] = open_bundle(source)
     _WORKER["measurer"] = Measurer(
-        parse_campaign(campaign, "campaign.json"), parse_calibration(calibration, "calibration.json")
+        parse_campaign(campaign, "campaign.json"),
+        parse_calibration(calibration, "calibration.json"),
+        ScenePrior.from_dict(scene),
     )
 
 
@@ -261,20 +268,22 @@ def process_campaign(
     out_dir.mkdir(parents=True, exist_ok=True)
     calibration, cal_report = _calibration(cb, out_dir)
     n_workers = workers if workers is not None else (os.cpu_count() or 1)
+    scene = campaign_scene(cb, calibration)
+    write_json(out_dir / "scene.json", scene.to_dict())
     pool = (
         ProcessPoolExecutor(
             max_workers=n_workers,
             # Not fork: the parent's OpenCV and BLAS thread pools would deadlock the children.
             mp_context=multiprocessing.get_context("spawn"),
             initializer=_init_worker,
-            initargs=(str(campaign_dir), calibration.to_dict(), campaign.to_dict()),
+            initargs=(str(campaign_dir), calibration.to_dict(), campaign.to_dict(), scene.to_dict()),
         )
         if n_workers > 1
         else None
     )
     if pool is None:
-        _init_worker(str(campaign_dir), calibration.to_dict(), campaign.to_dict())
-    rig = Measurer(campaign, calibration).rig
+        _init_worker(str(campaign_dir), calibration.to_dict(), campaign.to_dict(), scene.to_dict())
+    rig = Measurer(campaign, calibration, scene).rig
     sessions_out: list[dict[str, Any]] = []
     measured: list[tuple[Any, SessionResult]] = []
     try:
@@ -312,6 +321,7 @@ def process_campaign(
         "campaign": campaign.name,
         "out": str(out_dir),
         "calibration": {"solved_from_images": cal_report is not None, "report": cal_report},
+        "scene": scene.to_dict(),
         "sessions": sessions_out,
         "cyclic": [{k: v for k, v in c.items() if k != "deltas"} for c in cyclic],
         "workers": n_workers,
@@ -319,6 +329,28 @@ def process_campaign(
     }
     write_json(out_dir / "summary.json", summary)
     return summary
+
+
+def campaign_scene(cb: CampaignBundle, calibration: Calibration) -> ScenePrior:
+    """The scene prior from a few reference frames (or, if none of them reads, the next session's)."""
+    campaign = cb.campaign
+    tried: list[str] = []
+    first = [e for e in cb.sessions if e is cb.reference]
+    for entry in [*first, *[e for e in cb.sessions if e is not cb.reference]]:
+        bundle = entry.bundle
+        pairs = []
+        for f in probe_frames(entry.session.frames, campaign.azimuths_per_rev):
+            try:
+                pairs.append((read_image(bundle, f.left), read_image(bundle, f.right)))
+            except ImageError as exc:
+                tried.append(str(exc))
+        if pairs:
+            where = f"{len(pairs)} frames of session {entry.session.label!r}"
+            return measure_scene(campaign, calibration, pairs, where=where)
+    raise ProcessingError(
+        "no session has a readable frame to measure the scene from"
+        + (f": {'; '.join(tried[:3])}" if tried else "")
+    )
 
 
 def _session_summary(
@@ -339,4 +371,4 @@ def _session_summary(
     }
 
 
-__all__ = ["FLAP_COLUMNS", "FormatError", "process_campaign"]
+__all__ = ["FLAP_COLUMNS", "FormatError", "campaign_scene", "process_campaign"]

@@ -59,9 +59,11 @@ class Fields:
             return _MISSING
         return obj[key]
 
-    def object(self, obj: dict[str, Any], key: str, where: str = "") -> dict[str, Any] | None:
-        value = self._get(obj, key, where, True)
-        if value is _MISSING:
+    def object(
+        self, obj: dict[str, Any], key: str, where: str = "", *, required: bool = True
+    ) -> dict[str, Any] | None:
+        value = self._get(obj, key, where, required)
+        if value is _MISSING or (value is None and not required):
             return None
         if not isinstance(value, dict):
             self.problem(self.join(where, key), f"must be an object, not {_type_name(value)}")

@@ -67,9 +67,13 @@ class Campaign:
     azimuths_per_rev: int
     azimuth0_deg: float
     calibration: str
+    # Optional: the rig's distance to the rotor (mm, left camera to the hub), if the
+    # engineer states it; campaign.json ``"rig": {"distance_mm": ...}``. Never needed:
+    # without it the distance is measured from the frames (flapscope.vision.scene).
+    rig_distance_mm: float | None = None
 
     def to_dict(self) -> dict[str, Any]:
-        return {
+        out: dict[str, Any] = {
             "format": CAMPAIGN_FORMAT,
             "name": self.name,
             "rotor": self.rotor.to_dict(),
@@ -78,6 +82,9 @@ class Campaign:
             "azimuth0_deg": self.azimuth0_deg,
             "calibration": self.calibration,
         }
+        if self.rig_distance_mm is not None:
+            out["rig"] = {"distance_mm": self.rig_distance_mm}
+        return out
 
     def azimuth_deg(self, azimuth_index: int) -> float:
         """Rotor azimuth of an azimuth index, in the direction of rotation."""

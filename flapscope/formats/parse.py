@@ -88,6 +88,11 @@ def parse_campaign(obj: dict[str, Any], file: str) -> Campaign:
     azimuths = f.integer(obj, "azimuths_per_rev", minimum=1)
     azimuth0 = f.number(obj, "azimuth0_deg")
     calibration = f.path(obj, "calibration")
+    # Optional (an addition to formats.md, docs/formats.md): what the engineer knows of the rig.
+    rig_obj = f.object(obj, "rig", required=False)
+    distance = None
+    if rig_obj is not None:
+        distance = f.number(rig_obj, "distance_mm", "rig", required=False, exclusive_minimum=0.0)
     f.raise_if_any()
     return Campaign(
         name=cast(str, name),
@@ -96,6 +101,7 @@ def parse_campaign(obj: dict[str, Any], file: str) -> Campaign:
         azimuths_per_rev=cast(int, azimuths),
         azimuth0_deg=cast(float, azimuth0),
         calibration=cast(str, calibration),
+        rig_distance_mm=distance,
     )
 
 

@@ -194,8 +194,9 @@ def fit_marker_axis(
 ) -> MarkerAxis:
     """One marker's axis from its (n, 3) positions (mm, any frame) over one or more revolutions.
 
-    The plane normal is oriented to positive dot with ``up`` (the rig's +z: the cameras
-    look up at the rotor). Raises FitError ``too_few_points`` for fewer than
+    The plane normal is oriented to positive dot with ``up``, a direction the caller shares
+    between markers so that their axes agree in sign (which way is the rotor's up is
+    decided later, from the sense of rotation: :func:`flapscope.rotor.hub.build_hub_frame`). Raises FitError ``too_few_points`` for fewer than
     ``min_points`` positions (4: one more than a plane and a circle need, so that there
     is a residual), and the failures of :func:`fit_plane` and :func:`fit_circle`.
     """

@@ -1,9 +1,14 @@
 """The hub frame from the reference session: shaft axis, origin and a proper rotation.
 
-METHOD.md step 5 and formats.md (Conventions): Z on the shaft axis, positive up (away
-from the cameras, which look up at the rotor from below); X from the shaft towards the
-marked blade at azimuth 0; Y completing a right-handed frame; the origin on the axis at
-the height of the flat reference blade extrapolated to the flap hinge radius.
+METHOD.md step 5 and formats.md (Conventions): Z on the shaft axis, positive up (towards
+the side the blades flap to under thrust); X from the shaft towards the marked blade at
+azimuth 0; Y completing a right-handed frame; the origin on the axis at the height of the
+flat reference blade extrapolated to the flap hinge radius.
+
+Which way is up is not assumed from where the cameras stand (below looking up, above
+looking down, to one side): campaign.json's ``rotation`` is the sense of rotation seen
+from +Z, so the sense in which the blade is seen to turn with increasing azimuth index in
+the reference session fixes the sign of Z.
 """
 
 from __future__ import annotations
@@ -103,6 +108,7 @@ class HubFrame:
     axis_kmeans_rig: NDArray[np.float64] | None = None
     axis_kmeans_angle_deg: float | None = None
     warnings: tuple[str, ...] = ()
+    up_from: str = "rotation"
 
     def __post_init__(self) -> None:
         r = np.asarray(self.R_hub_from_rig, dtype=np.float64)
@@ -158,6 +164,7 @@ class HubFrame:
             "axis_kmeans_rig": None if self.axis_kmeans_rig is None else float_list(self.axis_kmeans_rig),
             "axis_kmeans_angle_deg": self.axis_kmeans_angle_deg,
             "warnings": list(self.warnings),
+            "up_from": self.up_from,
         }
 
     @classmethod
@@ -190,6 +197,7 @@ class HubFrame:
                     else float(data["axis_kmeans_angle_deg"])
                 ),
                 warnings=tuple(str(w) for w in data.get("warnings", [])),
+                up_from=str(data.get("up_from", "rotation")),
             )
         except (KeyError, TypeError) as exc:
             raise ValueError(f"HubFrame.from_dict: missing or malformed field: {exc}") from exc
@@ -277,7 +285,7 @@ def build_hub_frame(
     blade_marker_ids: Sequence[int] | None = None,
     origin_order: int = 2,
     x_from: Literal["azimuth0", "all"] = "azimuth0",
-    up_rig: ArrayLike = (0.0, 0.0, 1.0),
+    up_rig: ArrayLike | None = None,
     n_clusters: int = 2,
     seed: int = 0,
     reject_factor: float = 3.0,
@@ -290,7 +298,10 @@ def build_hub_frame(
     2. The paper's K-means combination of those axes; with ``method="joint"`` (default)
        it initialises the joint robust fit of one axis to all markers
        (:func:`~flapscope.rotor.axis.fit_axis_joint`), which may reject more markers.
-    3. Z points up: positive dot with ``up_rig`` (the rig's +z, cameras looking up).
+    3. Z points up: the sense in which the blade turns with increasing azimuth index, seen
+       from +Z, is the campaign's ``rotation`` (FitError ``rotation_unknown`` when the
+       reference's azimuths cannot show it); or, if ``up_rig`` is given, Z has a positive
+       dot with it (and the observed sense is only checked).
     4. Origin: :func:`origin_height` on the blade's markers, put on the axis.
     5. X towards the blade at psi = 0: with ``x_from="azimuth0"`` the blade's summed
        radial vector at azimuth index 0 (which is at psi = ``azimuth0_deg``), turned back
@@ -306,7 +317,9 @@ def build_hub_frame(
     if azimuths_per_rev < 1:
         raise ValueError(f"azimuths_per_rev must be >= 1, got {azimuths_per_rev}")
     sign = rotation_sign(rotation)
-    up = unit(up_rig)
+    # Marker axes only need one shared orientation until the sign is decided below: the
+    # normal of the plane through all reference points serves (its sign is arbitrary).
+    up = unit(up_rig) if up_rig is not None else _plane_normal(reference_rig.xyz_mm)
     rejected: dict[int, str] = {}
     clustered_out: list[int] = []
     axes: list[MarkerAxis] = []
@@ -335,12 +348,25 @@ def build_hub_frame(
     else:
         raise ValueError(f"method must be 'joint' or 'kmeans', got {method!r}")
     direction = axis.direction if float(axis.direction @ up) > 0.0 else -axis.direction
-    axis = AxisEstimate(direction, axis.point_mm, axis.marker_ids, axis.method)
-
     used = good.select(np.isin(good.marker_id, axis.marker_ids))
     blade = used if blade_marker_ids is None else used.select(np.isin(used.marker_id, list(blade_marker_ids)))
     if len(blade) == 0:
         raise FitError("too_few_points", "none of the blade's markers survived the axis fit")
+    if up_rig is None:
+        seen = _observed_sense(
+            _blade_angles_deg(blade, axis.point_mm, frame_from_axis(direction, _any_normal(direction))),
+            azimuths_per_rev,
+        )
+        if seen == "unknown":
+            raise FitError(
+                "rotation_unknown",
+                "the reference session does not show which way the blade turns (it needs frames at two "
+                "azimuth indices less than 180 deg apart), so which side of the rotor is up cannot be told",
+            )
+        if seen != rotation:
+            direction = -direction
+        up = direction
+    axis = AxisEstimate(direction, axis.point_mm, axis.marker_ids, axis.method)
     z0, z_scatter = origin_height(
         blade, axis, tip_radius_mm=tip_radius_mm, hinge_offset_mm=hinge_offset_mm, order=origin_order
     )
@@ -402,7 +428,19 @@ def build_hub_frame(
         axis_kmeans_rig=km_dir,
         axis_kmeans_angle_deg=km_angle,
         warnings=tuple(warnings),
+        up_from="rotation" if up_rig is None else "up_rig",
     )
+
+
+def _plane_normal(xyz_mm: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Unit normal (3,) of the least-squares plane through (N, 3) points, sign made deterministic."""
+    p = np.asarray(xyz_mm, dtype=np.float64).reshape(-1, 3)
+    if p.shape[0] < 3:
+        return np.array([0.0, 0.0, 1.0])
+    _, _, vt = np.linalg.svd(p - p.mean(axis=0), full_matrices=False)
+    n = np.asarray(vt[-1], dtype=np.float64)
+    k = int(np.argmax(np.abs(n)))
+    return n if n[k] > 0 else -n
 
 
 def _any_normal(direction: NDArray[np.float64]) -> NDArray[np.float64]:

@@ -60,15 +60,16 @@ def assign_ids(
     markers: Sequence[MarkerSpec],
     *,
     blade: int | None = None,
-    tolerance_mm: float = 20.0,
-    max_offset_mm: float = 30.0,
+    tolerance_mm: float | None = None,
+    max_offset_mm: float | None = None,
 ) -> IdAssignment:
     """Ids of a frame's points (N, 3) mm (ordered along the blade, either way) from their radii.
 
     ``markers``: the campaign's layout (only ``blade``'s if given). The offset is the shift
     of all measured radii against the nominal ones that lets most points match within
-    ``tolerance_mm``, searched within +-``max_offset_mm`` (keep both well under half the
-    marker pitch so that a shift by one marker cannot win).
+    ``tolerance_mm``, searched within +-``max_offset_mm``. Both must stay well under half
+    the layout's smallest marker spacing, so that a shift by one marker cannot win: by
+    default 20 and 30 mm, or a quarter and 0.35 of that spacing if it is under 80 mm.
     """
     specs = [m for m in markers if blade is None or m.blade == blade]
     if not specs:
@@ -78,6 +79,11 @@ def assign_ids(
     specs = sorted(specs, key=lambda m: m.radius_mm)
     nominal = np.array([m.radius_mm for m in specs], dtype=np.float64)
     id_of = np.array([m.id for m in specs], dtype=np.int64)
+    spacing = float(np.diff(nominal).min()) if nominal.size > 1 else np.inf
+    if tolerance_mm is None:
+        tolerance_mm = min(20.0, 0.25 * spacing)
+    if max_offset_mm is None:
+        max_offset_mm = min(30.0, 0.35 * spacing)
     r = radii_from_axis(points, axis_point, axis_direction)
     n = r.size
     if n > 4 * len(specs) + 8:
@@ -150,7 +156,7 @@ def _longest_increasing(seq: NDArray[np.int64]) -> list[int]:
 
 
 def estimate_axis_from_blade_lines(frames_points: Sequence[FloatArray]) -> tuple[FloatArray, FloatArray]:
-    """A first shaft axis (point (3,), unit direction (3,) with +z rig), rig frame, from blade lines.
+    """A first shaft axis (point (3,), unit direction (3,), sign arbitrary), rig frame, from blade lines.
 
     Each frame's points (N_i, 3) give a line (principal direction through their mean).
     The shaft is the direction most nearly perpendicular to all of them (the normal of the
@@ -179,7 +185,9 @@ def estimate_axis_from_blade_lines(frames_points: Sequence[FloatArray]) -> tuple
         raise AxisError("the blade lines are (nearly) parallel: frames at different azimuths are needed")
     a = vt[2] if vt.shape[0] > 2 else np.cross(vt[0], vt[1])
     a = a / np.linalg.norm(a)
-    if a[2] < 0:  # away from the cameras, which look up at the rotor: the rotor's "up"
+    # The sign is arbitrary here (radii do not depend on it; the hub frame decides which
+    # way is up from the sense of rotation): made deterministic, positive along rig +z.
+    if a[2] < 0:
         a = -a
     e1 = vt[0] - (vt[0] @ a) * a
     e1 /= np.linalg.norm(e1)

@@ -36,11 +36,18 @@ class FrameError(ValueError):
 
 @dataclass(frozen=True)
 class MeasureOptions:
+    """Per-frame settings. ``prior`` describes, for messages, where the detection and
+    matching windows came from (:class:`flapscope.vision.scene.ScenePrior`); ``wide_match``,
+    matching by the epipolar constraint alone, tells a frame that the depth window refused
+    from one with no stereo pair at all."""
+
     detect: DetectOptions = field(default_factory=DetectOptions)
     match: MatchOptions = field(default_factory=MatchOptions)
     triangulation: Literal["points", "q"] = "points"
     min_points: int = 1
     max_residual_px: float = 1.0  # a pair reprojecting worse than this is dropped
+    wide_match: MatchOptions | None = None
+    prior: str = ""
 
     @classmethod
     def for_marker_size(cls, diameter_px: float, **changes: Any) -> MeasureOptions:
@@ -130,9 +137,10 @@ def triangulate_pairs(
 ) -> tuple[FloatArray, FloatArray, FloatArray]:
     """xyz (N, 3) mm, residual (N,) px and covariance (N, 3, 3) of matched centres by ``method``."""
     if method == "q":
-        rl = rig.rectification.rectify_left(uv_left)
-        rr = rig.rectification.rectify_right(uv_right)
-        xyz, cov = triangulate_q(rl, rr, rig.rectification.Q, rig.rectification.R1, sigma_px=sigma_px)
+        rect = rig.rectification
+        rl = rect.rectify_left(uv_left)
+        rr = rect.rectify_right(uv_right)
+        xyz, cov = triangulate_q(rl, rr, rect.Q, rect.R1, sigma_px=sigma_px, axis=rect.axis)
         return xyz, reprojection_residuals(xyz, uv_left, uv_right, rig.calibration), cov
     tri = triangulate_points(uv_left, uv_right, rig.calibration, sigma_px=sigma_px)
     return tri.xyz, tri.residual_px, tri.cov_mm2
@@ -147,25 +155,27 @@ def measure_detections(
     for side, det in (("left", left), ("right", right)):
         for k, v in det.rejected.items():
             rejected[f"{side}:{k}"] += v
+    prior = f"; expected {opts.prior}" if opts.prior else ""
     if len(left) == 0 or len(right) == 0:
         side = "left" if len(left) == 0 else "right"
-        raise FrameError("no_markers", f"no marker found in the {side} image (refused: {dict(rejected)})")
-    rl = rig.rectification.rectify_left(left.centres)
-    rr = rig.rectification.rectify_right(right.centres)
+        raise FrameError(
+            "no_markers", f"no marker found in the {side} image (refused: {dict(rejected)}){prior}"
+        )
+    rect = rig.rectification
+    el = rect.epipolar_left(left.centres)
+    er = rect.epipolar_right(right.centres)
     m = match_markers(
-        rl,
-        rr,
+        el,
+        er,
         sigma_left=left.sigma_px,
         sigma_right=right.sigma_px,
         options=opts.match,
-        Q=rig.rectification.Q,
+        camera=rect.epipolar_camera,
     )
     for k, v in m.rejected.items():
         rejected[f"match:{k}"] += v
     if m.left.size < opts.min_points:
-        raise FrameError(
-            "no_pairs", f"no left-right marker pair fits the epipolar geometry (refused: {dict(rejected)})"
-        )
+        raise _no_pairs(left, right, el, er, rig, opts, dict(rejected))
     uv_l = left.centres[m.left]
     uv_r = right.centres[m.right]
     sig = np.stack([left.sigma_px[m.left], right.sigma_px[m.right]], axis=1)
@@ -183,6 +193,40 @@ def measure_detections(
         cov[good],
         sig[good],
         {k: v for k, v in rejected.items() if v},
+    )
+
+
+def _no_pairs(
+    left: Detections,
+    right: Detections,
+    el: FloatArray,
+    er: FloatArray,
+    rig: StereoRig,
+    opts: MeasureOptions,
+    rejected: dict[str, int],
+) -> FrameError:
+    """The error of a frame without pairs: whether pairs exist that only the depth window refused."""
+    if opts.wide_match is not None:
+        wide = match_markers(
+            el,
+            er,
+            sigma_left=left.sigma_px,
+            sigma_right=right.sigma_px,
+            options=opts.wide_match,
+            camera=rig.rectification.epipolar_camera,
+        )
+        if wide.left.size:
+            z = rig.rectification.depth_mm(el[wide.left, 0] - er[wide.right, 0])
+            return FrameError(
+                "outside_depth_prior",
+                f"{wide.left.size} marker pair(s) fit the epipolar geometry at depths "
+                f"{float(z.min()):.0f}-{float(z.max()):.0f} mm, outside the scene prior ({opts.prior}): "
+                "if the rig was moved, state its distance in campaign.json (rig.distance_mm) or "
+                "measure the scene again from this session's frames",
+            )
+    prior = f"; expected {opts.prior}" if opts.prior else ""
+    return FrameError(
+        "no_pairs", f"no left-right marker pair fits the epipolar geometry (refused: {rejected}){prior}"
     )
 
 

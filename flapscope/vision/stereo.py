@@ -1,11 +1,17 @@
 """Rectification and left-right matching of the markers of one blade.
 
-After rectification (``cv2.stereoRectify``) the image of a point has the same row in both
-views, up to calibration and centre errors. Markers of one blade lie on a line; when that
-line runs along the baseline, every marker shares one row and rows alone cannot pair them.
-So markers are paired by their ORDER along the blade line: a disparity model linear along
-the line (the blade is straight and nearly level, so its depth, hence its disparity,
-changes slowly and evenly from hub to tip) is found by consensus from pairs of
+After rectification (``cv2.stereoRectify``) the image of a point lies on the same epipolar
+line in both views, up to calibration and centre errors: the same row for a side-by-side
+rig, the same column for a rig whose baseline is vertical in the images. Matching works in
+the *epipolar frame* of :class:`Rectification`: rectified pixels turned so that the first
+coordinate runs along the baseline, signed so that the disparity ``d = e_left - e_right`` of
+a point in front of the rig is positive (whichever camera is on which side), and the second
+coordinate is the shared line. Nothing here assumes which way the baseline runs.
+
+Markers of one blade lie on a line; when that line runs along the baseline, every marker
+shares one epipolar line and lines alone cannot pair them. So markers are paired by their
+ORDER along the blade line: a disparity model linear along the line (for points on a plane,
+1/Z and so the disparity are affine in the image) is found by consensus from pairs of
 neighbouring candidate matches, and each left marker takes the right marker that it
 predicts. Gaps (missing or extra detections in either view) cost nothing but a pair.
 Points are rectified, never images: a 2048 x 2048 remap would cost more than the rest.
@@ -28,8 +34,33 @@ IntArray = NDArray[np.intp]
 
 
 @dataclass(frozen=True)
+class EpipolarCamera:
+    """The rectified left camera in the epipolar frame: focal ``f_px``, principal point
+    ``centre_px`` (2,) in epipolar coordinates, and ``fb_px_mm`` = f x baseline, so that a
+    point at rectified depth Z has disparity ``fb_px_mm / Z``."""
+
+    f_px: float
+    centre_px: tuple[float, float]
+    fb_px_mm: float
+
+    def points_mm(self, e_left: FloatArray, disparity_px: FloatArray) -> FloatArray:
+        """(N, 3) mm, a frame congruent to the rectified one (distances hold), of (N, 2)
+        epipolar left positions and (N,) disparities."""
+        z = self.fb_px_mm / np.asarray(disparity_px, dtype=np.float64)
+        e = np.asarray(e_left, dtype=np.float64).reshape(-1, 2)
+        x = (e[:, 0] - self.centre_px[0]) * z / self.f_px
+        y = (e[:, 1] - self.centre_px[1]) * z / self.f_px
+        return np.stack([x, y, z], axis=1)
+
+
+@dataclass(frozen=True)
 class Rectification:
-    """``cv2.stereoRectify`` of a calibration: R1, R2 (3, 3), P1, P2 (3, 4), Q (4, 4) and the cameras."""
+    """``cv2.stereoRectify`` of a calibration: R1, R2 (3, 3), P1, P2 (3, 4), Q (4, 4) and the cameras.
+
+    ``axis`` is the rectified image axis the baseline runs along (0: x, a side-by-side rig;
+    1: y, a rig one above the other) and ``sign`` (+1 or -1) the sign that makes disparities
+    along it positive; both come from P2, never from an assumed layout.
+    """
 
     K1: FloatArray
     d1: FloatArray
@@ -43,6 +74,8 @@ class Rectification:
     P2: FloatArray
     Q: FloatArray
     image_size: tuple[int, int]
+    axis: int = 0
+    sign: float = 1.0
 
     @classmethod
     def from_calibration(cls, calibration: Calibration) -> Rectification:
@@ -60,10 +93,12 @@ class Rectification:
             flags=cv2.CALIB_ZERO_DISPARITY,
             alpha=-1,
         )
-        if abs(p2[1, 3]) > abs(p2[0, 3]):
-            raise ValueError(
-                "the baseline is vertical in the rectified images; only a side-by-side rig is supported"
-            )
+        axis = 1 if abs(p2[1, 3]) > abs(p2[0, 3]) else 0
+        if abs(float(p2[axis, 3])) <= 0.0:
+            raise ValueError("the calibration's baseline T is zero: the two cameras are at one place")
+        # The right camera's image of a point at depth Z is shifted by P2[axis, 3] / Z along the
+        # baseline axis; the disparity (left minus right) is positive with the opposite sign.
+        sign = -1.0 if p2[axis, 3] > 0 else 1.0
 
         def f(x: NDArray[np.generic]) -> FloatArray:
             return np.asarray(x, dtype=np.float64)
@@ -81,14 +116,27 @@ class Rectification:
             P2=f(p2),
             Q=f(q),
             image_size=calibration.image_size,
+            axis=axis,
+            sign=sign,
         )
+
+    @property
+    def epipolar_camera(self) -> EpipolarCamera:
+        """The rectified left camera in the epipolar frame (see the module docstring)."""
+        c = (float(self.P1[0, 2]), float(self.P1[1, 2]))
+        along, across = c[self.axis], c[1 - self.axis]
+        return EpipolarCamera(float(self.P1[0, 0]), (self.sign * along, across), abs(float(self.P2[self.axis, 3])))
 
     def disparity_px(self, depth_mm: float) -> float:
         """Rectified disparity (px) of a point ``depth_mm`` in front of the rig: f B / Z."""
-        return float(abs(self.P2[0, 3]) / depth_mm)
+        return float(abs(self.P2[self.axis, 3]) / depth_mm)
+
+    def depth_mm(self, disparity_px: FloatArray | float) -> FloatArray:
+        """Rectified depth Z (mm) of a disparity (px): f B / d."""
+        return np.asarray(abs(float(self.P2[self.axis, 3])) / np.asarray(disparity_px, dtype=np.float64))
 
     def match_options(self, near_mm: float, far_mm: float, **changes: Any) -> MatchOptions:
-        """Matching options whose disparity window covers depths ``near_mm`` to ``far_mm``.
+        """Matching options whose disparity window covers rectified depths ``near_mm`` to ``far_mm``.
 
         A depth prior settles the one case order cannot: a blade along the baseline seen
         with different markers missing at its two ends in the two views.
@@ -105,6 +153,19 @@ class Rectification:
         """(N, 2) rectified px (x, y) of (N, 2) distorted right-image px."""
         return _rectify(uv, self.K2, self.d2, self.R2, self.P2)
 
+    def to_epipolar(self, rectified: FloatArray) -> FloatArray:
+        """(N, 2) epipolar coordinates (along the baseline, signed; across) of (N, 2) rectified px."""
+        r = np.asarray(rectified, dtype=np.float64).reshape(-1, 2)
+        return np.stack([self.sign * r[:, self.axis], r[:, 1 - self.axis]], axis=1)
+
+    def epipolar_left(self, uv: FloatArray) -> FloatArray:
+        """(N, 2) epipolar coordinates of (N, 2) distorted left-image px."""
+        return self.to_epipolar(self.rectify_left(uv))
+
+    def epipolar_right(self, uv: FloatArray) -> FloatArray:
+        """(N, 2) epipolar coordinates of (N, 2) distorted right-image px."""
+        return self.to_epipolar(self.rectify_right(uv))
+
 
 def _rectify(uv: FloatArray, k: FloatArray, d: FloatArray, r: FloatArray, p: FloatArray) -> FloatArray:
     pts = np.asarray(uv, dtype=np.float64).reshape(-1, 1, 2)
@@ -118,15 +179,16 @@ def _rectify(uv: FloatArray, k: FloatArray, d: FloatArray, r: FloatArray, p: Flo
 
 @dataclass(frozen=True)
 class MatchOptions:
-    """Tolerances of :func:`match_markers`, rectified pixels."""
+    """Tolerances of :func:`match_markers`, pixels of the epipolar frame."""
 
-    max_dy_px: float = 1.5  # epipolar: |y_left - y_right|
+    max_dy_px: float = 1.5  # epipolar: |across_left - across_right|
     dy_sigmas: float = 4.0  # ... or this many sigmas of the difference, if larger
     disparity_tol_px: float = 3.0  # a pair against the blade's disparity model
     min_disparity_px: float = 1.0
     max_disparity_px: float = 4000.0
-    # Change of disparity per pixel along the blade line: a blade at roughly one depth
-    # stays far below 0.5; a segment running away from the cameras needs more.
+    # Change of disparity per pixel along the blade line. On a plane at distance c whose
+    # normal is theta off the optical axis it is at most B sin(theta) / c (0.04 on the
+    # paper's rig); :func:`flapscope.vision.scene` sets it from the measured scene.
     max_disparity_slope: float = 0.5
     # The layout's spacing of neighbouring markers (mm), if known: it settles the alignments
     # that order and rows cannot (a blade along the baseline, a marker missing at one end
@@ -164,15 +226,16 @@ def match_markers(
     sigma_left: FloatArray | None = None,
     sigma_right: FloatArray | None = None,
     options: MatchOptions | None = None,
-    Q: FloatArray | None = None,
+    camera: EpipolarCamera | None = None,
 ) -> Matches:
-    """Left-right pairs of rectified marker centres (N, 2) and (M, 2) px; see the module docstring.
+    """Left-right pairs of marker centres (N, 2) and (M, 2), epipolar-frame px; see the module docstring.
 
     Refusal reasons: ``no_epipolar_partner`` (nothing on the other view's row within the
     tolerance), ``off_blade_model`` (partners exist but none fits the blade's disparity),
     ``ambiguous`` (two alignments along the blade explain the views equally well).
-    Counts are of detections, left and right together. ``Q`` (4, 4), the rectification's
-    reprojection matrix, with ``options.pitch_mm`` lets equal alignments be told apart.
+    Counts are of detections, left and right together. ``camera``, the rectification's
+    :attr:`Rectification.epipolar_camera`, with ``options.pitch_mm`` lets equal alignments be
+    told apart.
     """
     opts = options or MatchOptions()
     lp = np.asarray(left, dtype=np.float64).reshape(-1, 2)
@@ -201,7 +264,7 @@ def match_markers(
     if np.all(cand.sum(axis=1) <= 1) and np.all(cand.sum(axis=0) <= 1) and ii.size < 2:
         pairs_l, pairs_r = ii, jj
     else:
-        pairs_l, pairs_r, amb = _consensus(ii, jj, s_l, disp[ii, jj], lp, rp, u, opts, Q)
+        pairs_l, pairs_r, amb = _consensus(ii, jj, s_l, disp[ii, jj], lp, rp, u, opts, camera)
         if amb:
             rejected["ambiguous"] += int((~no_partner_l).sum() + (~no_partner_r).sum())
             return Matches(empty, empty, {k: v for k, v in rejected.items() if v})
@@ -222,7 +285,7 @@ def _consensus(
     rp: FloatArray,
     u: FloatArray,
     opts: MatchOptions,
-    Q: FloatArray | None,
+    camera: EpipolarCamera | None,
 ) -> tuple[IntArray, IntArray, bool]:
     """Pairs agreeing with the best disparity model d(s) = a + b s, and whether it is ambiguous."""
     s_r = rp @ u
@@ -262,7 +325,7 @@ def _consensus(
         if np.any(inl[h] & ~chosen) and abs(float(a[h, 0] - a[best, 0])) > opts.disparity_tol_px
     ]
     if rivals:
-        if opts.pitch_mm is None or Q is None:
+        if opts.pitch_mm is None or camera is None:
             return np.zeros(0, dtype=np.intp), np.zeros(0, dtype=np.intp), True
         # The layout's pitch decides: the spacing of each alignment's 3D points (one entry
         # per distinct alignment; many hypotheses give the same pairs).
@@ -270,7 +333,7 @@ def _consensus(
         for h in (best, *rivals):
             distinct.setdefault(inl[h].tobytes(), h)
         options_h = list(distinct.values())
-        errs = np.array([_pitch_error(ii[inl[h]], d[inl[h]], s_l, lp, Q, opts.pitch_mm) for h in options_h])
+        errs = np.array([_pitch_error(ii[inl[h]], d[inl[h]], s_l, lp, camera, opts.pitch_mm) for h in options_h])
         order = np.argsort(errs)
         if not (errs[order[0]] < 0.03 and errs[order[1]] > 2.0 * errs[order[0]] + 0.02):
             return np.zeros(0, dtype=np.intp), np.zeros(0, dtype=np.intp), True
@@ -293,14 +356,12 @@ def _consensus(
 
 
 def _pitch_error(
-    left_idx: IntArray, d: FloatArray, s_l: FloatArray, lp: FloatArray, Q: FloatArray, pitch_mm: float
+    left_idx: IntArray, d: FloatArray, s_l: FloatArray, lp: FloatArray, camera: EpipolarCamera, pitch_mm: float
 ) -> float:
     """|median spacing of consecutive 3D points - pitch| / pitch for one alignment (inf if < 3 points)."""
     if left_idx.size < 3:
         return float("inf")
     order = np.argsort(s_l[left_idx])
-    x, y = lp[left_idx[order], 0], lp[left_idx[order], 1]
-    h = np.stack([x, y, d[order], np.ones_like(x)], axis=1) @ Q.T
-    pts = h[:, :3] / h[:, 3:4]
+    pts = camera.points_mm(lp[left_idx[order]], d[order])
     spacing = np.linalg.norm(np.diff(pts, axis=0), axis=1)
     return float(abs(np.median(spacing) - pitch_mm) / pitch_mm)

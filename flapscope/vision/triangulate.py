@@ -73,16 +73,20 @@ def triangulate_q(
     R1: FloatArray,
     *,
     sigma_px: FloatArray | float | None = None,
+    axis: int = 0,
 ) -> tuple[FloatArray, FloatArray]:
     """Points (N, 3) mm rig frame and covariances (N, 3, 3) by the reprojection matrix Q.
 
     ``rect_left``, ``rect_right`` (N, 2) rectified px; sigmas are taken as the same in
     rectified pixels (rectification rotates and barely scales the image near the markers).
+    ``axis``: the rectified axis the baseline runs along (0: x; 1: y, a vertical rig, whose
+    Q from ``cv2.stereoRectify`` takes the disparity of rows), as in
+    :attr:`flapscope.vision.stereo.Rectification.axis`.
     """
     ul = np.asarray(rect_left, dtype=np.float64).reshape(-1, 2)
     ur = np.asarray(rect_right, dtype=np.float64).reshape(-1, 2)
     n = ul.shape[0]
-    d = ul[:, 0] - ur[:, 0]
+    d = ul[:, axis] - ur[:, axis]
     vec = np.stack([ul[:, 0], ul[:, 1], d, np.ones(n)], axis=1)
     h = vec @ Q.T
     w = h[:, 3]
@@ -91,8 +95,10 @@ def triangulate_q(
     x_rect = h[:, :3] / w[:, None]
     # dX/d(u, v, d) = (Q[:3, :3] - X q3') / w, q3 the last row of Q over (u, v, d).
     jac_uvd = (Q[None, :3, :3] - x_rect[:, :, None] * Q[None, 3, :3][:, None, :]) / w[:, None, None]
-    # (u_l, v_l, u_r) -> (u, v, d): d = u_l - u_r.
-    jac = np.stack([jac_uvd[:, :, 0] + jac_uvd[:, :, 2], jac_uvd[:, :, 1], -jac_uvd[:, :, 2]], axis=2)
+    # (u_l, v_l, c_r) -> (u, v, d), c_r the right point's coordinate along ``axis``: d = c_l - c_r.
+    ju = jac_uvd[:, :, 0] + (jac_uvd[:, :, 2] if axis == 0 else 0.0)
+    jv = jac_uvd[:, :, 1] + (jac_uvd[:, :, 2] if axis == 1 else 0.0)
+    jac = np.stack([ju, jv, -jac_uvd[:, :, 2]], axis=2)
     s = _sigma2(sigma_px, n)
     var = np.stack([s[:, 0] ** 2, s[:, 0] ** 2, s[:, 1] ** 2], axis=1)
     cov_rect = np.einsum("nik,nk,njk->nij", jac, var, jac)

@@ -151,14 +151,15 @@ def test_reference_result_round_trips_and_recovers_the_hub(campaign: Path) -> No
     flap computed against the reference stored as JSON equals flap against the live one."""
     from flapscope.formats import parse_calibration
     from flapscope.pipeline import Measurer, reference_result
-    from flapscope.process import _init_worker, measure_session
+    from flapscope.process import _init_worker, campaign_scene, measure_session
 
     cb = read_campaign(campaign, check_files=False)  # one image is missing on purpose
     calibration = parse_calibration(
         json.loads((campaign / "calibration.json").read_text()), "calibration.json"
     )
-    _init_worker(str(campaign), calibration.to_dict(), cb.campaign.to_dict())
-    rig = Measurer(cb.campaign, calibration).rig
+    scene = campaign_scene(cb, calibration)
+    _init_worker(str(campaign), calibration.to_dict(), cb.campaign.to_dict(), scene.to_dict())
+    rig = Measurer(cb.campaign, calibration, scene).rig
     ref = cb.reference
     assert ref is not None
     frames, _ = measure_session(ref, None, progress=False)

@@ -101,16 +101,43 @@ def test_rotation_sense_and_azimuth0_are_honoured(
     assert np.allclose(hub, hub_true, atol=5.0)
 
 
-def test_rotation_mismatch_is_reported_not_silenced(rig: Rig) -> None:
+def test_the_sense_of_rotation_decides_which_way_is_up(rig: Rig) -> None:
+    """campaign.json's rotation is seen from +Z, so the blade's observed sense fixes Z's sign,
+    wherever the cameras are: the true rotation gives the true axis; the opposite rotation
+    gives the axis turned over (and every flap with it), never a silently wrong X."""
     pts, _ = rig.session(revolutions=2, seed=6)
-    hf = _build(rig, pts, rotation="cw")
-    assert hf.rotation == "cw" and hf.rotation_observed == "ccw"
+    right = _build(rig, pts)
+    assert right.up_from == "rotation" and right.rotation_observed == rig.rotation
+    assert _angle_deg(right.axis_rig, rig.axis_rig) < 0.05
+    wrong = _build(rig, pts, rotation="cw")
+    assert wrong.rotation == wrong.rotation_observed == "cw"
+    assert _angle_deg(wrong.axis_rig, -rig.axis_rig) < 0.05
+    # Hub heights change sign: the reference's coning would read as droop.
+    z_right = right.to_hub(pts.xyz_mm)[:, 2]
+    z_wrong = wrong.to_hub(pts.xyz_mm)[:, 2]
+    assert np.allclose(z_wrong, -z_right, atol=1e-6)
+
+
+def test_rotation_mismatch_against_a_given_up_is_reported_not_silenced(rig: Rig) -> None:
+    """With ``up_rig`` given, the sense is checked, not used: a mismatch is a warning (or an error)."""
+    pts, _ = rig.session(revolutions=2, seed=6)
+    hf = _build(rig, pts, rotation="cw", up_rig=rig.axis_rig)
+    assert hf.rotation == "cw" and hf.rotation_observed == "ccw" and hf.up_from == "up_rig"
     assert any("turns ccw with increasing azimuth index" in w for w in hf.warnings)
     # The residuals show it too: the blade runs away from its nominal angle.
     assert max(abs(v) for v in hf.azimuth_residual_deg.values()) > 100.0
     with pytest.raises(FitError) as exc:
-        _build(rig, pts, rotation="cw", strict_rotation=True)
+        _build(rig, pts, rotation="cw", strict_rotation=True, up_rig=rig.axis_rig)
     assert exc.value.reason == "rotation_mismatch"
+
+
+def test_a_reference_that_cannot_show_the_sense_is_refused(rig: Rig) -> None:
+    """Azimuth indices 0 and 9 of 18 are 180 deg apart: the turn could be either way."""
+    pts, _ = rig.session(revolutions=2, seed=6)
+    two = pts.select(np.isin(pts.azimuth_index, [0, 9]))
+    with pytest.raises(FitError) as exc:
+        _build(rig, two)
+    assert exc.value.reason == "rotation_unknown" and "which side of the rotor is up" in str(exc.value)
 
 
 def test_bad_marker_is_rejected_and_the_axis_survives(rig: Rig) -> None:

@@ -113,7 +113,7 @@ def _baseline_blade(rig: SyntheticRig) -> tuple[Rectification, np.ndarray, np.nd
     from flapscope.vision.measure import StereoRig
 
     sr = StereoRig.from_calibration(rig.calibration)
-    return rect, rect.rectify_left(sr.left.project(pts)), rect.rectify_right(sr.right.project(pts))
+    return rect, rect.epipolar_left(sr.left.project(pts)), rect.epipolar_right(sr.right.project(pts))
 
 
 def test_blade_along_the_baseline_with_one_end_missing(rig: SyntheticRig) -> None:
@@ -122,7 +122,7 @@ def test_blade_along_the_baseline_with_one_end_missing(rig: SyntheticRig) -> Non
     without it the frame is refused as ambiguous rather than matched wrongly."""
     rect, lp, rp = _baseline_blade(rig)
     assert np.ptp(lp[:, 1]) < 5.0  # all on (nearly) one row
-    m = match_markers(lp[:16], rp, Q=rect.Q, options=MatchOptions(pitch_mm=90.0))
+    m = match_markers(lp[:16], rp, camera=rect.epipolar_camera, options=MatchOptions(pitch_mm=90.0))
     assert np.array_equal(m.left, m.right) and m.left.size == 16, (m.left, m.right, m.rejected)
     blind = match_markers(lp[:16], rp)
     assert blind.left.size == 0 or np.array_equal(blind.left, blind.right), "matched wrongly"
