@@ -661,7 +661,9 @@ def session_result(
         ll = None
     counts = _frame_counts(frames, labelled)
     counts["missing_reference"] = [list(k) for k in flap.missing_reference]
-    coning = coning_warning(flap.table, collective_deg=session.collective_deg, rotation=campaign.rotor.rotation)
+    coning = coning_warning(
+        flap.table, collective_deg=session.collective_deg, rotation=campaign.rotor.rotation
+    )
     counts["warnings"] = [coning] if coning else []
     return SessionResult(
         session.label,

@@ -1,4 +1,4 @@
-"""`flapscope process CAMPAIGN_DIR --out OUT_DIR` (formats.md, Exports)."""
+"""`flapscope process CAMPAIGN_DIR --out OUT_DIR` (formats.md, Exports) and `flapscope doctor CAMPAIGN_DIR`."""
 
 from __future__ import annotations
 
@@ -43,6 +43,49 @@ def _cmd_process(args: argparse.Namespace) -> int:
         print(f"{failed} session(s) could not be processed; see above", file=sys.stderr)
         return 1
     return 0
+
+
+def _cmd_doctor(args: argparse.Namespace) -> int:
+    from flapscope.doctor import diagnose
+    from flapscope.formats import CalibrationImages, FormatError, read_campaign
+    from flapscope.formats.images import ImageError, read_image
+    from flapscope.pipeline import probe_frames, solve_calibration
+
+    try:
+        cb = read_campaign(Path(args.campaign_dir), check_files=False)
+    except FormatError as exc:
+        print(f"{args.campaign_dir}: {len(exc.issues)} problem(s):", file=sys.stderr)
+        for issue in exc.issues:
+            print(f"  {issue}", file=sys.stderr)
+        return 1
+    except (FileNotFoundError, NotADirectoryError, zipfile.BadZipFile) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    calibration, error = None, None
+    if isinstance(cb.calibration, CalibrationImages):
+        try:
+            calibration, _ = solve_calibration(cb.calibration, cb.calibration_bundle)
+        except ValueError as exc:
+            error = str(exc)
+    else:
+        calibration = cb.calibration
+    ref = cb.reference
+    frames = []
+    problems = []
+    if ref is not None:
+        for f in probe_frames(ref.session.frames, cb.campaign.azimuths_per_rev, count=args.frames):
+            try:
+                frames.append((f.left, read_image(ref.bundle, f.left), read_image(ref.bundle, f.right)))
+            except ImageError as exc:
+                problems.append(str(exc))
+    d = diagnose(cb.campaign, calibration, None if ref is None else ref.session, frames, calibration_error=error)
+    if args.json:
+        print(json.dumps({**d.to_dict(), "unreadable": problems}, indent=2))
+    else:
+        print(d.text())
+        for p in problems:
+            print(f"warning: {p}")
+    return 0 if d.ok else 1
 
 
 def _print_summary(summary: dict[str, Any]) -> int:
@@ -96,3 +139,19 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     )
     p.add_argument("--quiet", action="store_true", help="no progress bars")
     p.set_defaults(handler=_cmd_process)
+    d = sub.add_parser(
+        "doctor",
+        help="check a campaign before processing it: rig geometry, first reference frames, warnings",
+        description=(
+            "Check that a campaign will work before processing it: the rig's geometry from its "
+            "calibration (solved from its images if need be: baseline, the angle between the optical "
+            "axes and where they cross), the scene measured from the first reference frames (marker "
+            "sizes in pixels, depths, the depth resolution at the rotor), each probed frame's markers "
+            "and pairs, and a plain warning for anything that will not work. Exits 1 if something will "
+            "not work."
+        ),
+    )
+    d.add_argument("campaign_dir", metavar="CAMPAIGN_DIR", help="campaign folder or zip archive")
+    d.add_argument("--frames", type=_at_least_one, default=8, help="reference frames to probe (default 8)")
+    d.add_argument("--json", action="store_true", help="print the diagnosis as JSON")
+    d.set_defaults(handler=_cmd_doctor)

@@ -341,7 +341,6 @@ def probe_scene(
             "median_residual_px": round(best.residual_px, 4),
             "tried": tried,
         },
-        focal_px=float(calibration.left.K[0][0]),
     )
 
 
@@ -356,36 +355,34 @@ def prior_from_measurements(
     stated_distance_mm: float | None,
     source: str,
     stats: Mapping[str, Any],
-    focal_px: float,
 ) -> ScenePrior:
     """The prior from matched markers' rectified depths (K,) mm, image diameters (2K,) px and
     axis ratios (2K,), and per-frame disparity slopes; see the module docstring for margins."""
     z = _inliers(np.asarray(depth_mm, dtype=np.float64))
     tip = campaign.rotor.tip_radius_mm
     z_lo, z_hi = float(z.min()), float(z.max())
-    measured = {
+    measured: dict[str, Any] = {
         "depth_mm": [round(z_lo, 1), round(float(np.median(z)), 1), round(z_hi, 1)],
         "marker_px": [round(float(np.min(diameter_px)), 2), round(float(np.max(diameter_px)), 2)],
     }
-    if stated_distance_mm is not None:
-        z_lo = z_hi = float(stated_distance_mm)
-        margin = max(0.3 * z_hi, 1.2 * tip)
-        why = f"campaign.json rig.distance_mm = {stated_distance_mm:g}"
-    else:
-        margin = DEPTH_MARGIN_FRACTION * z_hi + DEPTH_MARGIN_RADIUS * tip
-        why = f"measured on {source}"
+    margin = DEPTH_MARGIN_FRACTION * z_hi + DEPTH_MARGIN_RADIUS * tip
     near = max(z_lo - margin, 0.3 * z_lo)
     far = z_hi + margin
-    # Image size scales as 1/depth: each measured marker at its depth, moved to the window's ends.
+    # Image size scales as 1/depth: each measured marker at its depth, moved to the window's
+    # ends. Sizes always follow the measured depths (a fact of the frames), even when the
+    # depth window is the campaign's statement.
     diam = np.asarray(diameter_px, dtype=np.float64)
-    if stated_distance_mm is not None:
-        d_mm = [m.diameter_mm for m in campaign.markers]
-        size_depth = np.array([focal_px * min(d_mm), focal_px * max(d_mm)])
-    else:
-        depth2 = np.repeat(np.asarray(depth_mm, dtype=np.float64), 2)
-        size_depth = _inliers(diam * depth2) if diam.size == depth2.size else diam * float(np.median(z))
+    depth2 = np.repeat(np.asarray(depth_mm, dtype=np.float64), 2)
+    size_depth = _inliers(diam * depth2) if diam.size == depth2.size else diam * float(np.median(z))
     lo = SIZE_MARGIN_LOW * float(size_depth.min()) / far
     hi = SIZE_MARGIN_HIGH * float(size_depth.max()) / near
+    why = f"measured on {source}"
+    if stated_distance_mm is not None:
+        d = float(stated_distance_mm)
+        near, far = max(d - max(0.3 * d, 1.2 * tip), 0.3 * d), d + max(0.3 * d, 1.2 * tip)
+        why = f"campaign.json rig.distance_mm = {stated_distance_mm:g}"
+        # Whether the frames agree with the statement (the doctor says so if not).
+        measured["stated_distance_agrees"] = bool(near < float(np.median(z)) < far)
     ratio = np.asarray(axis_ratio, dtype=np.float64)
     min_ratio = DEFAULT_MIN_AXIS_RATIO
     if ratio.size:

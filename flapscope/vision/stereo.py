@@ -125,7 +125,9 @@ class Rectification:
         """The rectified left camera in the epipolar frame (see the module docstring)."""
         c = (float(self.P1[0, 2]), float(self.P1[1, 2]))
         along, across = c[self.axis], c[1 - self.axis]
-        return EpipolarCamera(float(self.P1[0, 0]), (self.sign * along, across), abs(float(self.P2[self.axis, 3])))
+        return EpipolarCamera(
+            float(self.P1[0, 0]), (self.sign * along, across), abs(float(self.P2[self.axis, 3]))
+        )
 
     def disparity_px(self, depth_mm: float) -> float:
         """Rectified disparity (px) of a point ``depth_mm`` in front of the rig: f B / Z."""
@@ -333,7 +335,9 @@ def _consensus(
         for h in (best, *rivals):
             distinct.setdefault(inl[h].tobytes(), h)
         options_h = list(distinct.values())
-        errs = np.array([_pitch_error(ii[inl[h]], d[inl[h]], s_l, lp, camera, opts.pitch_mm) for h in options_h])
+        errs = np.array(
+            [_pitch_error(ii[inl[h]], d[inl[h]], s_l, lp, camera, opts.pitch_mm) for h in options_h]
+        )
         order = np.argsort(errs)
         if not (errs[order[0]] < 0.03 and errs[order[1]] > 2.0 * errs[order[0]] + 0.02):
             return np.zeros(0, dtype=np.intp), np.zeros(0, dtype=np.intp), True
@@ -356,7 +360,12 @@ def _consensus(
 
 
 def _pitch_error(
-    left_idx: IntArray, d: FloatArray, s_l: FloatArray, lp: FloatArray, camera: EpipolarCamera, pitch_mm: float
+    left_idx: IntArray,
+    d: FloatArray,
+    s_l: FloatArray,
+    lp: FloatArray,
+    camera: EpipolarCamera,
+    pitch_mm: float,
 ) -> float:
     """|median spacing of consecutive 3D points - pitch| / pitch for one alignment (inf if < 3 points)."""
     if left_idx.size < 3:
