@@ -97,7 +97,9 @@ class ScenePrior:
     def detect_options(self) -> DetectOptions:
         """Detection sized for the markers this prior expects."""
         lo, hi = self.marker_px
-        stride = int(np.clip(np.floor(lo / 4.0), 1, 4))
+        # The candidate pass samples every stride-th pixel: 3.5 samples across the smallest
+        # marker still find it whole.
+        stride = int(np.clip(np.floor(lo / 3.5), 1, 4))
         return DetectOptions(
             stride=stride,
             min_diameter_px=lo,
