@@ -205,6 +205,10 @@ class Job(Base):
     progress: Mapped[float] = mapped_column(Float, default=0.0)
     attempts: Mapped[int] = mapped_column(Integer, default=0)
     error: Mapped[str | None] = mapped_column(Text)
+    reason_code: Mapped[str | None] = mapped_column(
+        String(40),
+        comment="why it waits or failed, when the cause is outside the job: 'no_reference', 'reference_failed'",
+    )
     created_at: Mapped[datetime] = mapped_column(default=utcnow)
     started_at: Mapped[datetime | None] = mapped_column()
     finished_at: Mapped[datetime | None] = mapped_column()

@@ -303,6 +303,21 @@ def jobs_in_stage(db: DB, campaign_id: str, stage: str) -> list[Job]:
     return list(db.scalars(stmt))
 
 
+def failed_jobs_with_reason(db: DB, campaign_id: str, reason_code: str) -> list[Job]:
+    """The campaign's failed session jobs whose ``reason_code`` is ``reason_code``, oldest first."""
+    stmt = (
+        select(Job)
+        .where(
+            Job.campaign_id == campaign_id,
+            Job.kind == "session",
+            Job.status == "failed",
+            Job.reason_code == reason_code,
+        )
+        .order_by(Job.created_at, Job.id)
+    )
+    return list(db.scalars(stmt))
+
+
 # Tokens --------------------------------------------------------------------------------
 
 

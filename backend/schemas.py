@@ -43,7 +43,15 @@ class JobOut(BaseModel):
     status: JobStatus
     progress: float = Field(ge=0.0, le=1.0)
     stage: str
-    error: str | None
+    error: str | None = Field(
+        description="why it failed and what to do; while it waits on something missing, what that is"
+    )
+    reason_code: Literal["no_reference", "reference_failed"] | None = Field(
+        default=None,
+        description="when the cause lies outside the job: 'no_reference' (waiting: the campaign has no "
+        "reference session yet), 'reference_failed' (failed because the campaign's reference session failed "
+        "or was deleted; a new, reprocessed or retried reference restarts it)",
+    )
     attempts: int
     campaign_id: str
     session_id: str | None

@@ -18,6 +18,8 @@ from backend import repository as repo
 from backend.db import enqueue_after_commit, on_rollback
 from backend.errors import BadUpload, Conflict, InvalidContent, NotFound
 from backend.models import Calibration, Campaign, Job, Session, new_id
+from backend.services import reference
+from backend.services.stages import TASK_SOLVE, TASK_START, WAITING_CALIBRATION
 from backend.services.textcheck import check_campaign_text, check_session_text
 from backend.settings import Settings
 from backend.storage import Storage
@@ -32,10 +34,6 @@ from flapscope.formats import (
 )
 from flapscope.formats import Session as SessionSpec
 from flapscope.formats.bundle import enter_single_root
-
-WAITING_CALIBRATION = "waiting for calibration"
-TASK_SOLVE = "flapscope.solve_calibration"
-TASK_START = "flapscope.start_session"
 
 
 @dataclass(frozen=True)
@@ -299,7 +297,18 @@ def register_session(
     ``images_checked``: :func:`check_session_upload` decoded the images already (against the
     calibration's image size, which never changes); the rest is checked again here.
     """
-    campaign, calibration, zf, bundle, spec = _read_session_upload(db, settings, campaign_id, data, lock=True)
+    campaign, calibration, zf, bundle, spec = _read_session_upload(
+        db, settings, campaign_id, data, lock=False
+    )
+    if spec.role == "reference":
+        # A new reference restarts the sessions that failed because of the old one. Their
+        # sessions and jobs are locked before the calibration (the one order); a refusal
+        # below rolls the restart back with the rest.
+        reference.restart_dependents(db, campaign.id, None)
+    # The calibration's lock serialises the campaign's uploads (one reference at a time) and
+    # its solving; under it, check again what was checked without it.
+    campaign, calibration = campaign_calibration(db, campaign.id, lock=True)
+    check_new_session(db, campaign, spec, "session.json")
     if not images_checked:
         _check_session_images(
             bundle, spec, (calibration.image_width, calibration.image_height), "session.json"

@@ -1,4 +1,9 @@
-"""Deleting, reprocessing and retrying: each a state change plus the tasks it queues."""
+"""Deleting, reprocessing and retrying: each a state change plus the tasks it queues.
+
+Deleting a reference session fails the measurement sessions waiting on it; reprocessing a
+reference or retrying its job restarts those that failed because of it
+(:mod:`backend.services.reference`).
+"""
 
 from __future__ import annotations
 
@@ -10,7 +15,8 @@ from backend import repository as repo
 from backend.db import enqueue_after_commit, on_commit
 from backend.errors import Conflict, NotFound
 from backend.models import Job, Session, utcnow
-from backend.services.ingest import TASK_SOLVE, TASK_START, WAITING_CALIBRATION
+from backend.services import reference
+from backend.services.stages import STAGE_QUEUED, TASK_SOLVE, TASK_START, WAITING_CALIBRATION
 from backend.storage import Storage
 
 
@@ -30,7 +36,10 @@ def delete_campaign(db: DB, storage: Storage, campaign_id: str) -> None:
 
 
 def delete_session(db: DB, storage: Storage, session_id: str) -> None:
+    """Remove a session, its results and its files; a reference's waiting sessions fail, saying so."""
     session = _session(db, session_id)
+    if session.role == "reference":
+        reference.fail_dependents(db, session, reference.deleted_reason(session))
     prefix = f"campaigns/{session.campaign_id}/sessions/{session.id}"
     repo.delete_session(db, session.id)
     on_commit(db, lambda: storage.delete_prefix(prefix))
@@ -58,6 +67,10 @@ def reprocess_session(db: DB, session_id: str) -> Job:
     repo.reset_frames(db, session.id, ["measured", "failed", "pending"])
     repo.delete_results(db, session.id)
     session.status = "pending"
+    if session.role == "reference":
+        # Sessions that failed because of it wait for it again (before the calibration's lock:
+        # the one order).
+        reference.restart_dependents(db, session.campaign_id, session.id)
     _start(db, job)
     return job
 
@@ -96,7 +109,8 @@ def retry_job(db: DB, job_id: str, *, stalled_after_s: float = 600.0) -> Job:
         latest = repo.latest_job(db, session.id)
         if latest is not None and latest.id != job.id:
             raise Conflict(f"job {job.id} was superseded by job {latest.id}; retry that one")
-    job.status, job.stage, job.error, job.progress = "queued", "queued", None, 0.0
+    job.status, job.stage, job.error, job.progress = "queued", STAGE_QUEUED, None, 0.0
+    job.reason_code = None
     if job.kind == "calibration":
         calibration = repo.get_calibration(db, job.campaign_id, lock=True)
         if calibration is not None:
@@ -104,12 +118,16 @@ def retry_job(db: DB, job_id: str, *, stalled_after_s: float = 600.0) -> Job:
         for s in repo.list_sessions(db, job.campaign_id):
             sj = repo.latest_job(db, s.id)
             if sj is not None and sj.status == "failed":
-                sj.status, sj.stage, sj.error = "queued", WAITING_CALIBRATION, None
+                sj.status, sj.stage, sj.error, sj.reason_code = "queued", WAITING_CALIBRATION, None, None
                 s.status = "pending"
         enqueue_after_commit(db, TASK_SOLVE, job.id)
         return job
     if session is not None:
         repo.reset_frames(db, session.id, ["failed"])
         session.status = "pending"
+        if session.role == "reference":
+            # Sessions that failed because of it wait for it again (before the calibration's
+            # lock: the one order).
+            reference.restart_dependents(db, session.campaign_id, session.id)
     _start(db, job)
     return job

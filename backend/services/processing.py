@@ -2,10 +2,13 @@
 
 Every step is safe to run twice. Results of a frame are replaced, never added; the step
 that moves a job on (last frame measured -> fit; reference fitted -> waiting sessions
-fitted) decides under the session's and the job's row locks, so that two workers finishing
-at once queue the next step once; a redelivered step sends again what the stored state says
-is next (its first delivery's messages may be lost). Rows are locked in one order everywhere
-(the reference session, then the session, then its job) so that no two steps can deadlock.
+fitted; reference failed -> waiting sessions failed) decides under the session's and the
+job's row locks, so that two workers finishing at once queue the next step once; a
+redelivered step sends again what the stored state says is next (its first delivery's
+messages may be lost). Rows are locked in one order everywhere (the reference session, then
+the session, then its job) so that no two steps can deadlock. How measurement sessions
+follow their reference (wait, fail with it, restart with it) is in
+:mod:`backend.services.reference`.
 
 Long work (decoding, detection, fitting) runs outside any transaction: a step reads in one
 short transaction, computes, and writes in another.
@@ -25,8 +28,21 @@ from sqlalchemy.orm import Session as DB
 from backend import repository as repo
 from backend.db import Database, enqueue_after_commit
 from backend.models import Job, Session, utcnow
-from backend.services.ingest import TASK_START, WAITING_CALIBRATION
-from backend.services.streaming import STAGE_FITTING, STAGE_MEASURING, STAGE_STREAMING, TASK_FIT, TASK_MEASURE
+from backend.services import reference
+from backend.services.reference import mark_failed as _fail
+from backend.services.stages import (
+    REFERENCE_FAILED,
+    STAGE_DONE,
+    STAGE_FITTING,
+    STAGE_MEASURING,
+    STAGE_SOLVING,
+    STAGE_STREAMING,
+    TASK_FIT,
+    TASK_MEASURE,
+    TASK_START,
+    WAITING_CALIBRATION,
+    WAITING_REFERENCE,
+)
 from backend.settings import Settings
 from backend.storage import Storage, StorageError, StoredBundle
 from flapscope.formats import (
@@ -43,9 +59,6 @@ from flapscope.formats import (
 
 log = logging.getLogger(__name__)
 
-WAITING_REFERENCE = "waiting for reference session"
-STAGE_SOLVING = "solving calibration"
-STAGE_DONE = "done"
 MEASURED_SHARE = 0.9  # of a job's progress; the fit is the rest
 
 
@@ -101,24 +114,37 @@ def _locked(db: DB, job_id: str) -> tuple[Session | None, Job]:
     return session, _job(db, job_id)
 
 
-def _fail(job: Job, session: Session | None, reason: str) -> None:
-    job.status = "failed"
-    job.error = reason
-    job.finished_at = utcnow()
-    if session is not None:
-        session.status = "failed"
+def _locked_with_reference(db: DB, job_id: str) -> tuple[Session | None, Session | None, Job]:
+    """The campaign's reference session (for a measurement session's job), the job's session
+    and the job, all locked in the one order."""
+    job = repo.get_job(db, job_id)
+    if job is None:
+        raise JobGone(f"job {job_id} no longer exists")
+    first = repo.get_session(db, job.session_id) if job.session_id else None
+    ref = (
+        reference.lock_reference(db, job.campaign_id)
+        if first is not None and first.role != "reference"
+        else None
+    )
+    session, job = _locked(db, job_id)
+    return ref, session, job
 
 
 def fail_job(ctx: Context, job_id: str, reason: str) -> None:
-    """Record that a job failed, with a reason a person can act on."""
+    """Record that a job failed, with a reason a person can act on; a reference's failure
+    fails the measurement sessions waiting on it."""
     with ctx.database.transaction() as db:
         try:
             session, job = _locked(db, job_id)
         except JobGone:
             return
-        if job.status == "succeeded":
+        if job.status in ("succeeded", "failed"):
+            # Finished already (or superseded by a reprocess): a late report of a task of its
+            # own changes nothing, and must not fail a session its newer job is processing.
             return
         _fail(job, session, reason)
+        if session is not None and session.role == "reference":
+            reference.fail_dependents(db, session, reference.failed_reason(db, session))
         if job.kind == "calibration":
             # Nothing else would ever settle the calibration or the sessions waiting on it.
             calibration = repo.get_calibration(db, job.campaign_id, lock=True)
@@ -182,7 +208,7 @@ def solve_calibration(ctx: Context, job_id: str) -> None:
 def start_session(ctx: Context, job_id: str) -> None:
     """Queue detection of a session's pending frames in chunks (or its fit, if none are left)."""
     with ctx.database.transaction() as db:
-        session, job = _locked(db, job_id)
+        ref, session, job = _locked_with_reference(db, job_id)
         if session is None or job.status in ("succeeded", "failed"):
             return
         if job.status == "running" and job.stage != "queued":
@@ -196,6 +222,10 @@ def start_session(ctx: Context, job_id: str) -> None:
             return
         if calibration.status == "failed":
             _fail(job, session, f"the campaign's calibration failed: {calibration.error}")
+            return
+        if ref is not None and ref.status == "failed" and not session.open:
+            # Its fit could never run: say so now rather than after measuring every frame.
+            _fail(job, session, reference.failed_reason(db, ref), reason_code=REFERENCE_FAILED)
             return
         job.status, job.stage, job.started_at = "running", STAGE_MEASURING, utcnow()
         job.attempts += 1
@@ -331,17 +361,16 @@ def fit_session(ctx: Context, job_id: str, final: bool) -> None:
             return
         if not final and not (session.streaming and session.open):
             return
-        reference: dict[str, Any] | None = None
-        ref_id = None
+        ref_data: dict[str, Any] | None = None
+        ref_fit_id: int | None = None
         if session.role == "measurement":
             ref = repo.reference_session(db, campaign.id)
             ref_fit = (
                 repo.get_fit(db, ref.id, "result") if ref is not None and ref.status == "succeeded" else None
             )
-            if ref_fit is None:
-                ready = False
-            else:
-                ready, reference, ref_id = True, ref_fit.data, ref.id if ref else None
+            ready = ref_fit is not None
+            if ref_fit is not None:
+                ref_data, ref_fit_id = ref_fit.data, ref_fit.id
         else:
             ready = True
         frames = repo.list_frames(db, session.id)
@@ -353,7 +382,7 @@ def fit_session(ctx: Context, job_id: str, final: bool) -> None:
         solved = calibration.solved if calibration is not None else None
     if not ready:
         if final:
-            _wait_for_reference(ctx, job_id)
+            _follow_reference(ctx, job_id)
         return
     outcome: dict[str, Any] | None = None
     error: str | None = None
@@ -374,7 +403,7 @@ def fit_session(ctx: Context, job_id: str, final: bool) -> None:
                 "fits": {"result": rr.to_dict(), "summary": rr.summary()},
             }
         else:
-            ref_result = pipeline.ReferenceResult.from_dict(reference or {})
+            ref_result = pipeline.ReferenceResult.from_dict(ref_data or {})
             sr = pipeline.session_result(campaign_obj, spec, fps, ref_result, rig=rig)
             outcome = {
                 "flap": sr.flap_rows(),
@@ -390,44 +419,45 @@ def fit_session(ctx: Context, job_id: str, final: bool) -> None:
     except ValueError as exc:  # ProcessingError: a reason a person can act on
         error = str(exc)
     with ctx.database.transaction() as db:
-        if ref_id is not None:
-            repo.get_session(db, ref_id, lock=True)
-        session_row, job = _locked(db, job_id)
+        ref, session_row, job = _locked_with_reference(db, job_id)
         if session_row is None or job.status != "running":
             return
+        if session_row.role == "measurement":
+            current = (
+                repo.get_fit(db, ref.id, "result") if ref is not None and ref.status == "succeeded" else None
+            )
+            if current is None or current.id != ref_fit_id:
+                # The reference changed while this fit ran (reprocessed, failed, deleted,
+                # replaced): what was computed against the old one is not kept.
+                if final and job.stage in (STAGE_FITTING, WAITING_REFERENCE):
+                    reference.follow(db, job, session_row, ref)
+                return
         if not final:
             if session_row.open and outcome is not None:
                 repo.replace_results(db, session_row.id, provisional=True, **outcome)
             return
         if outcome is None:
             _fail(job, session_row, f"session {session_row.label!r} could not be processed: {error}")
+            if session_row.role == "reference":
+                reference.fail_dependents(db, session_row, reference.failed_reason(db, session_row))
             return
         repo.replace_results(db, session_row.id, provisional=False, **outcome)
         job.status, job.stage, job.progress, job.finished_at = "succeeded", STAGE_DONE, 1.0, utcnow()
-        job.error = None
+        job.error, job.reason_code = None, None
         session_row.status = "succeeded"
         if session_row.role == "reference":
             for waiting in repo.jobs_in_stage(db, session_row.campaign_id, WAITING_REFERENCE):
                 enqueue_after_commit(db, TASK_FIT, waiting.id, True)
 
 
-def _wait_for_reference(ctx: Context, job_id: str) -> None:
-    """Park a measurement session until its campaign's reference is fitted (which wakes it)."""
+def _follow_reference(ctx: Context, job_id: str) -> None:
+    """A measured measurement session whose reference was not fitted: wait for it (its fit
+    wakes the session), fail with it if it failed, or fit now if it was fitted meanwhile."""
     with ctx.database.transaction() as db:
-        job = repo.get_job(db, job_id)
-        if job is None:
-            raise JobGone(f"job {job_id} no longer exists")
-        ref = repo.reference_session(db, job.campaign_id)
-        if ref is not None:
-            ref = repo.get_session(db, ref.id, lock=True)
-        _session, job = _locked(db, job_id)
-        if job.status != "running":
+        ref, session, job = _locked_with_reference(db, job_id)
+        if session is None or job.status != "running" or job.stage not in (STAGE_FITTING, WAITING_REFERENCE):
             return
-        if ref is not None and ref.status == "succeeded":
-            job.stage = STAGE_FITTING  # fitted meanwhile: try again now
-            enqueue_after_commit(db, TASK_FIT, job.id, True)
-            return
-        job.stage = WAITING_REFERENCE
+        reference.follow(db, job, session, ref)
 
 
 __all__ = [

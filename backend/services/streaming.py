@@ -22,17 +22,12 @@ from backend.db import enqueue_after_commit, on_commit, on_rollback
 from backend.errors import Conflict, InvalidContent, NotFound
 from backend.models import Frame, Job, Session, new_id, utcnow
 from backend.services.ingest import _format_error, _session_row, campaign_calibration, check_new_session
+from backend.services.stages import STAGE_FITTING, STAGE_MEASURING, STAGE_STREAMING, TASK_FIT, TASK_MEASURE
 from backend.services.textcheck import check_session_text
 from backend.settings import Settings
 from backend.storage import Storage, sha256
 from backend.uploads import PairCheck, check_pair
 from flapscope.formats import FormatError, parse_session
-
-TASK_MEASURE = "flapscope.measure_frames"
-TASK_FIT = "flapscope.fit_session"
-STAGE_STREAMING = "streaming"
-STAGE_MEASURING = "measuring"
-STAGE_FITTING = "fitting"
 
 _EXTENSIONS = ((b"\x89PNG", ".png"), (b"II*\x00", ".tif"), (b"MM\x00*", ".tif"), (b"\xff\xd8\xff", ".jpg"))
 

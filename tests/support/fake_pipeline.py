@@ -27,6 +27,9 @@ FLAP_COLUMNS = (
     "n_rejected",
 )
 CALLS: dict[str, int] = {"measure": 0}
+# How many revolutions a reference session needs for its hub frame: a test raises it to make a
+# reference fail on demand, or lowers it to "fix" the pipeline and reprocess.
+REFERENCE_NEEDS: dict[str, int] = {"revolutions": 2}
 
 
 class FrameError(ValueError):
@@ -149,9 +152,10 @@ def _rows(ref: ReferenceResult, flap: dict[int, float], used: dict[int, int]) ->
 def reference_result(
     campaign: Campaign, session: Session, frames: Sequence[FramePoints], *, rig: Any = None
 ) -> ReferenceResult:
-    if _revolutions(frames) < 2:
+    needs = REFERENCE_NEEDS["revolutions"]
+    if _revolutions(frames) < needs:
         raise ProcessingError(
-            f"{session.label}: the hub frame needs at least 2 revolutions, got {_revolutions(frames)}"
+            f"{session.label}: the hub frame needs at least {needs} revolutions, got {_revolutions(frames)}"
         )
     levels = {a: float(np.mean(v)) for a, v in _levels(frames).items()}
     markers = [

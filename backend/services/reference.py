@@ -1,0 +1,175 @@
+"""A campaign's measurement sessions follow its reference session.
+
+A measurement session is fitted against the hub frame of its campaign's reference session.
+Once every frame of it is measured, its job
+
+- is fitted, when the reference has succeeded;
+- waits (stage ``waiting for reference session``) while the reference is queued or running,
+  and also while the campaign has no reference session at all (one may be uploaded later),
+  then with reason code ``no_reference`` and ``error`` saying that none is uploaded yet;
+- fails with reason code ``reference_failed`` and an error that quotes the reference's own
+  error and says what to do, when the reference failed. The sessions already waiting fail
+  the moment the reference fails, by whatever path: its fit, its job failing unexpectedly,
+  or its deletion. A measurement session started after its reference failed fails at once.
+
+A reference that starts again (a new one uploaded, the failed one reprocessed or its job
+retried) restarts, in the same transaction, the jobs that failed because of the reference: those whose frames are all
+measured go back to waiting, their stage-1 results kept (the calibration they were measured
+with never changes once solved), and are fitted when the reference succeeds; the others
+are started again.
+
+Every function runs inside the caller's transaction and takes locks in the one order used
+everywhere: the reference session, then a session, then its job (and the calibration last).
+"""
+
+from __future__ import annotations
+
+from sqlalchemy.orm import Session as DB
+
+from backend import repository as repo
+from backend.db import enqueue_after_commit
+from backend.models import Job, Session, utcnow
+from backend.services.stages import (
+    NO_REFERENCE,
+    REFERENCE_FAILED,
+    STAGE_FITTING,
+    STAGE_QUEUED,
+    TASK_FIT,
+    TASK_START,
+    WAITING_REFERENCE,
+)
+
+
+def mark_failed(job: Job, session: Session | None, reason: str, *, reason_code: str | None = None) -> None:
+    """Record on the job (and its session) that it failed, with a reason a person can act on."""
+    job.status = "failed"
+    job.error = reason
+    job.reason_code = reason_code
+    job.finished_at = utcnow()
+    if session is not None:
+        session.status = "failed"
+
+
+def lock_reference(db: DB, campaign_id: str) -> Session | None:
+    """The campaign's reference session, locked: take it before any other session's lock."""
+    for _attempt in range(5):
+        ref = repo.reference_session(db, campaign_id)
+        if ref is None:
+            return None
+        locked = repo.get_session(db, ref.id, lock=True)
+        if locked is not None:
+            return locked
+        # Deleted between the two reads: a new one may have come meanwhile.
+    return None
+
+
+def is_ready(db: DB, ref: Session | None) -> bool:
+    """Whether measurement sessions can be fitted against ``ref`` now."""
+    return ref is not None and ref.status == "succeeded" and repo.get_fit(db, ref.id, "result") is not None
+
+
+def failed_reason(db: DB, ref: Session) -> str:
+    """Why a measurement session cannot be fitted against its failed reference, and what to do."""
+    job = repo.latest_job(db, ref.id)
+    error = (job.error if job is not None and job.error else "no error was recorded").rstrip(". ")
+    retry = f" or retry its job (POST /api/v1/jobs/{job.id}/retry)" if job is not None else ""
+    return (
+        f"the campaign's reference session {ref.label!r} failed: {error}; upload a new reference session "
+        f"(after DELETE /api/v1/sessions/{ref.id}: a campaign has one at a time), or fix the reference and "
+        f"reprocess it (POST /api/v1/sessions/{ref.id}/reprocess){retry}, and this session restarts by itself"
+    )
+
+
+def deleted_reason(ref: Session) -> str:
+    return (
+        f"the campaign's reference session {ref.label!r} was deleted while this session waited for it; "
+        f"upload a new reference session (POST /api/v1/campaigns/{ref.campaign_id}/sessions) and this "
+        "session restarts by itself"
+    )
+
+
+def no_reference_note(campaign_id: str) -> str:
+    return (
+        "waiting for a reference session: none uploaded yet; upload the campaign's reference session "
+        f"(POST /api/v1/campaigns/{campaign_id}/sessions) and this session is fitted once it is processed"
+    )
+
+
+def follow(db: DB, job: Job, session: Session, ref: Session | None) -> None:
+    """Move on a measurement session's running job, every frame of it measured, by the state of
+    its campaign's reference ``ref`` (all three locked, ``ref`` first)."""
+    if ref is None:
+        job.stage, job.reason_code, job.error = (
+            WAITING_REFERENCE,
+            NO_REFERENCE,
+            no_reference_note(job.campaign_id),
+        )
+    elif is_ready(db, ref):
+        job.stage, job.reason_code, job.error = STAGE_FITTING, None, None
+        enqueue_after_commit(db, TASK_FIT, job.id, True)
+    elif ref.status == "failed":
+        mark_failed(job, session, failed_reason(db, ref), reason_code=REFERENCE_FAILED)
+    else:
+        job.stage, job.reason_code, job.error = WAITING_REFERENCE, None, None
+
+
+def _waiting(db: DB, campaign_id: str, ref_id: str | None) -> list[tuple[Session, Job]]:
+    """The campaign's jobs waiting for its reference, each with its session, both locked."""
+    out = []
+    for candidate in repo.jobs_in_stage(db, campaign_id, WAITING_REFERENCE):
+        if candidate.session_id is None or candidate.session_id == ref_id:
+            continue
+        session = repo.get_session(db, candidate.session_id, lock=True)
+        job = repo.get_job(db, candidate.id, lock=True)
+        if session is None or job is None or job.status != "running" or job.stage != WAITING_REFERENCE:
+            continue  # moved on meanwhile
+        out.append((session, job))
+    return out
+
+
+def fail_dependents(db: DB, ref: Session, reason: str) -> int:
+    """Fail every job waiting for the reference ``ref`` (locked by the caller) with ``reason``.
+
+    Returns how many failed. Safe to run twice: the second run finds none waiting.
+    """
+    waiting = _waiting(db, ref.campaign_id, ref.id)
+    for session, job in waiting:
+        mark_failed(job, session, reason, reason_code=REFERENCE_FAILED)
+    return len(waiting)
+
+
+def restart_dependents(db: DB, campaign_id: str, ref_id: str | None) -> int:
+    """Restart the campaign's jobs that failed because of its reference, as the reference
+    ``ref_id`` (locked by the caller) starts again or a new one is added (``None``), and drop
+    the "none uploaded yet" note of those waiting. Returns how many restarted; running it
+    twice restarts none the second time.
+
+    A job restarts only if it is still its session's latest (a reprocess supersedes it).
+    Those with every frame measured wait again, their frames kept, and are fitted once the
+    reference succeeds (its fit wakes every waiting job); the others start again.
+    """
+    for _session, waiting in _waiting(db, campaign_id, ref_id):
+        if waiting.reason_code == NO_REFERENCE:
+            waiting.reason_code, waiting.error = None, None
+    n = 0
+    for candidate in repo.failed_jobs_with_reason(db, campaign_id, REFERENCE_FAILED):
+        if candidate.session_id is None or candidate.session_id == ref_id:
+            continue
+        session = repo.get_session(db, candidate.session_id, lock=True)
+        job = repo.get_job(db, candidate.id, lock=True)
+        if session is None or job is None or job.status != "failed" or job.reason_code != REFERENCE_FAILED:
+            continue
+        latest = repo.latest_job(db, session.id)
+        if latest is None or latest.id != job.id:
+            continue
+        job.error, job.reason_code, job.finished_at = None, None, None
+        counts = repo.frame_counts(db, session.id)
+        if counts["pending"] == 0 and counts["measured"] + counts["failed"] > 0:
+            job.status, job.stage = "running", WAITING_REFERENCE
+            session.status = "processing"
+        else:
+            job.status, job.stage, job.progress = "queued", STAGE_QUEUED, 0.0
+            session.status = "pending"
+            enqueue_after_commit(db, TASK_START, job.id)
+        n += 1
+    return n
