@@ -36,12 +36,22 @@ function renderInfo(campaign) {
   document.getElementById("campaign-info").replaceChildren(...parts);
 }
 
+// A job's error (why it failed, or what a waiting job is missing): its first clause, or its
+// first 90 characters to a word's end, shown; the whole text, with what to do, one click away.
+function jobNote(error) {
+  const head = error.split("; ")[0];
+  const summary = head.length <= 90 ? head : `${error.slice(0, 90).replace(/\s+\S*$/, "")}\u2026`;
+  if (summary === error) return h("span", { class: "figure-note job-error" }, error);
+  return h("details", { class: "figure-note job-error" }, h("summary", {}, summary), h("p", {}, error));
+}
+
 function progressCell(session) {
   const job = session.job;
   if (!job) return "\u2013";
-  if (job.status === "failed") return h("span", { class: "figure-note", title: job.error || "" }, job.error ? job.error.slice(0, 90) : "failed");
+  if (job.status === "failed") return job.error ? jobNote(job.error) : h("span", { class: "figure-note" }, "failed");
   if (job.status === "succeeded") return h("span", { class: "figure-note" }, "done");
-  return h("span", {}, h("progress", { max: "1", value: String(job.progress), "aria-label": `Progress of ${session.label}` }), ` ${job.stage} ${fmt(100 * job.progress, 0)} %`);
+  const bar = h("span", {}, h("progress", { max: "1", value: String(job.progress), "aria-label": `Progress of ${session.label}` }), ` ${job.stage} ${fmt(100 * job.progress, 0)} %`);
+  return job.error ? h("div", {}, bar, jobNote(job.error)) : bar;
 }
 
 function updateCompareButton() {

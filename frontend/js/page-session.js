@@ -62,7 +62,22 @@ function renderState(session, campaign) {
   }
 
   const message = document.getElementById("session-message");
-  if (session.status === "failed") {
+  if (session.status === "failed" && job && job.reason_code === "reference_failed") {
+    // Reprocessing this session would fail the same way: the cure is the reference's.
+    showMessage(
+      message,
+      "error",
+      h("p", {}, h("strong", {}, "Processing failed because of the campaign's reference session."), " The job's error:"),
+      h("pre", { id: "job-error" }, job.error || "no error was recorded"),
+      h(
+        "p",
+        {},
+        "This session restarts by itself once a new reference session is uploaded to ",
+        h("a", { href: `/campaigns/${enc(session.campaign_id)}` }, "its campaign"),
+        ", or the failed one is reprocessed or its job retried.",
+      ),
+    );
+  } else if (session.status === "failed") {
     showMessage(
       message,
       "error",
@@ -79,7 +94,8 @@ function renderState(session, campaign) {
   } else if (running(session) && session.provisional) {
     showMessage(message, "info", "Results so far are provisional: the session is still ", h("strong", {}, session.status), ". The plots update by themselves as frames are measured.");
   } else if (running(session)) {
-    showMessage(message, "info", "No results yet: the session is ", h("strong", {}, session.status), `${job ? ` (${job.stage || job.status})` : ""}. This page updates by itself when they arrive.`);
+    const note = job && job.error ? h("p", { id: "job-note" }, job.error) : null;
+    showMessage(message, "info", h("p", {}, "No results yet: the session is ", h("strong", {}, session.status), `${job ? ` (${job.stage || job.status})` : ""}. This page updates by itself when they arrive.`), note);
   } else if (session.role === "reference" && session.status === "succeeded") {
     showMessage(message, "info", "This is the reference session: it defines the hub frame and the zero of flap, so it has no flap modes, time laws or lead-lag. Its points and counts are below.");
   } else {

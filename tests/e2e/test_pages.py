@@ -1,14 +1,19 @@
 """The campaigns, campaign and compare pages on the processed campaign: they load clean (no page
 or console error, checked by the ``page`` fixture), show the API's campaigns and sessions, and
-the compare page's overlays and collective sweep hold the API's numbers."""
+the compare page's overlays and collective sweep hold the API's numbers; a session waiting for
+a reference, then failed because of it, says why on the campaign page."""
 
 from __future__ import annotations
 
+from pathlib import Path
 from typing import Any
 
+import httpx
 import pytest
 from e2e.campaign import CYCLIC, DOWN, UP
 from e2e.expected import CURVE_ABS_MM, harmonic_law, polyval, rows_at, tip_flap
+from support.formats import labelled, write_campaign_folder
+from support.platform import zip_folder
 
 pytestmark = pytest.mark.e2e
 
@@ -124,3 +129,69 @@ def test_compare_page_without_sessions_offers_the_chooser(page: Any, platform: A
     page.page.click("#chooser-submit")
     page.page.wait_for_selector("body[data-ready='1']")
     assert page.page.url.endswith(f"sessions={platform.sessions[DOWN]},{platform.sessions[CYCLIC]}")
+
+
+def test_campaign_page_says_what_a_session_waits_for_and_why_it_failed(
+    page: Any, platform: Any, tmp_path: Path
+) -> None:
+    """A campaign of uniform grey frames (no marker anywhere): its measurement session waits for a
+    reference session, and says so; the reference then uploaded fails, and so does the session,
+    whose row shows the reference's failure and, one click away, what to do."""
+    api = f"{platform.base_url}/api/v1"
+    auth = platform.stack.auth
+    root = write_campaign_folder(tmp_path / "grey", sessions={"m1": labelled("m1")})
+    r = httpx.post(
+        f"{api}/campaigns", content=zip_folder(root), headers={"Content-Type": "application/zip", **auth}
+    )
+    assert r.status_code == 201, r.text
+    cid, (m1,) = r.json()["id"], r.json()["sessions"]
+    try:
+        page.goto(f"/campaigns/{cid}")
+        note = page.page.wait_for_selector("table.sessions .job-error", timeout=60_000)
+        waiting = platform.get(f"/api/v1/jobs/{m1['job_id']}")
+        assert (waiting["status"], waiting["reason_code"]) == ("running", "no_reference")
+        # The note's first clause shown, the whole of it (what to do) one click away.
+        assert (
+            note.query_selector("summary").text_content()
+            == "waiting for a reference session: none uploaded yet"
+        )
+        assert note.query_selector("p").text_content() == waiting["error"]
+        assert "waiting for reference session 90 %" in page.page.text_content("table.sessions tbody tr")
+
+        ref = write_campaign_folder(tmp_path / "ref", sessions={"ref": labelled("ref", "reference")})
+        r = httpx.post(
+            f"{api}/campaigns/{cid}/sessions",
+            content=zip_folder(ref / "sessions" / "ref"),
+            headers={"Content-Type": "application/zip", **auth},
+        )
+        assert r.status_code == 202, r.text
+        # The page follows the campaign while anything runs: m1's row turns to the failure.
+        page.page.wait_for_function(
+            "() => [...document.querySelectorAll('table.sessions tbody tr')].some("
+            "tr => tr.cells[1].textContent === 'm1' && tr.cells[8].textContent === 'failed')",
+            timeout=60_000,
+        )
+        failed = platform.get(f"/api/v1/jobs/{m1['job_id']}")
+        assert (failed["status"], failed["reason_code"]) == ("failed", "reference_failed")
+        assert failed["error"].startswith("the campaign's reference session 'ref' failed: ")
+        row = page.page.locator("table.sessions tbody tr", has_text="m1")
+        assert row.locator("td").nth(8).text_content() == "failed"
+        summary = row.locator("details.job-error summary")
+        assert summary.text_content() == failed["error"][:90].rsplit(" ", 1)[0] + "\u2026"
+        full = row.locator("details.job-error p")
+        assert full.is_hidden()
+        summary.click()
+        assert full.is_visible() and full.text_content() == failed["error"]
+        assert "this session restarts by itself" in full.text_content()
+        page.screenshot("campaign-reference-failed")
+
+        # The session's own page says the same, and offers no reprocess (it would fail again).
+        page.goto(f"/sessions/{m1['id']}")
+        page.page.wait_for_selector("body[data-session-status='failed']")
+        assert page.page.text_content("#job-error") == failed["error"]
+        message = page.page.text_content("#session-message")
+        assert "Processing failed because of the campaign's reference session." in message
+        assert "restarts by itself once a new reference session is uploaded" in message
+        assert page.page.query_selector("#reprocess") is None
+    finally:
+        assert httpx.delete(f"{api}/campaigns/{cid}", headers=auth).status_code == 204

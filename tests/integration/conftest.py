@@ -1,17 +1,22 @@
-"""Integration fixtures: a fresh PostgreSQL database and a Redis database for the run, and
-platforms (API + Celery worker subprocesses) on them or on the embedded default."""
+"""Integration fixtures: a fresh PostgreSQL database and a Redis database for the run,
+platforms (API + Celery worker subprocesses) on them or on the embedded default, and the
+tiny synthetic campaign with `flapscope process`'s tables on it (rendered and processed once)."""
 
 from __future__ import annotations
 
 import random
 import secrets
+import subprocess
+import sys
 from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
 import redis
 from sqlalchemy import create_engine, text
+from support.flap_tables import zip_rendered
 from support.stack import Stack, platform_env
+from support.tiny import write_tiny_campaign
 
 PG_ADMIN = "postgresql+psycopg://postgres@127.0.0.1:5432/postgres"
 
@@ -84,3 +89,27 @@ def fresh_pg_url(pg_url: str) -> Iterator[str]:
 @pytest.fixture
 def home(tmp_path: Path) -> Path:
     return tmp_path
+
+
+@pytest.fixture(scope="session")
+def tiny_campaign(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    return write_tiny_campaign(tmp_path_factory.mktemp("tiny") / "campaign")
+
+
+@pytest.fixture(scope="session")
+def processed(tiny_campaign: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """`flapscope process` on the tiny campaign: the reference tables."""
+    out = tmp_path_factory.mktemp("processed") / "out"
+    r = subprocess.run(
+        [sys.executable, "-m", "flapscope.cli", "process", str(tiny_campaign), "--out", str(out), "--quiet"],
+        capture_output=True,
+        text=True,
+        timeout=900,
+    )
+    assert r.returncode == 0, r.stderr
+    return out
+
+
+@pytest.fixture(scope="session")
+def campaign_zip(tiny_campaign: Path) -> bytes:
+    return zip_rendered(tiny_campaign)

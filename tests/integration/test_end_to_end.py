@@ -5,7 +5,9 @@ and on the embedded default (SQLite + filesystem broker).
 
 Same code, same frames, same calibration: the tables agree to floating-point rounding
 (the worker sums the same numbers, maybe in another order), so the tolerance is 1e-9 mm
-(and 1e-12 relative) where flap values are tens of millimetres.
+(and 1e-12 relative) where flap values are tens of millimetres (support.flap_tables).
+The tiny campaign, its zip and `flapscope process`'s tables on it are fixtures of
+conftest.py, rendered and processed once per run.
 """
 
 from __future__ import annotations
@@ -13,73 +15,15 @@ from __future__ import annotations
 import csv
 import io
 import json
-import subprocess
-import sys
 import time
-import zipfile
 from pathlib import Path
 from typing import Any
 
 import pytest
+from support.flap_tables import ABS_MM, COLUMNS, REL, assert_same_table, parse_flap_csv
 from support.stack import Stack
-from support.tiny import write_tiny_campaign
 
 pytestmark = pytest.mark.integration
-
-KEY = ("azimuth_index", "marker_id")
-INTS = ("azimuth_index", "marker_id", "n_used", "n_rejected")
-COLUMNS = "azimuth_index,azimuth_deg,marker_id,r_mm,r_over_R,flap_mm,flap_std_mm,n_used,n_rejected"
-ABS_MM = 1e-9
-REL = 1e-12
-
-
-@pytest.fixture(scope="session")
-def tiny_campaign(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    return write_tiny_campaign(tmp_path_factory.mktemp("tiny") / "campaign")
-
-
-@pytest.fixture(scope="session")
-def processed(tiny_campaign: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
-    """`flapscope process` on the tiny campaign: the reference tables."""
-    out = tmp_path_factory.mktemp("processed") / "out"
-    r = subprocess.run(
-        [sys.executable, "-m", "flapscope.cli", "process", str(tiny_campaign), "--out", str(out), "--quiet"],
-        capture_output=True,
-        text=True,
-        timeout=900,
-    )
-    assert r.returncode == 0, r.stderr
-    return out
-
-
-@pytest.fixture(scope="session")
-def campaign_zip(tiny_campaign: Path) -> bytes:
-    buf = io.BytesIO()
-    with zipfile.ZipFile(buf, "w", zipfile.ZIP_STORED) as zf:
-        for p in sorted(tiny_campaign.rglob("*")):
-            rel = p.relative_to(tiny_campaign).as_posix()
-            if p.is_file() and not rel.startswith("truth/"):
-                zf.write(p, rel)
-    return buf.getvalue()
-
-
-def parse_flap_csv(text: str) -> list[dict[str, Any]]:
-    rows = list(csv.DictReader(io.StringIO(text)))
-    return [{k: (int(v) if k in INTS else float(v)) for k, v in r.items()} for r in rows]
-
-
-def assert_same_table(got: list[dict[str, Any]], want: list[dict[str, Any]], what: str) -> None:
-    assert got, f"{what}: empty flap table"
-    g = {tuple(r[k] for k in KEY): r for r in got}
-    w = {tuple(r[k] for k in KEY): r for r in want}
-    assert set(g) == set(w), f"{what}: rows differ: {sorted(set(g) ^ set(w))[:5]}"
-    for key, wr in w.items():
-        gr = g[key]
-        for col, wv in wr.items():
-            if col in INTS:
-                assert gr[col] == wv, (what, key, col)
-            else:
-                assert gr[col] == pytest.approx(wv, rel=REL, abs=ABS_MM), (what, key, col)
 
 
 def upload(stack: Stack, data: bytes) -> dict[str, Any]:
