@@ -140,7 +140,9 @@ def follow(client: httpx.Client, children: Children, campaign_id: str) -> dict[s
             busy = busy or status in ("queued", "running")
             line = f"{s['label']:<28} {status:<9} {job.get('stage', ''):<30} {100 * job.get('progress', 0.0):5.1f} %"
             if last.get(s["id"]) != line:
-                say(line + (f"  error: {job['error']}" if job.get("error") else ""))
+                # A running job's error says what it waits for (a reference session not uploaded).
+                note = "error" if status == "failed" else "waiting"
+                say(line + (f"  {note}: {job['error']}" if job.get("error") else ""))
                 last[s["id"]] = line
         if not busy:
             return dict(campaign)
