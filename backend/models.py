@@ -81,6 +81,10 @@ class Calibration(Base):
     solved: Mapped[dict[str, Any] | None] = mapped_column(comment="calibration.json once solved")
     report: Mapped[dict[str, Any] | None] = mapped_column()
     error: Mapped[str | None] = mapped_column(Text)
+    scene: Mapped[dict[str, Any] | None] = mapped_column(
+        comment="the scene prior measured from the first frames"
+    )
+    doctor: Mapped[dict[str, Any] | None] = mapped_column(comment="the campaign's check (flapscope doctor)")
 
 
 class Session(Base):

@@ -97,6 +97,15 @@ class CalibrationOut(BaseModel):
     error: str | None
     report: dict[str, Any] | None
     job_id: str | None
+    scene: dict[str, Any] | None = Field(
+        default=None,
+        description="the scene prior (docs/formats.md, scene.json) measured from the first frames, once solved",
+    )
+    doctor: dict[str, Any] | None = Field(
+        default=None,
+        description="the campaign's check, as `flapscope doctor --json` prints it: geometry, scene, "
+        "the probed frames and findings (each an error or a warning)",
+    )
 
 
 class CampaignSummary(BaseModel):

@@ -34,6 +34,7 @@ from flapscope.analysis.cyclic import (
 from flapscope.analysis.harmonics import amplitude_spectrum, fit_marker_law, marker_series
 from flapscope.analysis.modes import ModeSet, fit_modes
 from flapscope.analysis.paper_law import fit_free_sines, moving_average_3
+from flapscope.doctor import Diagnosis, diagnose
 from flapscope.formats import Calibration, CalibrationImages, Campaign, Frame, Session
 from flapscope.formats.bundle import Bundle
 from flapscope.formats.exports import FLAP_COLUMNS
@@ -57,6 +58,7 @@ from flapscope.vision.scene import SceneError, ScenePrior, layout_pitch_mm, prob
 
 __all__ = [
     "FLAP_COLUMNS",
+    "Diagnosis",
     "FrameError",
     "FramePoints",
     "Measurer",
@@ -65,6 +67,7 @@ __all__ = [
     "ScenePrior",
     "SessionResult",
     "cyclic_results",
+    "diagnose",
     "flap_table_of",
     "measure_scene",
     "probe_frames",

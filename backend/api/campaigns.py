@@ -128,7 +128,7 @@ def open_stream(
     session_json: Annotated[dict[str, Any], Body(description='session.json (formats.md) with "frames": []')],
 ) -> StreamOpened:
     with platform.database.transaction() as db:
-        session, _job = streaming.open_stream(db, campaign_id, session_json)
+        session, _job = streaming.open_stream(db, platform.storage, campaign_id, session_json)
         return StreamOpened(id=session.id, label=session.label)
 
 

@@ -238,10 +238,11 @@ def check_new_session(db: DB, campaign: Campaign, spec: SessionSpec, where: str)
         )
     if spec.role == "reference":
         ref = repo.reference_session(db, campaign.id)
-        if ref is not None:
+        # A failed reference gave nothing to keep: a new one replaces it (register_session).
+        if ref is not None and ref.status != "failed":
             raise Conflict(
                 f"the campaign already has a reference session ({ref.label!r}); a campaign has one at a "
-                "time: delete it first"
+                "time: delete it first (a failed one is replaced by uploading a new one)"
             )
 
 
@@ -301,10 +302,10 @@ def register_session(
         db, settings, campaign_id, data, lock=False
     )
     if spec.role == "reference":
-        # A new reference restarts the sessions that failed because of the old one. Their
-        # sessions and jobs are locked before the calibration (the one order); a refusal
-        # below rolls the restart back with the rest.
-        reference.restart_dependents(db, campaign.id, None)
+        # A new reference replaces a failed one and restarts the sessions that failed because
+        # of it. Their sessions and jobs are locked before the calibration (the one order); a
+        # refusal below rolls it all back with the rest.
+        reference.replace_failed(db, storage, campaign.id)
     # The calibration's lock serialises the campaign's uploads (one reference at a time) and
     # its solving; under it, check again what was checked without it.
     campaign, calibration = campaign_calibration(db, campaign.id, lock=True)

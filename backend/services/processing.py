@@ -75,25 +75,114 @@ class Context:
     settings: Settings
 
 
-_MEASURERS: OrderedDict[tuple[str, str], Any] = OrderedDict()
+_MEASURERS: OrderedDict[tuple[str, str, str], Any] = OrderedDict()
 
 
-def _measurer(campaign_spec: dict[str, Any], solved: dict[str, Any]) -> Any:
-    """A flapscope Measurer for this campaign and calibration, built once per process."""
-    from flapscope.pipeline import Measurer
+def _digest(obj: Any) -> str:
+    return hashlib.sha256(json.dumps(obj, sort_keys=True).encode()).hexdigest()
 
-    key = (
-        hashlib.sha256(json.dumps(campaign_spec, sort_keys=True).encode()).hexdigest(),
-        hashlib.sha256(json.dumps(solved, sort_keys=True).encode()).hexdigest(),
-    )
+
+def _measurer(campaign_spec: dict[str, Any], solved: dict[str, Any], scene: dict[str, Any]) -> Any:
+    """A flapscope Measurer for this campaign, calibration and scene prior, built once per process."""
+    from flapscope.pipeline import Measurer, ScenePrior
+
+    key = (_digest(campaign_spec), _digest(solved), _digest(scene))
     if key not in _MEASURERS:
         campaign = parse_campaign(campaign_spec, "campaign.json")
         calibration = parse_calibration(solved, "calibration.json")
-        _MEASURERS[key] = Measurer(campaign, calibration)
+        _MEASURERS[key] = Measurer(campaign, calibration, ScenePrior.from_dict(scene))
         while len(_MEASURERS) > 4:
             _MEASURERS.popitem(last=False)
     _MEASURERS.move_to_end(key)
     return _MEASURERS[key]
+
+
+class SceneUnmeasured(ValueError):
+    """The scene could not be measured from the probed frames; the message says why."""
+
+
+def _probe_sources(db: DB, job: Job) -> tuple[list[tuple[str, list[Any]]], Session | None]:
+    """Where to measure the scene from, in order: the reference session if it has frames, then
+    the job's own session; each as (label, the frames to probe, chosen as `flapscope process`
+    chooses them). And the campaign's reference session."""
+    from flapscope.pipeline import probe_frames
+
+    ref = repo.reference_session(db, job.campaign_id)
+    own = repo.get_session(db, job.session_id) if job.session_id else None
+    out: list[tuple[str, list[Any]]] = []
+    for candidate in (ref, own if own is not None and (ref is None or own.id != ref.id) else None):
+        if candidate is None:
+            continue
+        rows = repo.list_frames(db, candidate.id)
+        specs = [FrameSpec(f.revolution, f.azimuth_index, f.left_path, f.right_path, f.time_s) for f in rows]
+        chosen = {(f.revolution, f.azimuth_index) for f in probe_frames(specs, candidate.azimuths_per_rev)}
+        probe = [
+            (f.left_path, f.left_key, f.left_sha256, f.right_key, f.right_sha256)
+            for f in rows
+            if (f.revolution, f.azimuth_index) in chosen
+        ]
+        if probe:
+            out.append((candidate.label, probe))
+    return out, ref
+
+
+def ensure_scene(ctx: Context, job_id: str) -> dict[str, Any]:
+    """The campaign's scene prior, measured once (and checked by flapscope's doctor) from a few
+    frames of its reference session, or of this job's session if the reference has none or
+    shows nothing.
+
+    The first worker to need it measures it; the first to finish keeps it (two would keep the
+    same: the frames are chosen as `flapscope process` chooses them). Raises JobGone, or
+    SceneUnmeasured when no probed frame shows a stereo marker pair.
+    """
+    from flapscope.formats.images import ImageError, decode_image
+    from flapscope.pipeline import diagnose
+
+    with ctx.database.transaction() as db:
+        job = repo.get_job(db, job_id)
+        if job is None:
+            raise JobGone(f"job {job_id} no longer exists")
+        calibration = repo.get_calibration(db, job.campaign_id)
+        campaign = repo.get_campaign(db, job.campaign_id)
+        if calibration is None or campaign is None:
+            raise JobGone(f"campaign {job.campaign_id} no longer exists")
+        if calibration.scene is not None:
+            return dict(calibration.scene)
+        if calibration.solved is None:
+            raise SceneUnmeasured("the campaign's calibration is not solved")
+        sources, ref = _probe_sources(db, job)
+        ref_spec = None if ref is None else _session_spec(ref, repo.list_frames(db, ref.id), every=True)
+        campaign_obj = parse_campaign(campaign.spec, "campaign.json")
+        cal_obj = parse_calibration(calibration.solved, "calibration.json")
+    problems: list[str] = []
+    for label, probe in sources:
+        pairs = []
+        unreadable = []
+        for name, lkey, lsha, rkey, rsha in probe:
+            try:
+                left = decode_image(ctx.storage.get(lkey, sha=lsha), f"{label}/{name} (left)")
+                right = decode_image(ctx.storage.get(rkey, sha=rsha), f"{label}/{name} (right)")
+                pairs.append((name, left, right))
+            except (ImageError, StorageError) as exc:
+                unreadable.append(str(exc))
+        diagnosis = diagnose(campaign_obj, cal_obj, ref_spec, pairs)
+        report = {**diagnosis.to_dict(), "unreadable": unreadable, "session": label}
+        with ctx.database.transaction() as db:
+            calibration = repo.get_calibration(db, job.campaign_id, lock=True)
+            if calibration is None:
+                raise JobGone(f"campaign {job.campaign_id} no longer exists")
+            if calibration.scene is None and diagnosis.scene is not None:
+                calibration.scene, calibration.doctor = diagnosis.scene.to_dict(), report
+            elif calibration.scene is None:
+                calibration.doctor = report  # shown on the campaign page: why nothing is measured
+            if calibration.scene is not None:
+                return dict(calibration.scene)
+        errors = [f.what for f in diagnosis.findings if f.severity == "error"]
+        problems.append(f"session {label!r}: " + ("; ".join(errors) or "; ".join(unreadable[:3]) or "no frame"))
+    raise SceneUnmeasured(
+        "the scene (marker sizes, depths) could not be measured from the first frames: "
+        + (" / ".join(problems) or "no session has a frame yet")
+    )
 
 
 def _job(db: DB, job_id: str) -> Job:
@@ -285,7 +374,12 @@ def measure_frames(ctx: Context, job_id: str, frame_ids: list[str]) -> None:
             for f in repo.frames_by_ids(db, frame_ids)
         ]
         campaign_spec, solved = campaign.spec, calibration.solved
-    measurer = _measurer(campaign_spec, solved)
+    try:
+        scene = ensure_scene(ctx, job_id)
+    except SceneUnmeasured as exc:
+        fail_job(ctx, job_id, str(exc))
+        return
+    measurer = _measurer(campaign_spec, solved, scene)
     results: list[tuple[str, str, dict[str, Any] | None, int | None, str | None]] = []
     for fid, rev, az, lkey, lsha, rkey, rsha in frames:
         name = f"revolution {rev}, azimuth {az}"
@@ -325,7 +419,8 @@ def measure_frames(ctx: Context, job_id: str, frame_ids: list[str]) -> None:
             enqueue_after_commit(db, TASK_FIT, job.id, True)
 
 
-def _session_spec(session: Session, frames: list[Any]) -> SessionSpec:
+def _session_spec(session: Session, frames: list[Any], *, every: bool = False) -> SessionSpec:
+    """The session as flapscope's Session, with its measured frames (or ``every`` frame)."""
     return SessionSpec(
         campaign=str(session.spec.get("campaign", "")),
         label=session.label,
@@ -337,7 +432,7 @@ def _session_spec(session: Session, frames: list[Any]) -> SessionSpec:
         frames=tuple(
             FrameSpec(f.revolution, f.azimuth_index, f.left_path, f.right_path, f.time_s)
             for f in frames
-            if f.status == "measured"
+            if every or f.status == "measured"
         ),
         collective_approach="up"
         if session.collective_approach == "up"
@@ -380,6 +475,7 @@ def fit_session(ctx: Context, job_id: str, final: bool) -> None:
         campaign_obj = parse_campaign(campaign.spec, "campaign.json")
         calibration = repo.get_calibration(db, campaign.id)
         solved = calibration.solved if calibration is not None else None
+        scene = calibration.scene if calibration is not None else None
     if not ready:
         if final:
             _follow_reference(ctx, job_id)
@@ -394,7 +490,7 @@ def fit_session(ctx: Context, job_id: str, final: bool) -> None:
             )
         fps = [pipeline.FramePoints.from_dict(d) for d in points]
         # The stereo rig corrects the centres' perspective bias, as `flapscope process` does.
-        rig = None if solved is None else _measurer(campaign.spec, solved).rig
+        rig = None if solved is None or scene is None else _measurer(campaign.spec, solved, scene).rig
         if session.role == "reference":
             rr = pipeline.reference_result(campaign_obj, spec, fps, rig=rig)
             outcome = {

@@ -27,7 +27,7 @@ from __future__ import annotations
 from sqlalchemy.orm import Session as DB
 
 from backend import repository as repo
-from backend.db import enqueue_after_commit
+from backend.db import enqueue_after_commit, on_commit
 from backend.models import Job, Session, utcnow
 from backend.services.stages import (
     NO_REFERENCE,
@@ -38,6 +38,7 @@ from backend.services.stages import (
     TASK_START,
     WAITING_REFERENCE,
 )
+from backend.storage import Storage
 
 
 def mark_failed(job: Job, session: Session | None, reason: str, *, reason_code: str | None = None) -> None:
@@ -75,7 +76,7 @@ def failed_reason(db: DB, ref: Session) -> str:
     retry = f" or retry its job (POST /api/v1/jobs/{job.id}/retry)" if job is not None else ""
     return (
         f"the campaign's reference session {ref.label!r} failed: {error}; upload a new reference session "
-        f"(after DELETE /api/v1/sessions/{ref.id}: a campaign has one at a time), or fix the reference and "
+        f"(POST /api/v1/campaigns/{ref.campaign_id}/sessions: it replaces the failed one), or fix the reference and "
         f"reprocess it (POST /api/v1/sessions/{ref.id}/reprocess){retry}, and this session restarts by itself"
     )
 
@@ -173,3 +174,19 @@ def restart_dependents(db: DB, campaign_id: str, ref_id: str | None) -> int:
             enqueue_after_commit(db, TASK_START, job.id)
         n += 1
     return n
+
+
+def replace_failed(db: DB, storage: Storage, campaign_id: str) -> None:
+    """Remove the campaign's failed reference session (if any) for a new one, and restart the
+    sessions that failed because of it; its files go once the transaction commits.
+
+    A failed reference gave no hub frame to keep; the engineer's new reference takes its
+    place (api.md: a campaign has one reference session at a time).
+    """
+    restart_dependents(db, campaign_id, None)
+    failed = repo.reference_session(db, campaign_id)
+    if failed is not None and failed.status == "failed":
+        prefix = f"campaigns/{campaign_id}/sessions/{failed.id}"
+        repo.delete_session(db, failed.id)
+        on_commit(db, lambda: storage.delete_prefix(prefix))
+

@@ -114,6 +114,8 @@ def campaign_out(db: DB, campaign_id: str) -> CampaignOut:
             error=cal.error,
             report=cal.report,
             job_id=cal_job.id if cal_job is not None else None,
+            scene=cal.scene,
+            doctor=cal.doctor,
         ),
         sessions=[session_out(db, s, jobs.get(s.id)) for s in sessions],
     )

@@ -21,6 +21,7 @@ from backend import repository as repo
 from backend.db import enqueue_after_commit, on_commit, on_rollback
 from backend.errors import Conflict, InvalidContent, NotFound
 from backend.models import Frame, Job, Session, new_id, utcnow
+from backend.services import reference
 from backend.services.ingest import _format_error, _session_row, campaign_calibration, check_new_session
 from backend.services.stages import STAGE_FITTING, STAGE_MEASURING, STAGE_STREAMING, TASK_FIT, TASK_MEASURE
 from backend.services.textcheck import check_session_text
@@ -41,8 +42,9 @@ class FrameAccepted:
     status: str
 
 
-def open_stream(db: DB, campaign_id: str, obj: Any) -> tuple[Session, Job]:
-    """A session open for streaming, from a session.json whose ``frames`` is empty."""
+def open_stream(db: DB, storage: Storage, campaign_id: str, obj: Any) -> tuple[Session, Job]:
+    """A session open for streaming, from a session.json whose ``frames`` is empty; a streamed
+    reference replaces a failed one, as an uploaded one does."""
     campaign, calibration = campaign_calibration(db, campaign_id)  # a failed calibration: 409
     if calibration.status != "succeeded":
         # Frames are measured as they arrive, which needs the solved calibration.
@@ -66,6 +68,8 @@ def open_stream(db: DB, campaign_id: str, obj: Any) -> tuple[Session, Job]:
         )
     check_new_session(db, campaign, spec, "session.json")
     check_session_text(spec, "session.json")
+    if spec.role == "reference":
+        reference.replace_failed(db, storage, campaign.id)
     row = _session_row(new_id(), campaign.id, spec, status="processing")
     row.streaming = True
     row.open = True

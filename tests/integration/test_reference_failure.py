@@ -6,9 +6,9 @@ they restart by themselves and end with the flap tables of `flapscope process`.
 The tiny campaign is uploaded without its reference, so that its first measurement session
 is measured and waits (none uploaded yet); then a reference whose every image is blank (the
 right size, no marker in it) is uploaded and fails, failing the waiting session; a second
-measurement session uploaded after that fails at once, unmeasured. The blank reference is
-deleted (a campaign has one at a time), the real one uploaded: the first session is only
-fitted again (its frames kept), the second measured and fitted.
+measurement session uploaded after that fails at once, unmeasured. The real reference is
+uploaded and replaces the blank one (a campaign has one at a time): the first session is
+only fitted again (its frames kept), the second measured and fitted.
 """
 
 from __future__ import annotations
@@ -136,9 +136,9 @@ def test_a_failed_reference_fails_its_sessions_and_a_good_one_restarts_them(
         frames = c.get(f"/api/v1/sessions/{second['id']}").json()["frames"]
         assert frames["pending"] == frames["total"] > 0
 
-        # The failed reference is deleted and the real one uploaded: both sessions restart.
-        assert c.delete(f"/api/v1/sessions/{bad['id']}", headers=pg_stack.auth).status_code == 204
+        # The real reference is uploaded and replaces the failed one: both sessions restart.
         good = post_session(pg_stack, cid, zip_rendered(sessions / REFERENCE))
+        assert c.get(f"/api/v1/sessions/{bad['id']}").status_code == 404
         restarted = c.get(f"/api/v1/jobs/{first_job}").json()
         assert (restarted["status"], restarted["stage"], restarted["error"]) == ("running", WAITING, None)
         assert c.get(f"/api/v1/jobs/{second['job_id']}").json()["status"] in ("queued", "running")

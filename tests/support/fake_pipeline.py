@@ -62,8 +62,43 @@ class FramePoints:
         return cls(d["revolution"], d["azimuth_index"], d["n_points"], d["level"], d["rejected"])
 
 
+@dataclass(frozen=True)
+class ScenePrior:
+    """The real one's shape: a dict round trip; this stand-in's frames need no windows."""
+
+    source: str
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"format": "flapscope.scene/1", "source": self.source}
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> ScenePrior:
+        return cls(str(data["source"]))
+
+
+@dataclass(frozen=True)
+class Diagnosis:
+    scene: ScenePrior | None
+    findings: tuple[Any, ...] = ()
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"ok": self.scene is not None, "scene": None if self.scene is None else self.scene.to_dict()}
+
+
+def probe_frames(frames: Sequence[Any], azimuths_per_rev: int, *, count: int = 8) -> list[Any]:
+    return sorted(frames, key=lambda f: (f.revolution, f.azimuth_index))[:count]
+
+
+def diagnose(
+    campaign: Campaign, calibration: Calibration | None, reference: Session | None, frames: Sequence[Any]
+) -> Diagnosis:
+    """A scene "measured" from the probed frames: none if every one is black (no marker)."""
+    lit = [name for name, left, _right in frames if float(np.mean(left)) > 0.0]
+    return Diagnosis(ScenePrior(f"{len(lit)} frames") if lit else None)
+
+
 class Measurer:
-    def __init__(self, campaign: Campaign, calibration: Calibration) -> None:
+    def __init__(self, campaign: Campaign, calibration: Calibration, scene: ScenePrior | None = None) -> None:
         self.campaign = campaign
         self.size = calibration.image_size
         self.rig: Any = None  # the real Measurer's stereo rig; this stand-in measures no geometry

@@ -74,10 +74,10 @@ def state(api: Api, sid: str) -> tuple[str, str, str, str | None]:
     return s["status"], s["job"]["status"], s["job"]["stage"], s["job"]["reason_code"]
 
 
-def ref_failed(ref_label: str, ref_id: str, ref_job: str, error: str) -> str:
+def ref_failed(ref_label: str, ref_id: str, ref_job: str, error: str, campaign_id: str) -> str:
     return (
         f"the campaign's reference session {ref_label!r} failed: {error}; upload a new reference session "
-        f"(after DELETE /api/v1/sessions/{ref_id}: a campaign has one at a time), or fix the reference and "
+        f"(POST /api/v1/campaigns/{campaign_id}/sessions: it replaces the failed one), or fix the reference and "
         f"reprocess it (POST /api/v1/sessions/{ref_id}/reprocess) or retry its job "
         f"(POST /api/v1/jobs/{ref_job}/retry), and this session restarts by itself"
     )
@@ -148,22 +148,20 @@ def test_a_failing_reference_fails_the_sessions_waiting_on_it_and_a_new_one_rest
     ref_job = api.client.get(f"/api/v1/jobs/{bad['job_id']}").json()
     ref_error = "session 'ref' could not be processed: ref: the hub frame needs at least 2 revolutions, got 1"
     assert (ref_job["status"], ref_job["error"], ref_job["reason_code"]) == ("failed", ref_error, None)
-    reason = ref_failed("ref", bad["id"], bad["job_id"], ref_error)
+    reason = ref_failed("ref", bad["id"], bad["job_id"], ref_error, cid)
     for label, sid in ms.items():
         s = session(api, sid)
         assert (s["status"], s["job"]["id"], s["job"]["status"]) == ("failed", jobs[label], "failed")
         assert (s["job"]["error"], s["job"]["reason_code"]) == (reason, "reference_failed")
         assert s["frames"]["measured"] == 6  # measured before they waited: kept for the restart
 
-    # One reference at a time: the failed one is deleted first (which changes nothing here).
+    # One reference at a time: a new upload replaces the failed one (its files go too).
     good = session_folder(tmp_path, "ref-2", "reference", 20)
-    r = api.post_zip(f"/api/v1/campaigns/{cid}/sessions", zip_folder(good))
-    assert r.status_code == 409 and "already has a reference session ('ref')" in r.json()["detail"]
-    assert api.client.delete(f"/api/v1/sessions/{bad['id']}", headers=api.auth).status_code == 204
-    assert {session(api, sid)["job"]["error"] for sid in ms.values()} == {reason}
-
     measured_before = fake_pipeline.CALLS["measure"]
     add_session(api, cid, good)
+    assert api.client.get(f"/api/v1/sessions/{bad['id']}", headers=api.auth).status_code == 404
+    refs = [s for s in api.client.get(f"/api/v1/campaigns/{cid}").json()["sessions"] if s["role"] == "reference"]
+    assert [s["label"] for s in refs] == ["ref-2"]
     # Restarted at once, the same jobs, back to waiting; nothing sent for them yet.
     for label, sid in ms.items():
         s = session(api, sid)
@@ -200,7 +198,7 @@ def test_sessions_coming_after_the_reference_failed_fail_at_once_and_a_reprocess
     # m1's fit comes after the reference failed: it fails then, without waiting.
     assert run_job(api, jobs["m1"]) == [MEASURE, FIT]
     ref_error = "session 'ref' could not be processed: ref: the hub frame needs at least 2 revolutions, got 1"
-    reason = ref_failed("ref", ids["ref"], ref_job, ref_error)
+    reason = ref_failed("ref", ids["ref"], ref_job, ref_error, cid)
     s = session(api, ids["m1"])
     assert (s["status"], s["job"]["error"], s["job"]["reason_code"]) == ("failed", reason, "reference_failed")
     assert s["frames"]["measured"] == 6
@@ -248,7 +246,7 @@ def test_a_reference_job_failing_unexpectedly_fails_its_waiting_sessions_and_a_r
     ctx = processing.Context(api.platform.database, api.platform.storage, api.platform.settings)
     task_error = "flapscope.fit_session failed: RuntimeError: the hub solver crashed"
     processing.fail_job(ctx, ref["job_id"], task_error)
-    reason = ref_failed("ref", ref["id"], ref["job_id"], task_error)
+    reason = ref_failed("ref", ref["id"], ref["job_id"], task_error, cid)
     s = session(api, m1)
     assert (s["status"], s["job"]["status"], s["job"]["error"], s["job"]["reason_code"]) == (
         "failed",
