@@ -3,8 +3,10 @@
 The blade sweeps about the hub Z axis; its quarter-chord line starts at the flap hinge
 (``hinge_offset_mm`` from the shaft), lags about a vertical axis through the hinge,
 flaps along Z (:mod:`flapscope.synth.flap`) and feathers about itself by the pitch.
-Markers are stickers on the lower surface centred on that line, so a marker's disk lies
-in the surface's tangent plane and its normal follows flap slope and pitch.
+Markers are stickers on the surface that faces the cameras (the lower one for a rig below
+the rotor, the upper one for a rig above it) centred on that line; the blade is a surface
+of no thickness, so a marker's disk lies in the surface's tangent plane either way and
+its normal (:meth:`SurfaceFrames.facing`) follows flap slope and pitch.
 """
 
 from __future__ import annotations
@@ -34,6 +36,11 @@ class SurfaceFrames:
     span: F64
     chord: F64
     down: F64
+
+    def facing(self, viewpoint: str) -> F64:
+        """Unit normals (N, 3) of the surface that cameras at ``viewpoint`` see: ``down``
+        for "below", the upper surface's (-``down``) for "above"."""
+        return self.down if viewpoint == "below" else -self.down
 
 
 def blade_azimuth_deg(rotor: RotorConfig, shape: BladeShape, blade: int) -> float:
@@ -91,8 +98,9 @@ def grip_outline(
     return np.vstack([f.point + half * f.chord, (f.point - half * f.chord)[::-1]])
 
 
-def hub_outline(rotor: RotorConfig, *, samples: int = 48) -> F64:
-    """The hub's lower face, a disk of ``hub_radius_mm`` at hub height, (samples, 3) mm."""
+def hub_outline(rotor: RotorConfig, *, samples: int = 48, face_z_mm: float = -20.0) -> F64:
+    """The hub's face, a disk of ``hub_radius_mm`` at hub Z ``face_z_mm`` (-20: the lower
+    face, seen from below; +20 the upper one), (samples, 3) mm, hub frame."""
     a = np.linspace(0.0, 2.0 * math.pi, samples, endpoint=False)
     r = rotor.hub_radius_mm
-    return np.column_stack([r * np.cos(a), r * np.sin(a), np.full_like(a, -20.0)])
+    return np.column_stack([r * np.cos(a), r * np.sin(a), np.full_like(a, face_z_mm)])

@@ -17,10 +17,9 @@ from pathlib import Path
 from typing import Any
 
 import cv2
-import numpy as np
-from numpy.typing import NDArray
 
 from flapscope.formats import CalibrationImages, Frame, ImagePair, Session, write_json
+from flapscope.formats.images import Image
 from flapscope.synth.config import State
 from flapscope.synth.rig import STREAM_CAMPAIGN, SyntheticRig, session_key
 from flapscope.synth.truth import CalibrationTruth, FrameTruth
@@ -94,8 +93,9 @@ def plan_session(
     return jobs, dropped
 
 
-def encode_png(image: NDArray[np.uint8]) -> bytes:
-    """8-bit grayscale PNG bytes, unfiltered and Huffman-coded (fast for noisy images)."""
+def encode_png(image: Image) -> bytes:
+    """Grayscale PNG bytes (8-bit for uint8, 16-bit for uint16), unfiltered and
+    Huffman-coded (fast for noisy images)."""
     ok, buf = cv2.imencode(".png", image, _PNG_PARAMS)
     if not ok:
         raise OSError("an image could not be encoded as PNG")

@@ -1,9 +1,11 @@
 """The synthetic rig's settings: cameras, rotor, flap physics, run states and the two presets.
 
-Lengths are millimetres, angles degrees, intensities 8-bit digital numbers (DN). Every
-default reproduces the paper's rig (Ou et al. 2021, ../shared/METHOD.md): a 4.6 m x 4.6 m
-field at about 5 m, 2048 x 2048 pixels, a 4-blade rotor of tip radius 2100 mm with 17
-markers of 44 mm at 90 mm on the quarter chord of blade 0, 18 azimuths a revolution.
+Lengths are millimetres, angles degrees, intensities digital numbers (DN) on an 8-bit
+scale (0..255; a 16-bit rig scales them to its ``white_level`` when an image is
+finished). Every default reproduces the paper's rig (Ou et al. 2021, ../shared/METHOD.md):
+a 4.6 m x 4.6 m field at about 5 m, 2048 x 2048 pixels, a 4-blade rotor of tip radius
+2100 mm with 17 markers of 44 mm at 90 mm on the quarter chord of blade 0, 18 azimuths a
+revolution. :mod:`flapscope.synth.zoo` names rigs of other shapes.
 """
 
 from __future__ import annotations
@@ -21,16 +23,34 @@ PresetName = Literal["paper", "small"]
 PRESETS: tuple[PresetName, ...] = ("paper", "small")
 
 Distortion = tuple[float, float, float, float, float]
+Viewpoint = Literal["below", "above"]
+ToedIn = Literal["both", "left", "right"]
+BitDepth = Literal[8, 16]
 
 
 @dataclass(frozen=True)
 class RigConfig:
-    """Two cameras under the rotor, looking up, and how their images are formed.
+    """Two cameras looking at the rotor, and how their images are formed.
 
-    The cameras stand ``baseline_mm`` apart along the base x axis, ``distance_mm`` below the
-    hub, each turned inwards by ``toe_in_deg`` (None: aim both optical axes at the hub).
+    The *base* frame (geometry.py) has its origin midway between the camera centres and z
+    along the cameras' common viewing direction before toe-in: towards the rotor, up for
+    ``viewpoint`` "below" (the cameras under the rotor see its lower surface, the side away
+    from the thrust), down for "above" (they see the upper, thrust side). The cameras stand
+    ``baseline_mm`` apart: the right one at ``baseline_angle_deg`` from the base x axis
+    towards its y axis, seen from the left one (0: side by side, the right camera to the
+    right, T[0] < 0; 90: the right camera below the left in image terms, T[1] < 0; 180:
+    left and right swapped, T[0] > 0). Before toe-in each camera's axes are the base axes.
+    ``toed_in`` says which cameras turn inwards (towards the other one) and ``toe_in_deg``
+    by how much; None aims the turned axes at the base point ``distance_mm`` ahead (both:
+    the axes cross there, midway; one camera: its axis crosses the other's there).
+    The hub centre lies ``distance_mm`` along base z (RotorConfig.hub_offset_mm across).
     The focal length follows from ``field_mm``: the width seen at ``distance_mm``.
     ``right_roll_deg``/``right_pitch_deg`` are small mounting errors of the right camera.
+
+    Images are ``bit_depth`` 8 (uint8) or 16 (uint16) bits; every DN setting is on the
+    8-bit scale and a finished image multiplies it by ``white_level / 255`` (255: 8-bit;
+    4095: 12-bit data in a 16-bit image; 65535: the full 16-bit range), so the electrons,
+    hence the signal to noise ratio, are the same whatever the depth.
     """
 
     image_size: tuple[int, int] = (2048, 2048)  # (width, height) pixels
@@ -38,6 +58,9 @@ class RigConfig:
     distance_mm: float = 5000.0
     baseline_mm: float = 1400.0
     toe_in_deg: float | None = None
+    toed_in: ToedIn = "both"
+    baseline_angle_deg: float = 0.0
+    viewpoint: Viewpoint = "below"
     right_roll_deg: float = 0.35
     right_pitch_deg: float = -0.25
     # Per-camera focal scale and principal-point offset (pixels at 2048 px, scaled with size).
@@ -58,6 +81,8 @@ class RigConfig:
     read_noise_dn: float = 1.5
     full_well_e: float = 10000.0  # electrons at 255 DN: shot noise var = DN * 255 / full_well
     supersample: int = 16  # samples a side in a pixel that an edge crosses
+    bit_depth: BitDepth = 8  # of the written images: uint8 or uint16
+    white_level: int = 255  # the image value of 255 DN (the data's full scale)
     # Calibration target (formats.md target; `acircles` uses OpenCV's layout).
     chessboard: Target = field(default_factory=lambda: Target("chessboard", 9, 6, 180.0))
     circles: Target = field(default_factory=lambda: Target("circles", 7, 5, 230.0))
@@ -65,6 +90,20 @@ class RigConfig:
     calibration_target: Literal["chessboard", "circles", "acircles"] = "chessboard"
     calibration_pairs: int = 20
     calibration_tilt_max_deg: float = 40.0
+    calibration_depth: tuple[float, float] = (0.9, 1.1)  # pose distances, fractions of distance_mm
+
+    def __post_init__(self) -> None:
+        if self.bit_depth not in (8, 16):
+            raise ValueError(f"bit_depth must be 8 or 16, not {self.bit_depth!r}")
+        if not 1 <= self.white_level <= (1 << self.bit_depth) - 1:
+            raise ValueError(
+                f"white_level {self.white_level} does not fit {self.bit_depth}-bit images "
+                f"(1..{(1 << self.bit_depth) - 1})"
+            )
+        if self.toed_in not in ("both", "left", "right"):
+            raise ValueError(f"toed_in must be 'both', 'left' or 'right', not {self.toed_in!r}")
+        if self.viewpoint not in ("below", "above"):
+            raise ValueError(f"viewpoint must be 'below' or 'above', not {self.viewpoint!r}")
 
     @property
     def width(self) -> int:
@@ -80,11 +119,31 @@ class RigConfig:
         return (self.width / 2.0) / (self.field_mm / 2.0 / self.distance_mm)
 
     @property
+    def field_height_mm(self) -> float:
+        """Height (mm) seen at ``distance_mm`` (square pixels: the width scaled by h / w)."""
+        return self.field_mm * self.height / self.width
+
+    @property
+    def gain(self) -> float:
+        """Image value per 8-bit DN: ``white_level / 255``."""
+        return self.white_level / 255.0
+
+    @property
     def toe_in(self) -> float:
-        """Each camera's inward turn (degrees)."""
+        """Each camera's inward turn (degrees) of a rig with both cameras toed in."""
         if self.toe_in_deg is not None:
             return self.toe_in_deg
         return math.degrees(math.atan2(self.baseline_mm / 2.0, self.distance_mm))
+
+    @property
+    def toe_in_pair(self) -> tuple[float, float]:
+        """(left, right) inward turns (degrees), each towards the other camera."""
+        if self.toed_in == "both":
+            return self.toe_in, self.toe_in
+        one = self.toe_in_deg
+        if one is None:
+            one = math.degrees(math.atan2(self.baseline_mm, self.distance_mm))
+        return (one, 0.0) if self.toed_in == "left" else (0.0, one)
 
     def target(self, kind: str | None = None) -> Target:
         k = kind or self.calibration_target
@@ -102,10 +161,13 @@ class RotorConfig:
     """The rotor, its marker layout and how its shaft stands against the rig.
 
     Markers ``1..marker_count`` lie on blade 0's quarter-chord line, the first at
-    ``first_marker_radius_mm`` and the rest ``marker_pitch_mm`` apart. The shaft is tilted
-    by ``shaft_tilt_deg`` from the base z axis towards ``shaft_tilt_heading_deg`` and its
-    hub centre sits ``hub_offset_mm`` (x, y) off the cameras' midline; the hub X axis (blade
-    0 at azimuth 0) is turned ``x_heading_deg`` from the base x axis.
+    ``first_marker_radius_mm`` and the rest ``marker_pitch_mm`` apart. The shaft's line is
+    tilted by ``shaft_tilt_deg`` from the base z axis (the cameras' viewing direction)
+    towards ``shaft_tilt_heading_deg`` (from base x towards base y); hub Z, the thrust side,
+    points away from the cameras of a rig below the rotor and towards those of a rig above
+    it (RigConfig.viewpoint). The hub centre sits ``hub_offset_mm`` (base x, y) off the
+    cameras' midline; the hub X axis (blade 0 at azimuth 0) is turned ``x_heading_deg``
+    from the base x axis (projected into the rotor plane).
     """
 
     tip_radius_mm: float = 2100.0

@@ -1,8 +1,10 @@
 """Camera and hub geometry of the synthetic rig: poses, projection and exact undistortion.
 
-Frames: the *base* frame has its origin midway between the camera centres, x from the
-left camera to the right one, z up towards the rotor (both cameras look up) and y
-completing a right-handed frame; the *rig* frame is the left camera's (OpenCV axes, as
+Frames: the *base* frame has its origin midway between the camera centres, z along the
+cameras' viewing direction before toe-in (towards the rotor: up for a rig below it, down
+for one above), x and y the cameras' x and y axes before toe-in; the right camera sits at
+``baseline_angle_deg`` from base x towards base y (0 for the paper's rig: x from the left
+camera to the right one). The *rig* frame is the left camera's (OpenCV axes, as
 formats.md says); the *hub* frame is formats.md's. A pose (R, t) maps X_to = R X_from + t.
 """
 
@@ -60,18 +62,27 @@ def distort_normalized(x: F64, y: F64, dist: F64) -> tuple[F64, F64]:
     return xd, yd
 
 
-def undistort_normalized(xd: F64, yd: F64, dist: F64, *, iterations: int = 3) -> tuple[F64, F64]:
+def undistort_normalized(
+    xd: F64, yd: F64, dist: F64, *, iterations: int = 3, max_iterations: int = 20
+) -> tuple[F64, F64]:
     """Normalised undistorted coordinates whose distortion is (xd, yd): Newton's method.
 
     Starts from the first-order radial inverse and converges quadratically: for
-    |k1| <= 0.1 over the field, 2 steps leave less than 1e-14 (1e-11 px); 3 are taken.
+    |k1| <= 0.1 over the field, 2 steps leave less than 1e-14 (1e-11 px); ``iterations``
+    (3) are always taken, then more (up to ``max_iterations``) while the last step moved a
+    point by more than 1e-13, as strong distortion (k1 = -0.25 at the corners) needs.
+    Within a field where the distortion is monotone (zoo.py checks its rigs') the result
+    is exact to rounding.
     """
     k1, k2, p1, p2, k3 = (float(v) for v in dist[:5])
+    step = math.inf
     r2d = xd * xd + yd * yd
     first = 1.0 / (1.0 + r2d * (k1 + r2d * k2))
     x = xd * first
     y = yd * first
-    for _ in range(iterations):
+    for it in range(max_iterations):
+        if it >= iterations and step <= 1e-13:
+            break
         r2 = x * x + y * y
         radial = 1.0 + r2 * (k1 + r2 * (k2 + r2 * k3))
         d = k1 + r2 * (2.0 * k2 + 3.0 * k3 * r2)
@@ -82,8 +93,11 @@ def undistort_normalized(xd: F64, yd: F64, dist: F64, *, iterations: int = 3) ->
         c = b
         e = radial + 2.0 * y * y * d + 6.0 * p1 * y + 2.0 * p2 * x
         det = a * e - b * c
-        x = x - (e * fx - b * fy) / det
-        y = y - (a * fy - c * fx) / det
+        dx = (e * fx - b * fy) / det
+        dy = (a * fy - c * fx) / det
+        x = x - dx
+        y = y - dy
+        step = float(np.max(np.abs(dx) + np.abs(dy), initial=0.0))
     return x, y
 
 
@@ -161,15 +175,43 @@ def _camera_model(
     return CameraModel.from_arrays(K, np.array(dist, dtype=np.float64))
 
 
+def unit_direction(deg: float) -> tuple[float, float]:
+    """(cos, sin) of an angle in degrees, exact at multiples of 90 deg (cos 90 deg = 0.0)."""
+    quarter, rest = divmod(float(deg), 90.0)
+    if rest == 0.0:
+        return ((1.0, 0.0), (0.0, 1.0), (-1.0, 0.0), (0.0, -1.0))[int(quarter) % 4]
+    return math.cos(math.radians(deg)), math.sin(math.radians(deg))
+
+
+def baseline_direction(rig: RigConfig) -> F64:
+    """Unit vector (3,) of the base frame from the left camera to the right one."""
+    c, s = unit_direction(rig.baseline_angle_deg)
+    return np.array([c, s, 0.0])
+
+
+def view_centre(rig: RigConfig, depth_mm: float) -> F64:
+    """The base-frame point (3,) mm at base z ``depth_mm`` midway between where the two
+    cameras' nominal optical axes (toe-in, no mounting errors) pass that depth."""
+    toe_l, toe_r = rig.toe_in_pair
+    along = depth_mm * (math.tan(math.radians(toe_l)) - math.tan(math.radians(toe_r))) / 2.0
+    b = baseline_direction(rig)
+    return np.array([along * b[0] + 0.0, along * b[1] + 0.0, float(depth_mm)])
+
+
 def build_geometry(rig: RigConfig, rotor: RotorConfig) -> RigGeometry:
     """The cameras and hub that ``rig`` and ``rotor`` describe."""
-    toe = rig.toe_in
+    toe_l, toe_r = rig.toe_in_pair
     half = rig.baseline_mm / 2.0
-    # A camera turned by +toe about its y axis looks towards +x (its z axis tilts to +x).
-    rl = rot_y(toe).T
-    rr = (rot_y(-toe) @ rot_x(rig.right_pitch_deg) @ rot_z(rig.right_roll_deg)).T
-    cl = np.array([-half, 0.0, 0.0])
-    cr = np.array([half, 0.0, 0.0])
+    b = baseline_direction(rig)
+    # q turns base x onto the baseline; q rot_y(a) q' turns a camera by a about z x baseline.
+    # A camera turned by +toe about its y axis looks towards +x (its z axis tilts to +x), so
+    # the left camera's +toe and the right one's -toe turn each towards the other.
+    q = np.array([[b[0], -b[1], 0.0], [b[1], b[0], 0.0], [0.0, 0.0, 1.0]])
+    rl = (q @ rot_y(toe_l) @ q.T).T
+    rr = (q @ rot_y(-toe_r) @ q.T @ rot_x(rig.right_pitch_deg) @ rot_z(rig.right_roll_deg)).T
+    # "+ 0.0" turns the -0.0 of a zero component into 0.0 (it would show in rig.json).
+    cl = -half * b + 0.0
+    cr = half * b + 0.0
     tilt_axis = np.array(
         [
             math.cos(math.radians(rotor.shaft_tilt_heading_deg)),
@@ -177,9 +219,11 @@ def build_geometry(rig: RigConfig, rotor: RotorConfig) -> RigGeometry:
             0.0,
         ]
     )
-    z_hub = cv2.Rodrigues(np.cross([0.0, 0.0, 1.0], tilt_axis) * math.radians(rotor.shaft_tilt_deg))[
+    shaft = cv2.Rodrigues(np.cross([0.0, 0.0, 1.0], tilt_axis) * math.radians(rotor.shaft_tilt_deg))[
         0
     ] @ np.array([0.0, 0.0, 1.0])
+    # Hub Z is the thrust side: away from cameras below the rotor, towards cameras above it.
+    z_hub = shaft if rig.viewpoint == "below" else -shaft
     heading = np.array(
         [math.cos(math.radians(rotor.x_heading_deg)), math.sin(math.radians(rotor.x_heading_deg)), 0.0]
     )
@@ -191,3 +235,39 @@ def build_geometry(rig: RigConfig, rotor: RotorConfig) -> RigGeometry:
     left = _camera_model(rig, rig.left_focal_scale, rig.left_principal_offset_px, rig.left_dist)
     right = _camera_model(rig, rig.right_focal_scale, rig.right_principal_offset_px, rig.right_dist)
     return RigGeometry(rig.image_size, left, right, (rl, cl), (rr, cr), (m, o))
+
+
+def fitted_field_mm(rig: RigConfig, rotor: RotorConfig, points_hub: F64, *, margin_px: float) -> float:
+    """The ``field_mm`` (width seen at ``distance_mm``) at which every point (N, 3) mm, hub
+    frame, projects inside both images at least ``margin_px`` from each border: the longest
+    focal length that holds them all, through each camera's distortion and principal point.
+
+    Only the focal length depends on ``field_mm`` (the poses do not), and a distorted
+    pixel is linear in it: u = f s_x x_d + c_x; so the fit is exact, not a search.
+    """
+    geo = build_geometry(rig, rotor)
+    rh, th = geo.hub_to_rig
+    pts_rig = np.asarray(points_hub, dtype=np.float64).reshape(-1, 3) @ rh.T + th
+    w, h = rig.image_size
+    f_max = math.inf
+    for side in ("left", "right"):
+        r, t = geo.rig_to_camera(side)
+        p = pts_rig @ r.T + t
+        if np.any(p[:, 2] <= 0.0):
+            raise ValueError(f"some points are behind the {side} camera")
+        cam = geo.camera(side)
+        xd, yd = distort_normalized(p[:, 0] / p[:, 2], p[:, 1] / p[:, 2], cam.dist_array)
+        k = cam.K_array
+        for coord, scale, centre, size in (
+            (xd, k[0, 0] / rig.focal_px, k[0, 2], w),
+            (yd, k[1, 1] / rig.focal_px, k[1, 2], h),
+        ):
+            hi = coord[coord > 0]
+            lo = coord[coord < 0]
+            if hi.size:
+                f_max = min(f_max, float((size - 1 - margin_px - centre) / (scale * hi.max())))
+            if lo.size:
+                f_max = min(f_max, float((margin_px - centre) / (scale * lo.min())))
+    if not math.isfinite(f_max) or f_max <= 0.0:
+        raise ValueError("no focal length holds the points inside both images")
+    return float(w * rig.distance_mm / f_max)

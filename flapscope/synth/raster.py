@@ -6,7 +6,8 @@ and evaluate the pattern at the in-plane point. Pixels that an edge of the patte
 cross (judged at the pixel centre with a conservative pixel-per-millimetre scale) are
 averaged over ``ss x ss`` sub-pixel samples (an n-rooks lattice, rays interpolated from
 the exact rays of the pixel corners), the rest take their centre sample. All images are
-float DN until :func:`finish` adds blur, noise and quantises to 8 bits.
+float DN (8-bit scale) until :func:`finish` adds blur, gain and noise and quantises to the
+rig's 8 or 16 bits.
 """
 
 from __future__ import annotations
@@ -20,6 +21,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from flapscope.formats import CameraModel
+from flapscope.formats.images import Image
 from flapscope.synth.config import RigConfig
 from flapscope.synth.geometry import pixel_rays
 
@@ -203,15 +205,24 @@ def add_glint(image: F32, x: float, y: float, sigma_px: float, peak_dn: float) -
     image[y0:y1, x0:x1] += spot.astype(np.float32)
 
 
-def finish(image: F32, rig: RigConfig, rng: np.random.Generator | None, *, blur: bool) -> NDArray[np.uint8]:
-    """The 8-bit image a camera records: Gaussian PSF, shot and read noise (``rng`` None:
-    none), rounding and clipping to 0..255."""
+def finish(image: F32, rig: RigConfig, rng: np.random.Generator | None, *, blur: bool) -> Image:
+    """The image a camera records from ``image`` (h, w) float32 8-bit-scale DN: Gaussian
+    PSF, the gain to ``rig.white_level`` (255 DN -> white_level), shot and read noise
+    (``rng`` None: none), rounding and clipping to 0..white_level; uint8 for an 8-bit rig,
+    uint16 for a 16-bit one.
+
+    Noise is that of the same electrons whatever the depth: at gain g = white_level / 255,
+    the variance in image units is g (value) 255 / full_well_e + (g read_noise_dn)^2.
+    """
     img: F32 = image
     if blur and rig.blur_sigma_px > 0:
         img = np.asarray(
             cv2.GaussianBlur(img, (0, 0), sigmaX=rig.blur_sigma_px, borderType=cv2.BORDER_REFLECT),
             dtype=np.float32,
         )
+    gain = rig.gain
+    if gain != 1.0:
+        img = img * np.float32(gain)
     if rng is not None:
         # OpenCV's generator is 5x faster than NumPy's here; it is seeded from ``rng`` on
         # this thread (OpenCV keeps one generator a thread), so frames stay reproducible.
@@ -219,16 +230,18 @@ def finish(image: F32, rig: RigConfig, rng: np.random.Generator | None, *, blur:
         cv2.setRNGSeed(int(rng.integers(1, 2**31 - 1)))
         cv2.randn(noise, np.zeros(1), np.ones(1))
         sigma = np.maximum(img, np.float32(0.0))
-        sigma *= np.float32(255.0 / rig.full_well_e)
-        sigma += np.float32(rig.read_noise_dn**2)
+        sigma *= np.float32(255.0 * gain / rig.full_well_e)
+        sigma += np.float32((rig.read_noise_dn * gain) ** 2)
         np.sqrt(sigma, out=sigma)
         noise *= sigma
         noise += img
         img = noise
-    else:
+    elif img is image:
         img = img.copy()
     np.rint(img, out=img)
-    np.clip(img, 0, 255, out=img)
+    np.clip(img, 0, rig.white_level, out=img)
+    if rig.bit_depth == 16:
+        return img.astype(np.uint16)
     return img.astype(np.uint8)
 
 

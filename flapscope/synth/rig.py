@@ -17,6 +17,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from flapscope.formats import Calibration, Campaign, MarkerSpec, Rotor, Target
+from flapscope.formats.images import Image
 from flapscope.synth.blade import blade_outline, grip_outline, hub_outline, surface_frames
 from flapscope.synth.config import (
     CampaignOptions,
@@ -28,7 +29,7 @@ from flapscope.synth.config import (
     preset,
 )
 from flapscope.synth.flap import BladeShape, RevolutionScatter, ShapeBasis, blade_shape
-from flapscope.synth.geometry import build_geometry, project_points
+from flapscope.synth.geometry import build_geometry, project_points, view_centre
 from flapscope.synth.raster import (
     DiskPattern,
     Plane,
@@ -49,7 +50,6 @@ from flapscope.synth.targets import (
 from flapscope.synth.truth import CalibrationTruth, FrameTruth, RenderedFrame
 
 F64 = NDArray[np.float64]
-U8 = NDArray[np.uint8]
 
 # Random streams.
 STREAM_FRAME, STREAM_REVOLUTION, STREAM_CAMPAIGN, STREAM_CAL_POSE, STREAM_CAL_NOISE = 1, 2, 3, 4, 5
@@ -216,7 +216,7 @@ class SyntheticRig:
         f = surface_frames(self.rotor, self.basis, shape, self.marker_arc)
         rh, th = self.hub_to_rig
         centre_rig = f.point @ rh.T + th
-        normal_rig = f.down @ rh.T
+        normal_rig = f.facing(self.rig.viewpoint) @ rh.T
         ref_z = self.basis.deflection(self.model_shape(self.reference, azimuth_index), self.marker_arc)
         out: dict[str, Any] = {}
         for side in ("left", "right"):
@@ -308,7 +308,7 @@ class SyntheticRig:
         rng = self.rng(STREAM_FRAME, key, revolution, azimuth_index, 1)
         shape = self.frame_shape(state, revolution, azimuth_index)
         counts = (glints, glints) if isinstance(glints, int) else glints
-        images: dict[str, U8] = {}
+        images: dict[str, Image] = {}
         glint_pos: dict[str, F64] = {}
         for side, count in zip(("left", "right"), counts, strict=True):
             img, glint_pos[side] = self._render_side(side, shape, rng, count, underexposed)
@@ -324,7 +324,8 @@ class SyntheticRig:
         cam = self.geometry.camera(side)
         rig = self.rig
         img = self.sky().copy()
-        hub = self._hub_to_camera(side, hub_outline(self.rotor))
+        face = -20.0 if rig.viewpoint == "below" else 20.0  # the face towards the cameras
+        hub = self._hub_to_camera(side, hub_outline(self.rotor, face_z_mm=face))
         fill_polygon(img, project_points(hub, cam), rig.blade_dn)
         for b in range(self.rotor.blade_count):
             for outline in (
@@ -388,9 +389,13 @@ class SyntheticRig:
     def calibration_pose(self, index: int, target_type: str | None = None) -> tuple[F64, F64]:
         """(R (3, 3), t (3,) mm), X_rig = R X_target + t, of calibration pair ``index``.
 
-        Poses spread over a 3 x 3 grid of the field at 4.5-5.5 m, tilted 10-40 deg (the
-        first one square on), rolled up to 15 deg; a draw that leaves the board partly
-        outside either image is drawn again.
+        Poses spread over a 3 x 3 grid of the field, cells 850 mm apart in a 4600 mm field
+        (scaled with the rig's field across and down), +-200 mm (likewise scaled) about
+        the cell centres, at ``calibration_depth`` of the distance (the paper's rig:
+        4.5-5.5 m), about the point midway between the optical axes at that distance
+        (:func:`view_centre`); tilted 10-40 deg (the first one square on), rolled up to 15
+        deg. A draw that leaves the board partly outside either image is drawn again,
+        nearer the centre.
         """
         target = self.rig.target(target_type)
         u0, v0, u1, v1 = board_extent(target)
@@ -398,14 +403,19 @@ class SyntheticRig:
         rl, cl = self.geometry.base_to_left
         cells = [(0, 0), (-1, -1), (1, 1), (-1, 1), (1, -1), (0, -1), (0, 1), (-1, 0), (1, 0)]
         cx, cy = cells[index % len(cells)]
+        across = self.rig.field_mm / 4600.0
+        down = self.rig.field_height_mm / 4600.0
+        near, far = self.rig.calibration_depth
+        d = self.rig.distance_mm
+        centre = view_centre(self.rig, d)
         for attempt in range(200):
             rng = self.rng(STREAM_CAL_POSE, index, attempt)
             shrink = max(0.3, 1.0 - attempt / 60.0)
             pos = np.array(
                 [
-                    shrink * (cx * 850.0 + rng.uniform(-200.0, 200.0)),
-                    shrink * (cy * 850.0 + rng.uniform(-200.0, 200.0)),
-                    rng.uniform(4500.0, 5500.0),
+                    centre[0] + shrink * (cx * 850.0 * across + rng.uniform(-200.0 * across, 200.0 * across)),
+                    centre[1] + shrink * (cy * 850.0 * down + rng.uniform(-200.0 * down, 200.0 * down)),
+                    rng.uniform(near * d, far * d),
                 ]
             )
             tilt = 0.0 if index == 0 else rng.uniform(10.0, self.rig.calibration_tilt_max_deg) * shrink
@@ -479,8 +489,9 @@ class SyntheticRig:
 
     def render_calibration_pair(
         self, index: int, target_type: str | None = None, *, noise: bool = True, blur: bool = True
-    ) -> tuple[U8, U8, CalibrationTruth]:
-        """Calibration pair ``index``: left, right (height, width) uint8 and the truth."""
+    ) -> tuple[Image, Image, CalibrationTruth]:
+        """Calibration pair ``index``: left, right (height, width) uint8 (uint16 for a
+        16-bit rig) and the truth."""
         truth = self.calibration_truth(index, target_type)
         left, right = self.render_target(
             truth.target,
@@ -499,7 +510,7 @@ class SyntheticRig:
         *,
         rng: np.random.Generator | None = None,
         blur: bool = True,
-    ) -> tuple[U8, U8]:
+    ) -> tuple[Image, Image]:
         """Images (left, right) of ``target`` posed at X_rig = rotation X_target + translation;
         ``rng`` None renders without noise."""
         r = np.asarray(rotation, dtype=np.float64)

@@ -13,9 +13,9 @@ import numpy as np
 from numpy.typing import NDArray
 
 from flapscope.formats import Target
+from flapscope.formats.images import Image
 
 F64 = NDArray[np.float64]
-U8 = NDArray[np.uint8]
 
 
 @dataclass(frozen=True, eq=False)
@@ -24,7 +24,8 @@ class FrameTruth:
 
     - ``marker_ids`` (M,) int64; ``radius_mm`` (M,) nominal layout radius; ``diameter_mm`` (M,)
     - ``centre_rig_mm``, ``centre_hub_mm`` (M, 3): the disk centres, rig and hub frames
-    - ``normal_rig`` (M, 3): unit normal of the disk, facing the cameras (rig frame)
+    - ``normal_rig`` (M, 3): unit normal of the disk, facing the cameras (rig frame): the
+      blade's lower surface for a rig below the rotor, its upper one for a rig above
     - ``uv_left``, ``uv_right`` (M, 2) px: projections of the true centres
     - ``centroid_left``, ``centroid_right`` (M, 2) px: area centroids of the projected disks
       (what an intensity centroid estimates); centroid - uv is the perspective (and lens) bias
@@ -62,10 +63,10 @@ class FrameTruth:
 
 @dataclass(frozen=True, eq=False)
 class RenderedFrame:
-    """One stereo pair, (height, width) uint8 each, with its truth."""
+    """One stereo pair, (height, width) each, uint8 (8-bit rig) or uint16, with its truth."""
 
-    left: U8
-    right: U8
+    left: Image
+    right: Image
     truth: FrameTruth
 
 
