@@ -8,10 +8,12 @@ from pathlib import Path
 from typing import Any
 
 from flapscope.synth.config import PRESETS
+from flapscope.synth.zoo import rig_names
 
 
 def _cmd_campaign(args: argparse.Namespace) -> int:
     from flapscope.synth.campaign import write_campaign
+    from flapscope.synth.zoo import zoo_rig
 
     out = Path(args.out)
     try:
@@ -22,11 +24,12 @@ def _cmd_campaign(args: argparse.Namespace) -> int:
             seed=args.seed,
             workers=args.workers,
             progress=not args.quiet,
+            rig=zoo_rig(args.rig, args.preset, seed=args.seed),
         )
     except (FileExistsError, ValueError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
-    print(f"wrote {out} (preset {args.preset}, seed {args.seed}); truth in {out / 'truth'}")
+    print(f"wrote {out} (rig {args.rig}, preset {args.preset}, seed {args.seed}); truth in {out / 'truth'}")
     return 0
 
 
@@ -36,8 +39,9 @@ def register(subparsers: Any) -> None:
         "synth",
         help="render synthetic campaigns with ground truth",
         description=(
-            "The synthetic rig: a stereo pair under a 4-blade rotor that flaps by a physical "
-            "model, rendered by exact ray casting through the lens model, with every true "
+            "The synthetic rig: a stereo pair looking at a rotor that flaps by a physical "
+            "model (the paper's rig under a 4-blade rotor, or another rig of the zoo), "
+            "rendered by exact ray casting through the lens model, with every true "
             "position, flap and calibration written beside the images."
         ),
     )
@@ -53,11 +57,20 @@ def register(subparsers: Any) -> None:
             "(docs/synth-truth.md). Preset 'paper' is the paper's 15 states of Table 1 at "
             "2048 x 2048, 100 revolutions each (about 27,000 image pairs: pass --revolutions "
             "for less); 'small' is 5 states at 1024 x 1024, 2 revolutions, for tests and the "
-            "demo. The same seed gives the same bytes, whatever the number of workers."
+            "demo. --rig picks another rig of the zoo (docs/synth-truth.md): the preset then "
+            "gives its states and revolutions, and 'small' a reduced image size with the same "
+            "field. The same seed gives the same bytes, whatever the number of workers."
         ),
     )
     c.add_argument("out", metavar="OUT", help="folder to create (must not exist or be empty)")
-    c.add_argument("--preset", choices=PRESETS, default="small", help="rig and states (default: small)")
+    c.add_argument("--preset", choices=PRESETS, default="small", help="size and states (default: small)")
+    c.add_argument(
+        "--rig",
+        choices=rig_names(),
+        default="paper",
+        metavar="NAME",
+        help=f"the rig: {', '.join(rig_names())} (default: paper, the paper's rig)",
+    )
     c.add_argument(
         "--revolutions", type=int, default=None, help="revolutions a session (default: the preset's)"
     )
