@@ -26,6 +26,7 @@ Distortion = tuple[float, float, float, float, float]
 Viewpoint = Literal["below", "above"]
 ToedIn = Literal["both", "left", "right"]
 BitDepth = Literal[8, 16]
+EdgeTest = Literal["pinhole", "jacobian"]
 
 
 @dataclass(frozen=True)
@@ -81,6 +82,7 @@ class RigConfig:
     read_noise_dn: float = 1.5
     full_well_e: float = 10000.0  # electrons at 255 DN: shot noise var = DN * 255 / full_well
     supersample: int = 16  # samples a side in a pixel that an edge crosses
+    edge_test: EdgeTest = "pinhole"  # which pixels are sub-sampled (raster.render_plane)
     bit_depth: BitDepth = 8  # of the written images: uint8 or uint16
     white_level: int = 255  # the image value of 255 DN (the data's full scale)
     # Calibration target (formats.md target; `acircles` uses OpenCV's layout).

@@ -22,7 +22,7 @@ from numpy.typing import NDArray
 
 from flapscope.formats import CameraModel
 from flapscope.formats.images import Image
-from flapscope.synth.config import RigConfig
+from flapscope.synth.config import EdgeTest, RigConfig
 from flapscope.synth.geometry import pixel_rays
 
 F64 = NDArray[np.float64]
@@ -111,12 +111,22 @@ def render_plane(
     pattern: Pattern,
     *,
     ss: int,
+    edges: EdgeTest = "pinhole",
 ) -> F64:
     """``pattern`` on ``plane`` painted over ``background`` (h, w) DN, whose pixel (0, 0)
     is image pixel ``origin`` (x0, y0); returns the (h, w) float64 result, anti-aliased.
 
     Where the pattern is transparent a sub-sample takes its pixel's background value,
     exact for a background that is linear across a pixel (the sky) or uniform (a blade).
+
+    ``edges`` picks the pixels an edge may cross, which are sub-sampled: "pinhole" (the
+    paper presets') converts the in-plane distance to the nearest edge to pixels at 1.3 x
+    the pinhole scale at the pixel's depth, which misses some pixels where foreshortening
+    or strong barrel distortion stretch the plane over the image (for a disk tilted 45
+    deg, its centroid moves 0.002 px; on the oblique zoo rigs 0.03 px); "jacobian" divides
+    by the plane's largest extent (mm) a pixel step covers there, from the exact rays of
+    the neighbouring pixels: a lower bound (to first order) of the image distance, so
+    every pixel an edge crosses is sub-sampled.
     """
     x0, y0 = origin
     h, w = background.shape
@@ -126,11 +136,14 @@ def render_plane(
     u, v, z = _plane_hits(rx, ry, plane)
     val = np.where(z > 0, pattern.value(u, v), np.nan)
     out = np.where(np.isnan(val), bg, val)
-    # A pixel's farthest point is sqrt(2)/2 px from its centre; 1.3 x the pinhole scale
-    # covers foreshortening and the lens (barrel distortion only shrinks).
-    fmax = max(camera.K[0][0], camera.K[1][1])
-    with np.errstate(divide="ignore", invalid="ignore"):
-        edge_px = pattern.edge_mm(u, v) * 1.3 * fmax / np.where(z > 0, z, np.inf)
+    # A pixel's farthest point is sqrt(2)/2 px from its centre.
+    if edges == "jacobian" and h >= 2 and w >= 2:
+        edge_px = pattern.edge_mm(u, v) / _mm_per_px(u, v)
+    else:
+        # 1.3 x the pinhole scale, meant to cover foreshortening and the lens.
+        fmax = max(camera.K[0][0], camera.K[1][1])
+        with np.errstate(divide="ignore", invalid="ignore"):
+            edge_px = pattern.edge_mm(u, v) * 1.3 * fmax / np.where(z > 0, z, np.inf)
     iy, ix = np.nonzero((edge_px < 0.75) | (z <= 0))
     if iy.size == 0 or ss <= 1:
         return out
@@ -168,6 +181,18 @@ def render_plane(
         vals = np.where(np.isnan(vals), bg[cy, cx][:, None], vals)
         out[cy, cx] = vals.mean(axis=1)
     return out
+
+
+def _mm_per_px(u: F64, v: F64) -> F64:
+    """The largest in-plane distance (mm) a one-pixel step covers at each pixel: the
+    larger singular value of d(u, v)/d(x, y), (h, w), by central differences of the
+    pixels' exact plane hits (h, w >= 2)."""
+    du_dy, du_dx = np.gradient(u)
+    dv_dy, dv_dx = np.gradient(v)
+    s1 = du_dx * du_dx + du_dy * du_dy + dv_dx * dv_dx + dv_dy * dv_dy
+    det = du_dx * dv_dy - du_dy * dv_dx
+    big = 0.5 * (s1 + np.sqrt(np.maximum(s1 * s1 - 4.0 * det * det, 0.0)))
+    return np.asarray(np.sqrt(np.maximum(big, 1e-300)), dtype=np.float64)
 
 
 def fill_polygon(image: F32, polygon_px: F64, value: float) -> None:

@@ -256,6 +256,14 @@ class SyntheticRig:
             glints_right=glints_right,
         )
 
+    def marker_outlines(self, state: State, revolution: int, azimuth_index: int, side: str) -> F64:
+        """Projected outlines (M, 720, 2) px, (x, y), distorted, of one frame's marker disks
+        in camera ``side`` ('left' or 'right'), rows in marker id order (no images rendered)."""
+        f = surface_frames(
+            self.rotor, self.basis, self.frame_shape(state, revolution, azimuth_index), self.marker_arc
+        )
+        return self._disk_outlines(side, f.point, f.span, f.chord, self.rotor.marker_diameter_mm / 2.0)
+
     def _disk_outlines(self, side: str, centre_hub: F64, span: F64, chord: F64, radius: float) -> F64:
         """Projected outlines (M, K, 2) px of disks given in the hub frame."""
         a = np.linspace(0.0, 2.0 * math.pi, _OUTLINE_POINTS, endpoint=False)
@@ -357,7 +365,7 @@ class SyntheticRig:
             pattern = DiskPattern(radius, level)
             plane = Plane(centres[j], to_cam @ f.span[j], to_cam @ f.chord[j])
             img[y0:y1, x0:x1] = render_plane(
-                cam, img[y0:y1, x0:x1], (x0, y0), plane, pattern, ss=rig.supersample
+                cam, img[y0:y1, x0:x1], (x0, y0), plane, pattern, ss=rig.supersample, edges=rig.edge_test
             )
         pos = np.zeros((0, 2))
         if glints > 0:
@@ -529,7 +537,7 @@ class SyntheticRig:
             if x1 > x0 and y1 > y0:
                 plane = Plane(r_c @ t + t_c, r_c @ r[:, 0], r_c @ r[:, 1])
                 img[y0:y1, x0:x1] = render_plane(
-                    cam, img[y0:y1, x0:x1], (x0, y0), plane, pattern, ss=_TARGET_SS
+                    cam, img[y0:y1, x0:x1], (x0, y0), plane, pattern, ss=_TARGET_SS, edges=self.rig.edge_test
                 )
             images.append(finish(img, self.rig, rng, blur=blur))
         return images[0], images[1]

@@ -167,7 +167,10 @@ def _zoo(
 ) -> ZooRig:
     rig, rotor, small_scale = builder()
     name = builder.__name__.strip("_").replace("_", "-")
-    return ZooRig(name, inspect.getdoc(builder) or "", scaled_targets(rig), rotor, small_scale)
+    # Sub-sample every pixel an edge may cross, also where an oblique view or a strong
+    # lens stretches the plane (the paper presets keep their pinhole test, and bytes).
+    full = scaled_targets(replace(rig, edge_test="jacobian"))
+    return ZooRig(name, inspect.getdoc(builder) or "", full, rotor, small_scale)
 
 
 # -- the rigs ------------------------------------------------------------------------------
@@ -214,7 +217,7 @@ def _parallel() -> tuple[RigConfig, RotorConfig, float]:
         white_level=4095,
     )
     rotor = RotorConfig(blade_count=3, azimuths_per_rev=20)
-    return rig, with_markers(rotor, 8, pitch_mm=200.0, diameter_mm=84.0), 0.5
+    return rig, with_markers(rotor, 8, pitch_mm=200.0, diameter_mm=56.0), 0.75
 
 
 def _vertical() -> tuple[RigConfig, RotorConfig, float]:
@@ -252,7 +255,7 @@ def _above() -> tuple[RigConfig, RotorConfig, float]:
         sky_gradient_dn=(-6.0, 4.0),
     )
     rotor = RotorConfig(blade_count=3, azimuths_per_rev=24)
-    return rig, with_markers(rotor, 14, pitch_mm=110.0, diameter_mm=64.0), 0.5
+    return rig, with_markers(rotor, 14, pitch_mm=110.0, diameter_mm=56.0), 0.625
 
 
 def _oblique() -> tuple[RigConfig, RotorConfig, float]:
@@ -291,7 +294,7 @@ def _swapped() -> tuple[RigConfig, RotorConfig, float]:
         right_dist=STRONG_RIGHT,
     )
     rotor = RotorConfig(blade_count=5, azimuths_per_rev=20)
-    return rig, with_markers(rotor, 10, pitch_mm=160.0, diameter_mm=64.0), 0.5
+    return rig, with_markers(rotor, 10, pitch_mm=160.0, diameter_mm=56.0), 0.625
 
 
 def _near_cross() -> tuple[RigConfig, RotorConfig, float]:
@@ -312,7 +315,7 @@ def _near_cross() -> tuple[RigConfig, RotorConfig, float]:
         bit_depth=16,
         white_level=4095,
     )
-    return rig, with_markers(RotorConfig(), 17, pitch_mm=90.0, diameter_mm=58.0), 0.5
+    return rig, with_markers(RotorConfig(), 17, pitch_mm=90.0, diameter_mm=56.0), 0.625
 
 
 def _above_oblique() -> tuple[RigConfig, RotorConfig, float]:
