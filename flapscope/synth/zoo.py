@@ -51,9 +51,10 @@ from flapscope.synth.rig import SyntheticRig
 F64 = NDArray[np.float64]
 
 # Lens distortion (k1, k2, p1, p2, k3), OpenCV's 5-coefficient model. Mild: the paper
-# rig's. Strong: a short wide-angle lens, 8-9 % barrel at the image edge; its radial
-# curve r (1 + k1 r^2 + k2 r^4 + k3 r^6) keeps a positive slope (>= 0.6) out to r = 1.6,
-# past every zoo image's corner.
+# rig's (2 % barrel at its image corners). Strong: a short wide-angle lens, 12-16 %
+# barrel at the zoo images' corners (undistorted radius 0.8-0.95); its radial curve
+# r (1 + k1 r^2 + k2 r^4 + k3 r^6) keeps a slope >= 0.6 out to r = 1.6, well past every
+# corner, so it is monotone over every image.
 MILD_LEFT: Distortion = (-0.05, 0.012, 0.0002, -0.0004, 0.0)
 MILD_RIGHT: Distortion = (-0.047, 0.010, -0.0003, 0.0002, 0.0)
 STRONG_LEFT: Distortion = (-0.25, 0.10, 0.0008, -0.0006, -0.015)
@@ -174,18 +175,23 @@ def _zoo(
 
 
 # -- the rigs ------------------------------------------------------------------------------
-# Each builder returns (full-size rig before its field is fitted, rotor, small scale); its
-# docstring is the rig's description (docs/synth-truth.md repeats it).
+# Each builder returns (full-size rig, rotor, small scale); its docstring is the rig's
+# description (docs/synth-truth.md repeats it). Figures in them were measured with
+# tests/unit/synth/test_zoo.py's helpers; "at worst" is the smallest equal-area diameter
+# of a projected marker over 8 frames round the disk at 0 and 8 deg collective. Every
+# field_mm is the fitted_field rule's value (test_zoo checks it).
 
 
 def _far_cross() -> tuple[RigConfig, RotorConfig, float]:
     """The reported rig: only the right camera toed in, axes crossing twice as far as the rotor.
 
-    1600 x 1400, 8-bit, strong distortion; the cameras 950 mm apart side by side, 4500 mm
-    below the hub; the left camera looks straight up, the right one is turned 6 deg
-    towards it, so their optical axes cross 950 / tan 6 deg = 9039 mm away: twice the
-    rotor's distance. cw rotor, 24 azimuths, 4 blades, 12 markers of 40 mm at 130 mm,
-    shaft tilted 4 deg.
+    1600 x 1400 (2.2 MP), 8-bit, strong distortion; the cameras 950 mm apart side by
+    side, 4500 mm below the hub; the left camera looks straight up, the right one is
+    turned 6 deg towards it, so their optical axes cross 950 / tan 6 deg = 9039 mm away,
+    twice the rotor's distance; field 5160 mm (the hub is off the left camera's axis).
+    cw rotor, 24 azimuths, 4 blades, 12 markers of 40 mm at 130 mm, shaft tilted 4 deg.
+    Markers 12.4 px across at the hub's distance (10.0 px at worst), so the small size
+    keeps the full 1600 x 1400 (any smaller would take them under 9 px).
     """
     rig = RigConfig(
         field_mm=5160.0,
@@ -204,9 +210,11 @@ def _far_cross() -> tuple[RigConfig, RotorConfig, float]:
 def _parallel() -> tuple[RigConfig, RotorConfig, float]:
     """Parallel optical axes (no toe-in) on a wide 1920 x 1080 sensor, 12-bit data in 16-bit PNGs.
 
-    1920 x 1080 (2.07 MP), values 0..4095; the cameras 1000 mm apart side by side along
-    the sensor's long side, 5000 mm below the hub, both looking straight up. Mild
-    distortion. ccw rotor, 20 azimuths, 3 blades, 8 markers of 80 mm at 200 mm.
+    1920 x 1080 (2.07 MP), values 0..4095, mild distortion; the cameras 1000 mm apart
+    side by side along the sensor's long side, 5000 mm below the hub, both looking
+    straight up; field 7840 x 4410 mm (the disk must fit the short side). ccw rotor,
+    20 azimuths, 3 blades, 8 markers of 56 mm at 200 mm: 13.7 px at the hub's distance
+    (12.6 at worst); small 1440 x 810 (0.75): 10.3 px (9.5).
     """
     rig = RigConfig(
         field_mm=7840.0,
@@ -223,9 +231,12 @@ def _parallel() -> tuple[RigConfig, RotorConfig, float]:
 def _vertical() -> tuple[RigConfig, RotorConfig, float]:
     """A vertical baseline: the right camera below the left one in image terms (T along y).
 
-    2448 x 2048 (5.0 MP), 8-bit, mild distortion; the cameras 1400 mm apart along their y
-    axis, 5000 mm below the hub, toed in about their x axes so the optical axes cross at
-    the hub. cw rotor, 36 azimuths, 5 blades, 20 markers of 44 mm at 80 mm.
+    2448 x 2048 (5.0 MP), 8-bit, mild distortion; the cameras 1400 mm apart along their
+    y axis, 5000 mm below the hub, toed in about their x axes so the optical axes cross at
+    the hub (the right camera's 0.25 deg mounting pitch is here a toe error: they cross at
+    5080 mm); field 5460 mm. cw rotor, 36 azimuths, 5 blades, 20 markers of 50 mm at
+    80 mm: 22.4 px at the hub's distance (19.1 at worst); small 1224 x 1024 (0.5): 11.2 px
+    (9.5).
     """
     rig = RigConfig(field_mm=5460.0, image_size=(2448, 2048), baseline_mm=1400.0, baseline_angle_deg=90.0)
     rotor = RotorConfig(rotation="cw", blade_count=5, azimuths_per_rev=36)
@@ -236,10 +247,11 @@ def _above() -> tuple[RigConfig, RotorConfig, float]:
     """The rig above the rotor looking down on its thrust side; full-range 16-bit images.
 
     2048 x 1536 (3.1 MP), values 0..65535, strong distortion; the cameras 1200 mm apart
-    side by side, 4500 mm above the hub, toed in to the hub. Hub +Z (up, the thrust side)
-    points towards the cameras, so flap is positive towards them; the markers are on the
-    blades' upper surface; the background is the floor (75 DN on the 8-bit scale). ccw
-    rotor, 24 azimuths, 3 blades, 14 markers of 56 mm at 110 mm.
+    side by side, 4500 mm above the hub, toed in to it; field 5770 mm. Hub +Z (up, the
+    thrust side) points towards the cameras, so flap is positive towards them; the markers
+    are on the blades' upper surface; the background is the floor (75 DN on the 8-bit
+    scale). ccw rotor, 24 azimuths, 3 blades, 14 markers of 56 mm at 110 mm: 19.9 px at
+    the hub's distance (16.5 at worst); small 1280 x 960 (0.625): 12.4 px (10.3).
     """
     rig = RigConfig(
         field_mm=5770.0,
@@ -263,9 +275,11 @@ def _oblique() -> tuple[RigConfig, RotorConfig, float]:
 
     2560 x 1920 (4.9 MP), 8-bit, mild distortion; the cameras 1600 mm apart side by side,
     6000 mm from the hub and toed in to it; the shaft is tilted 40 deg from their viewing
-    direction towards the image's y axis, so the disk's near edge is 4650 mm away, its far
-    edge 7350 mm. Calibration poses at 0.8-1.2 of the distance. cw rotor, 18 azimuths,
-    4 blades, 16 markers of 50 mm at 96 mm.
+    direction towards the image's y axis, so the disk's near edge is 4.7 m away and its
+    far edge 7.4 m; field 5760 mm; calibration poses at 0.8-1.2 of the distance. cw rotor,
+    18 azimuths, 4 blades, 16 markers of 50 mm at 96 mm: 22.2 px at the hub's distance,
+    13.4 px (equal-area) at worst, far and foreshortened; small 1920 x 1440 (0.75):
+    16.7 px (10.0).
     """
     rig = RigConfig(
         field_mm=5760.0,
@@ -282,8 +296,10 @@ def _swapped() -> tuple[RigConfig, RotorConfig, float]:
     """Left and right swapped: the right camera sits towards the left one's -x (T[0] > 0).
 
     2048 x 1536 (3.1 MP), 8-bit, strong distortion; the cameras 1400 mm apart, 5000 mm
-    below the hub, toed in to it, but the camera called right is on the left camera's left.
-    ccw rotor, 20 azimuths, 5 blades, 10 markers of 64 mm at 160 mm.
+    below the hub, toed in to it, but the camera called right is on the left camera's
+    left; field 5650 mm. ccw rotor, 20 azimuths, 5 blades, 10 markers of 56 mm at 160 mm:
+    20.3 px at the hub's distance (16.5 at worst); small 1280 x 960 (0.625): 12.7 px
+    (10.3).
     """
     rig = RigConfig(
         field_mm=5650.0,
@@ -302,9 +318,10 @@ def _near_cross() -> tuple[RigConfig, RotorConfig, float]:
 
     2448 x 2048 (5.0 MP), 12-bit data in 16-bit PNGs (0..4095), mild distortion; the
     cameras 1800 mm apart side by side, each turned 16.7 deg inwards, so beyond the
-    crossing each camera looks across to the other side: the rotor is seen by the left
-    camera on its right and by the right camera on its left. ccw rotor, 18 azimuths,
-    4 blades, 17 markers of 44 mm at 90 mm (the paper's layout).
+    crossing each camera looks across to the other side: the rotor lies right of the left
+    camera's axis and left of the right camera's; field 6020 mm. ccw rotor, 18 azimuths,
+    4 blades, 17 markers of 56 mm at 90 mm (the paper's radii): 22.8 px at the hub's
+    distance (18.4 at worst); small 1530 x 1280 (0.625): 14.2 px (11.5).
     """
     toe = math.degrees(math.atan2(900.0, 3000.0))
     rig = RigConfig(
@@ -324,8 +341,10 @@ def _above_oblique() -> tuple[RigConfig, RotorConfig, float]:
     2560 x 1920 (4.9 MP), 8-bit, strong distortion; the cameras 1400 mm apart along
     their y axis with the right camera above the left one in image terms (T[1] > 0),
     5500 mm above the hub, toed in to it; the shaft 35 deg from their viewing direction
-    towards the image's x axis; markers on the upper surface. cw rotor, 36 azimuths,
-    3 blades, 12 markers of 50 mm at 130 mm.
+    towards the image's x axis (the disk 4.3 to 6.8 m away); field 6080 mm; calibration
+    poses at 0.8-1.2 of the distance; markers on the upper surface. cw rotor, 36 azimuths,
+    3 blades, 12 markers of 50 mm at 130 mm: 21.1 px at the hub's distance (13.8 at
+    worst); small 1920 x 1440 (0.75): 15.8 px (10.4).
     """
     rig = RigConfig(
         field_mm=6080.0,
@@ -351,9 +370,11 @@ def _paper_rig() -> ZooRig:
 
     2048 x 2048 (4.2 MP), 8-bit, mild distortion; the cameras 1400 mm apart side by side
     (2000 mm in the small size, for depth resolution), 5000 mm below the hub, each turned
-    7.97 deg inwards so the optical axes cross at the hub; field 4.6 m. ccw rotor,
-    18 azimuths, 4 blades, 17 markers of 44 mm at 90 mm. Its sizes are exactly the
-    ``paper`` and ``small`` presets.
+    7.97 deg inwards (11.3 in the small size) so the optical axes cross at the hub;
+    field 4600 mm. ccw rotor, 18 azimuths, 4 blades, 17 markers of 44 mm at 90 mm:
+    19.6 px at the hub's distance (16.8 at worst); small 1024 x 1024: 9.8 px (8.1 at
+    worst: the disk's far side seen 5.6 m away by a camera toed in 11 deg). Its sizes are
+    exactly the ``paper`` and ``small`` presets.
     """
     full = named_preset("paper")
     small = named_preset("small")

@@ -44,8 +44,8 @@ NAMES = list(SPEC)
 MEASUREMENT = "750rpm-col8"  # the largest flap of the small preset's states
 MIN_MARKER_PX = 9.0
 # The paper rig's small size is today's small preset (fixed by the tests that use it): its
-# markers are 9.8 px at the hub's distance, 7.9 px (equal-area diameter) at worst, where
-# the disk's far side is 5.6 m from a camera toed in 11 deg.
+# markers are 9.8 px at the hub's distance, 7.9 px (equal-area diameter) at worst over every
+# azimuth, where the disk's far side is 5.6 m from a camera toed in 11 deg.
 PAPER_SMALL_MIN_MARKER_PX = 7.5
 
 
@@ -340,8 +340,8 @@ def test_reference_circles_give_the_shaft_axis(rig: SyntheticRig) -> None:
 
 def test_calibration_targets_are_inside_both_images_and_cover_them(rig: SyntheticRig) -> None:
     # Every pose keeps the whole board 12 px inside both images; together the boards'
-    # points span at least half of each image's width and height in each camera (the paper
-    # rig: 73 % and 63 %).
+    # points span at least half of each image's width and height in each camera (measured
+    # 56-70 % and 62-70 %; the paper rig: 72 % and 63 %).
     w, h = rig.rig.image_size
     uv: dict[str, list[np.ndarray]] = {"left": [], "right": []}
     for i in range(rig.rig.calibration_pairs):
