@@ -13,9 +13,11 @@ lens distortion. docs/synth-truth.md tables them.
 >>> rig_names()[:3]
 ('paper', 'far-cross', 'parallel')
 
-Every rig's field is fitted (:func:`flapscope.synth.geometry.fitted_field_mm`) so that
-the whole rotor disk, flapped up to 170 mm, is inside both images at every azimuth; its
-calibration targets and poses scale with that field. ``preset`` "paper" renders a rig at
+Every rig's field (written out in its builder) is the fitted one (:func:`fitted_field`,
+:func:`flapscope.synth.geometry.fitted_field_mm`), so that the whole rotor disk, flapped
+up to 170 mm, is inside both images at every azimuth; its calibration targets and poses
+scale with that field. Rigs with mild distortion keep RigConfig's defaults, which are
+``MILD_LEFT`` and ``MILD_RIGHT``. ``preset`` "paper" renders a rig at
 full size with the paper's 15 states (Table 1) and 100 revolutions; "small" at
 ``small_scale`` of each linear dimension (the same field and geometry, so the same
 focal length in field terms) with the small preset's five states and 2 revolutions,
