@@ -6,7 +6,8 @@ and evaluate the pattern at the in-plane point. Pixels that an edge of the patte
 cross (judged at the pixel centre with a conservative pixel-per-millimetre scale) are
 averaged over ``ss x ss`` sub-pixel samples (an n-rooks lattice, rays interpolated from
 the exact rays of the pixel corners), the rest take their centre sample. All images are
-float DN until :func:`finish` adds blur, noise and quantises to 8 bits.
+float DN (8-bit scale) until :func:`finish` adds blur, gain and noise and quantises to the
+rig's 8 or 16 bits.
 """
 
 from __future__ import annotations
@@ -20,7 +21,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from flapscope.formats import CameraModel
-from flapscope.synth.config import RigConfig
+from flapscope.formats.images import Image
+from flapscope.synth.config import EdgeTest, RigConfig
 from flapscope.synth.geometry import pixel_rays
 
 F64 = NDArray[np.float64]
@@ -109,12 +111,22 @@ def render_plane(
     pattern: Pattern,
     *,
     ss: int,
+    edges: EdgeTest = "pinhole",
 ) -> F64:
     """``pattern`` on ``plane`` painted over ``background`` (h, w) DN, whose pixel (0, 0)
     is image pixel ``origin`` (x0, y0); returns the (h, w) float64 result, anti-aliased.
 
     Where the pattern is transparent a sub-sample takes its pixel's background value,
     exact for a background that is linear across a pixel (the sky) or uniform (a blade).
+
+    ``edges`` picks the pixels an edge may cross, which are sub-sampled: "pinhole" (the
+    paper presets') converts the in-plane distance to the nearest edge to pixels at 1.3 x
+    the pinhole scale at the pixel's depth, which misses some pixels where foreshortening
+    or strong barrel distortion stretch the plane over the image (for a disk tilted 45
+    deg, its centroid moves 0.002 px; on the oblique zoo rigs 0.03 px); "jacobian" divides
+    by the plane's largest extent (mm) a pixel step covers there, from the exact rays of
+    the neighbouring pixels: a lower bound (to first order) of the image distance, so
+    every pixel an edge crosses is sub-sampled.
     """
     x0, y0 = origin
     h, w = background.shape
@@ -124,11 +136,14 @@ def render_plane(
     u, v, z = _plane_hits(rx, ry, plane)
     val = np.where(z > 0, pattern.value(u, v), np.nan)
     out = np.where(np.isnan(val), bg, val)
-    # A pixel's farthest point is sqrt(2)/2 px from its centre; 1.3 x the pinhole scale
-    # covers foreshortening and the lens (barrel distortion only shrinks).
-    fmax = max(camera.K[0][0], camera.K[1][1])
-    with np.errstate(divide="ignore", invalid="ignore"):
-        edge_px = pattern.edge_mm(u, v) * 1.3 * fmax / np.where(z > 0, z, np.inf)
+    # A pixel's farthest point is sqrt(2)/2 px from its centre.
+    if edges == "jacobian" and h >= 2 and w >= 2:
+        edge_px = pattern.edge_mm(u, v) / _mm_per_px(u, v)
+    else:
+        # 1.3 x the pinhole scale, meant to cover foreshortening and the lens.
+        fmax = max(camera.K[0][0], camera.K[1][1])
+        with np.errstate(divide="ignore", invalid="ignore"):
+            edge_px = pattern.edge_mm(u, v) * 1.3 * fmax / np.where(z > 0, z, np.inf)
     iy, ix = np.nonzero((edge_px < 0.75) | (z <= 0))
     if iy.size == 0 or ss <= 1:
         return out
@@ -168,6 +183,18 @@ def render_plane(
     return out
 
 
+def _mm_per_px(u: F64, v: F64) -> F64:
+    """The largest in-plane distance (mm) a one-pixel step covers at each pixel: the
+    larger singular value of d(u, v)/d(x, y), (h, w), by central differences of the
+    pixels' exact plane hits (h, w >= 2)."""
+    du_dy, du_dx = np.gradient(u)
+    dv_dy, dv_dx = np.gradient(v)
+    s1 = du_dx * du_dx + du_dy * du_dy + dv_dx * dv_dx + dv_dy * dv_dy
+    det = du_dx * dv_dy - du_dy * dv_dx
+    big = 0.5 * (s1 + np.sqrt(np.maximum(s1 * s1 - 4.0 * det * det, 0.0)))
+    return np.asarray(np.sqrt(np.maximum(big, 1e-300)), dtype=np.float64)
+
+
 def fill_polygon(image: F32, polygon_px: F64, value: float) -> None:
     """Paint ``value`` inside a polygon (N, 2) px (x, y) with OpenCV's anti-aliased fill,
     blending by coverage; clipped to the image. Cheap, approximate: for large dark shapes."""
@@ -203,15 +230,24 @@ def add_glint(image: F32, x: float, y: float, sigma_px: float, peak_dn: float) -
     image[y0:y1, x0:x1] += spot.astype(np.float32)
 
 
-def finish(image: F32, rig: RigConfig, rng: np.random.Generator | None, *, blur: bool) -> NDArray[np.uint8]:
-    """The 8-bit image a camera records: Gaussian PSF, shot and read noise (``rng`` None:
-    none), rounding and clipping to 0..255."""
+def finish(image: F32, rig: RigConfig, rng: np.random.Generator | None, *, blur: bool) -> Image:
+    """The image a camera records from ``image`` (h, w) float32 8-bit-scale DN: Gaussian
+    PSF, the gain to ``rig.white_level`` (255 DN -> white_level), shot and read noise
+    (``rng`` None: none), rounding and clipping to 0..white_level; uint8 for an 8-bit rig,
+    uint16 for a 16-bit one.
+
+    Noise is that of the same electrons whatever the depth: at gain g = white_level / 255,
+    the variance in image units is g (value) 255 / full_well_e + (g read_noise_dn)^2.
+    """
     img: F32 = image
     if blur and rig.blur_sigma_px > 0:
         img = np.asarray(
             cv2.GaussianBlur(img, (0, 0), sigmaX=rig.blur_sigma_px, borderType=cv2.BORDER_REFLECT),
             dtype=np.float32,
         )
+    gain = rig.gain
+    if gain != 1.0:
+        img = img * np.float32(gain)
     if rng is not None:
         # OpenCV's generator is 5x faster than NumPy's here; it is seeded from ``rng`` on
         # this thread (OpenCV keeps one generator a thread), so frames stay reproducible.
@@ -219,16 +255,18 @@ def finish(image: F32, rig: RigConfig, rng: np.random.Generator | None, *, blur:
         cv2.setRNGSeed(int(rng.integers(1, 2**31 - 1)))
         cv2.randn(noise, np.zeros(1), np.ones(1))
         sigma = np.maximum(img, np.float32(0.0))
-        sigma *= np.float32(255.0 / rig.full_well_e)
-        sigma += np.float32(rig.read_noise_dn**2)
+        sigma *= np.float32(255.0 * gain / rig.full_well_e)
+        sigma += np.float32((rig.read_noise_dn * gain) ** 2)
         np.sqrt(sigma, out=sigma)
         noise *= sigma
         noise += img
         img = noise
-    else:
+    elif img is image:
         img = img.copy()
     np.rint(img, out=img)
-    np.clip(img, 0, 255, out=img)
+    np.clip(img, 0, rig.white_level, out=img)
+    if rig.bit_depth == 16:
+        return img.astype(np.uint16)
     return img.astype(np.uint8)
 
 
