@@ -122,9 +122,16 @@ def scaled(rig: RigConfig, factor: float, *, calibration_pairs: int | None = Non
 
 def with_markers(rotor: RotorConfig, count: int, *, pitch_mm: float, diameter_mm: float) -> RotorConfig:
     """``rotor`` with ``count`` markers of ``diameter_mm`` ``pitch_mm`` apart on blade 0, the
-    outermost at the flap model's tuning radius (2040 mm)."""
+    outermost at the flap model's tuning radius (2040 mm).
+
+    The chord widens where it must so that each marker keeps max(12 mm, 0.3 diameters) of
+    blade between its rim and the leading edge (a quarter chord ahead of the marker line):
+    markers are laid out inside a blade, not hanging over its edge against the sky.
+    """
+    clearance = max(12.0, 0.3 * diameter_mm)
     return replace(
         rotor,
+        chord_mm=max(rotor.chord_mm, 4.0 * (diameter_mm / 2.0 + clearance)),
         marker_count=count,
         marker_pitch_mm=pitch_mm,
         first_marker_radius_mm=OUTER_MARKER_MM - (count - 1) * pitch_mm,
