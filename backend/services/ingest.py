@@ -232,18 +232,20 @@ def check_new_session(db: DB, campaign: Campaign, spec: SessionSpec, where: str)
         )
     if issues:
         raise InvalidContent(f"{where} does not fit the campaign: " + "; ".join(issues), issues=issues)
-    if repo.session_by_label(db, campaign.id, spec.label) is not None:
+    ref = repo.reference_session(db, campaign.id) if spec.role == "reference" else None
+    # A failed reference gave nothing to keep: a new one replaces it (reference.replace_failed),
+    # under its own label or another.
+    replaced = ref is not None and ref.status == "failed"
+    same_label = repo.session_by_label(db, campaign.id, spec.label)
+    if same_label is not None and not (replaced and ref is not None and same_label.id == ref.id):
         raise Conflict(
             f"the campaign already has a session labelled {spec.label!r}; delete it first or relabel"
         )
-    if spec.role == "reference":
-        ref = repo.reference_session(db, campaign.id)
-        # A failed reference gave nothing to keep: a new one replaces it (register_session).
-        if ref is not None and ref.status != "failed":
-            raise Conflict(
-                f"the campaign already has a reference session ({ref.label!r}); a campaign has one at a "
-                "time: delete it first (a failed one is replaced by uploading a new one)"
-            )
+    if ref is not None and not replaced:
+        raise Conflict(
+            f"the campaign already has a reference session ({ref.label!r}); a campaign has one at a "
+            "time: delete it first (a failed one is replaced by uploading a new one)"
+        )
 
 
 def campaign_calibration(db: DB, campaign_id: str, *, lock: bool = True) -> tuple[Campaign, Calibration]:

@@ -101,39 +101,34 @@ class SceneUnmeasured(ValueError):
     """The scene could not be measured from the probed frames; the message says why."""
 
 
-def _probe_sources(db: DB, job: Job) -> tuple[list[tuple[str, list[Any]]], Session | None]:
-    """Where to measure the scene from, in order: the reference session if it has frames, then
-    the job's own session; each as (label, the frames to probe, chosen as `flapscope process`
-    chooses them). And the campaign's reference session."""
+class SceneWait(LookupError):
+    """The campaign's reference session has no frame yet to measure the scene from."""
+
+
+def _probe_frames(db: DB, ref: Session) -> list[tuple[str, str, str, str, str]]:
+    """The reference's frames to measure the scene from, chosen as `flapscope process` chooses
+    them: (name, left key, left sha, right key, right sha)."""
     from flapscope.pipeline import probe_frames
 
-    ref = repo.reference_session(db, job.campaign_id)
-    own = repo.get_session(db, job.session_id) if job.session_id else None
-    out: list[tuple[str, list[Any]]] = []
-    for candidate in (ref, own if own is not None and (ref is None or own.id != ref.id) else None):
-        if candidate is None:
-            continue
-        rows = repo.list_frames(db, candidate.id)
-        specs = [FrameSpec(f.revolution, f.azimuth_index, f.left_path, f.right_path, f.time_s) for f in rows]
-        chosen = {(f.revolution, f.azimuth_index) for f in probe_frames(specs, candidate.azimuths_per_rev)}
-        probe = [
-            (f.left_path, f.left_key, f.left_sha256, f.right_key, f.right_sha256)
-            for f in rows
-            if (f.revolution, f.azimuth_index) in chosen
-        ]
-        if probe:
-            out.append((candidate.label, probe))
-    return out, ref
+    rows = repo.list_frames(db, ref.id)
+    specs = [FrameSpec(f.revolution, f.azimuth_index, f.left_path, f.right_path, f.time_s) for f in rows]
+    chosen = {(f.revolution, f.azimuth_index) for f in probe_frames(specs, ref.azimuths_per_rev)}
+    return [
+        (f.left_path, f.left_key, f.left_sha256, f.right_key, f.right_sha256)
+        for f in rows
+        if (f.revolution, f.azimuth_index) in chosen
+    ]
 
 
 def ensure_scene(ctx: Context, job_id: str) -> dict[str, Any]:
-    """The campaign's scene prior, measured once (and checked by flapscope's doctor) from a few
-    frames of its reference session, or of this job's session if the reference has none or
-    shows nothing.
+    """The campaign's scene prior, measured once, from a few first frames of its reference
+    session (as `flapscope process` measures it, so that both measure every frame alike),
+    and checked by flapscope's doctor; the check is kept for the campaign page.
 
     The first worker to need it measures it; the first to finish keeps it (two would keep the
-    same: the frames are chosen as `flapscope process` chooses them). Raises JobGone, or
-    SceneUnmeasured when no probed frame shows a stereo marker pair.
+    same) and sends on the jobs whose frames waited for it. Raises JobGone; SceneWait while
+    the campaign has no reference session with a frame; SceneUnmeasured when no probed frame
+    shows a stereo marker pair.
     """
     from flapscope.formats.images import ImageError, decode_image
     from flapscope.pipeline import diagnose
@@ -149,40 +144,61 @@ def ensure_scene(ctx: Context, job_id: str) -> dict[str, Any]:
         if calibration.scene is not None:
             return dict(calibration.scene)
         if calibration.solved is None:
-            raise SceneUnmeasured("the campaign's calibration is not solved")
-        sources, ref = _probe_sources(db, job)
-        ref_spec = None if ref is None else _session_spec(ref, repo.list_frames(db, ref.id), every=True)
+            raise SceneWait("the campaign's calibration is not solved")
+        ref = repo.reference_session(db, job.campaign_id)
+        probe = [] if ref is None else _probe_frames(db, ref)
+        if ref is None or not probe:
+            raise SceneWait("the campaign's reference session has no frame yet")
+        label = ref.label
+        ref_spec = _session_spec(ref, repo.list_frames(db, ref.id), every=True)
         campaign_obj = parse_campaign(campaign.spec, "campaign.json")
         cal_obj = parse_calibration(calibration.solved, "calibration.json")
-    problems: list[str] = []
-    for label, probe in sources:
-        pairs = []
-        unreadable = []
-        for name, lkey, lsha, rkey, rsha in probe:
-            try:
-                left = decode_image(ctx.storage.get(lkey, sha=lsha), f"{label}/{name} (left)")
-                right = decode_image(ctx.storage.get(rkey, sha=rsha), f"{label}/{name} (right)")
-                pairs.append((name, left, right))
-            except (ImageError, StorageError) as exc:
-                unreadable.append(str(exc))
-        diagnosis = diagnose(campaign_obj, cal_obj, ref_spec, pairs)
-        report = {**diagnosis.to_dict(), "unreadable": unreadable, "session": label}
+    pairs = []
+    unreadable = []
+    for name, lkey, lsha, rkey, rsha in probe:
+        try:
+            left = decode_image(ctx.storage.get(lkey, sha=lsha), f"{label}/{name} (left)")
+            right = decode_image(ctx.storage.get(rkey, sha=rsha), f"{label}/{name} (right)")
+            pairs.append((name, left, right))
+        except (ImageError, StorageError) as exc:
+            unreadable.append(str(exc))
+    diagnosis = diagnose(campaign_obj, cal_obj, ref_spec, pairs)
+    report = {**diagnosis.to_dict(), "unreadable": unreadable, "session": label}
+    with ctx.database.transaction() as db:
+        calibration = repo.get_calibration(db, job.campaign_id, lock=True)
+        if calibration is None:
+            raise JobGone(f"campaign {job.campaign_id} no longer exists")
+        if calibration.scene is None:
+            calibration.doctor = report  # on the campaign page, whether or not a scene came of it
+            if diagnosis.scene is not None:
+                calibration.scene = diagnosis.scene.to_dict()
+        scene = None if calibration.scene is None else dict(calibration.scene)
+    if scene is not None:
+        # Its own transaction: sessions and jobs are locked before the calibration everywhere.
         with ctx.database.transaction() as db:
-            calibration = repo.get_calibration(db, job.campaign_id, lock=True)
-            if calibration is None:
-                raise JobGone(f"campaign {job.campaign_id} no longer exists")
-            if calibration.scene is None and diagnosis.scene is not None:
-                calibration.scene, calibration.doctor = diagnosis.scene.to_dict(), report
-            elif calibration.scene is None:
-                calibration.doctor = report  # shown on the campaign page: why nothing is measured
-            if calibration.scene is not None:
-                return dict(calibration.scene)
-        errors = [f.what for f in diagnosis.findings if f.severity == "error"]
-        problems.append(f"session {label!r}: " + ("; ".join(errors) or "; ".join(unreadable[:3]) or "no frame"))
+            reference.wake_for_scene(db, job.campaign_id, ctx.settings.chunk_frames)
+        return scene
+    errors = [f.what for f in diagnosis.findings if f.severity == "error"]
     raise SceneUnmeasured(
-        "the scene (marker sizes, depths) could not be measured from the first frames: "
-        + (" / ".join(problems) or "no session has a frame yet")
+        f"the scene (marker sizes, depths) could not be measured from reference session {label!r}: "
+        + ("; ".join(errors) or "no frame could be read: " + "; ".join(unreadable[:3]))
     )
+
+
+def _hold_for_scene(ctx: Context, job_id: str, frame_ids: list[str]) -> None:
+    """Park a measurement session's job until the reference's scene is measured; fail it if the
+    reference has failed; measure the chunk again if the scene came meanwhile."""
+    with ctx.database.transaction() as db:
+        ref, session, job = _locked_with_reference(db, job_id)
+        if session is None or job.status != "running":
+            return
+        calibration = repo.get_calibration(db, job.campaign_id)
+        if calibration is not None and calibration.scene is not None:
+            enqueue_after_commit(db, TASK_MEASURE, job.id, frame_ids)
+        elif ref is not None and ref.status == "failed":
+            _fail(job, session, reference.failed_reason(db, ref), reason_code=REFERENCE_FAILED)
+        else:
+            reference.park_for_scene(job, session, ref)
 
 
 def _job(db: DB, job_id: str) -> Job:
@@ -316,8 +332,11 @@ def start_session(ctx: Context, job_id: str) -> None:
             # Its fit could never run: say so now rather than after measuring every frame.
             _fail(job, session, reference.failed_reason(db, ref), reason_code=REFERENCE_FAILED)
             return
-        job.status, job.stage, job.started_at = "running", STAGE_MEASURING, utcnow()
-        job.attempts += 1
+        if not (job.status == "running" and job.started_at is not None):
+            # A job sent on after its frames waited for the scene was started already.
+            job.started_at = utcnow()
+            job.attempts += 1
+        job.status, job.stage = "running", STAGE_MEASURING
         session.status = "processing"
         pending = repo.frame_ids(db, session.id, ["pending"])
         n = ctx.settings.chunk_frames
@@ -374,22 +393,30 @@ def measure_frames(ctx: Context, job_id: str, frame_ids: list[str]) -> None:
             for f in repo.frames_by_ids(db, frame_ids)
         ]
         campaign_spec, solved = campaign.spec, calibration.solved
-    try:
-        scene = ensure_scene(ctx, job_id)
-    except SceneUnmeasured as exc:
-        fail_job(ctx, job_id, str(exc))
-        return
-    measurer = _measurer(campaign_spec, solved, scene)
+        own = repo.get_session(db, job.session_id) if job.session_id else None
+        is_reference = own is not None and own.role == "reference"
     results: list[tuple[str, str, dict[str, Any] | None, int | None, str | None]] = []
-    for fid, rev, az, lkey, lsha, rkey, rsha in frames:
-        name = f"revolution {rev}, azimuth {az}"
-        try:
-            left = ctx.storage.get(lkey, sha=lsha)
-            right = ctx.storage.get(rkey, sha=rsha)
-            fp = measurer.measure_bytes(left, right, revolution=rev, azimuth_index=az, name=name)
-            results.append((fid, lsha + rsha, fp.to_dict(), int(fp.n_points), None))
-        except (FrameError, StorageError) as exc:
-            results.append((fid, lsha + rsha, None, None, str(exc)))
+    try:
+        scene: dict[str, Any] | None = ensure_scene(ctx, job_id)
+    except (SceneWait, SceneUnmeasured) as exc:
+        if not is_reference:
+            _hold_for_scene(ctx, job_id, frame_ids)
+            return
+        # The reference's own frames show nothing to measure the scene from: reported and
+        # skipped, frame by frame, so that the job ends by the usual path (its fit says why).
+        scene = None
+        results = [(f[0], f[4] + f[6], None, None, str(exc)) for f in frames]
+    if scene is not None:
+        measurer = _measurer(campaign_spec, solved, scene)
+        for fid, rev, az, lkey, lsha, rkey, rsha in frames:
+            name = f"revolution {rev}, azimuth {az}"
+            try:
+                left = ctx.storage.get(lkey, sha=lsha)
+                right = ctx.storage.get(rkey, sha=rsha)
+                fp = measurer.measure_bytes(left, right, revolution=rev, azimuth_index=az, name=name)
+                results.append((fid, lsha + rsha, fp.to_dict(), int(fp.n_points), None))
+            except (FrameError, StorageError) as exc:
+                results.append((fid, lsha + rsha, None, None, str(exc)))
     with ctx.database.transaction() as db:
         session, job = _locked(db, job_id)
         if session is None or job.status != "running":

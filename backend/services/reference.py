@@ -34,9 +34,12 @@ from backend.services.stages import (
     REFERENCE_FAILED,
     STAGE_FITTING,
     STAGE_QUEUED,
+    STAGE_STREAMING,
     TASK_FIT,
+    TASK_MEASURE,
     TASK_START,
     WAITING_REFERENCE,
+    WAITING_SCENE,
 )
 from backend.storage import Storage
 
@@ -114,18 +117,57 @@ def follow(db: DB, job: Job, session: Session, ref: Session | None) -> None:
         job.stage, job.reason_code, job.error = WAITING_REFERENCE, None, None
 
 
-def _waiting(db: DB, campaign_id: str, ref_id: str | None) -> list[tuple[Session, Job]]:
-    """The campaign's jobs waiting for its reference, each with its session, both locked."""
+def _waiting(
+    db: DB, campaign_id: str, ref_id: str | None, stages: tuple[str, ...] = (WAITING_REFERENCE, WAITING_SCENE)
+) -> list[tuple[Session, Job]]:
+    """The campaign's jobs waiting for its reference (to be fitted, or for its scene to be
+    measured with), each with its session, both locked."""
     out = []
-    for candidate in repo.jobs_in_stage(db, campaign_id, WAITING_REFERENCE):
-        if candidate.session_id is None or candidate.session_id == ref_id:
-            continue
-        session = repo.get_session(db, candidate.session_id, lock=True)
-        job = repo.get_job(db, candidate.id, lock=True)
-        if session is None or job is None or job.status != "running" or job.stage != WAITING_REFERENCE:
-            continue  # moved on meanwhile
-        out.append((session, job))
+    for stage in stages:
+        for candidate in repo.jobs_in_stage(db, campaign_id, stage):
+            if candidate.session_id is None or candidate.session_id == ref_id:
+                continue
+            session = repo.get_session(db, candidate.session_id, lock=True)
+            job = repo.get_job(db, candidate.id, lock=True)
+            if session is None or job is None or job.status != "running" or job.stage != stage:
+                continue  # moved on meanwhile
+            out.append((session, job))
     return out
+
+
+def scene_note(campaign_id: str, ref: Session | None) -> str:
+    """Why a measurement session's frames wait, and what to do."""
+    if ref is None:
+        return (
+            "waiting for a reference session: none uploaded yet; its first frames give the scene "
+            "(marker sizes, depths) that every frame is measured with; upload the campaign's reference "
+            f"session (POST /api/v1/campaigns/{campaign_id}/sessions) and this session is measured then"
+        )
+    return f"waiting for the first frames of reference session {ref.label!r}, which give the scene"
+
+
+def park_for_scene(job: Job, session: Session, ref: Session | None) -> None:
+    """Hold a measurement session's frames until its reference's scene is measured (locked rows)."""
+    job.stage = WAITING_SCENE
+    job.reason_code = NO_REFERENCE if ref is None else None
+    job.error = scene_note(job.campaign_id, ref)
+
+
+def wake_for_scene(db: DB, campaign_id: str, chunk_frames: int) -> int:
+    """Send on the jobs whose frames waited for the campaign's scene, now measured: an open
+    stream measures its pending frames, any other job starts again. Returns how many."""
+    woken = _waiting(db, campaign_id, None, (WAITING_SCENE,))
+    for session, job in woken:
+        job.reason_code, job.error = None, None
+        if session.streaming and session.open:
+            job.stage = STAGE_STREAMING
+            pending = repo.frame_ids(db, session.id, ["pending"])
+            for i in range(0, len(pending), chunk_frames):
+                enqueue_after_commit(db, TASK_MEASURE, job.id, pending[i : i + chunk_frames])
+        else:
+            job.stage = STAGE_QUEUED
+            enqueue_after_commit(db, TASK_START, job.id)
+    return len(woken)
 
 
 def fail_dependents(db: DB, ref: Session, reason: str) -> int:
@@ -151,7 +193,8 @@ def restart_dependents(db: DB, campaign_id: str, ref_id: str | None) -> int:
     """
     for _session, waiting in _waiting(db, campaign_id, ref_id):
         if waiting.reason_code == NO_REFERENCE:
-            waiting.reason_code, waiting.error = None, None
+            waiting.reason_code = None
+            waiting.error = None if waiting.stage == WAITING_REFERENCE else "waiting for reference frames"
     n = 0
     for candidate in repo.failed_jobs_with_reason(db, campaign_id, REFERENCE_FAILED):
         if candidate.session_id is None or candidate.session_id == ref_id:

@@ -19,6 +19,9 @@ STAGE_SOLVING = "solving calibration"
 STAGE_MEASURING = "measuring"
 STAGE_STREAMING = "streaming"
 WAITING_REFERENCE = "waiting for reference session"
+# A measurement session's frames wait to be measured: every frame of a campaign is measured
+# with the scene (marker sizes, depths) measured from its reference session's first frames.
+WAITING_SCENE = "waiting for reference frames"
 STAGE_FITTING = "fitting"
 STAGE_DONE = "done"
 

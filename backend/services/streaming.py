@@ -23,7 +23,14 @@ from backend.errors import Conflict, InvalidContent, NotFound
 from backend.models import Frame, Job, Session, new_id, utcnow
 from backend.services import reference
 from backend.services.ingest import _format_error, _session_row, campaign_calibration, check_new_session
-from backend.services.stages import STAGE_FITTING, STAGE_MEASURING, STAGE_STREAMING, TASK_FIT, TASK_MEASURE
+from backend.services.stages import (
+    STAGE_FITTING,
+    STAGE_MEASURING,
+    STAGE_STREAMING,
+    TASK_FIT,
+    TASK_MEASURE,
+    WAITING_SCENE,
+)
 from backend.services.textcheck import check_session_text
 from backend.settings import Settings
 from backend.storage import Storage, sha256
@@ -221,6 +228,8 @@ def close_stream(db: DB, session_id: str) -> Job:
         raise Conflict(f"session {session.label!r} has no frames yet; PUT some before closing it")
     job = repo.get_job(db, job.id, lock=True) or job
     session.open = False
+    if job.stage == WAITING_SCENE:
+        return job  # its frames wait for the reference's scene; then it starts, and finishes, as an upload
     job.stage = STAGE_MEASURING
     if counts["pending"] == 0:
         job.stage = STAGE_FITTING

@@ -1,7 +1,9 @@
 """The embedded default carries tasks from the API to a real worker process: SQLite and
 kombu's filesystem transport, no server. A hand-made campaign of uniform grey frames (no
-markers in them) goes through every step; each frame ends measured or refused with its
-reason, and the job ends with the pipeline's verdict, never stuck in the queue."""
+markers in them) goes through the real pipeline: the worker tries to measure the scene
+from its first frames and finds no marker pair at any size, so every frame is refused with
+that reason and the job fails, saying so; it ends by itself and no message stays in the
+queue."""
 
 from __future__ import annotations
 
@@ -38,11 +40,13 @@ def test_tasks_travel_through_the_filesystem_broker_to_the_worker(
             time.sleep(0.3)
         s = c.get(f"/api/v1/sessions/{session['id']}").json()
         frames = c.get(f"/api/v1/sessions/{session['id']}/frames").json()
-    assert job["attempts"] == 1 and job["stage"] in ("done", "fitting")
-    assert s["frames"]["pending"] == 0 and s["frames"]["total"] == 6
-    assert all(f["status"] == "measured" or f["error"] for f in frames)
-    if job["status"] == "failed":
-        assert job["error"] and "ref" in job["error"]
+    assert (job["status"], job["attempts"], job["stage"]) == ("failed", 1, "fitting")
+    assert job["error"].startswith("session 'ref' could not be processed: no frame could be measured"), job
+    assert "the scene (marker sizes, depths) could not be measured from reference session 'ref'" in job["error"]
+    assert "no stereo marker pair" in job["error"]
+    # Every frame ended refused, each with the reason.
+    assert s["status"] == "failed" and s["frames"]["total"] == s["frames"]["failed"] == 6
+    assert all(f["status"] == "failed" and "no stereo marker pair" in f["error"] for f in frames)
     # Every message was taken and acknowledged (late: just after the task's last commit).
     queue = embedded_stack.home / "var" / "broker" / "queue"
     deadline = time.monotonic() + 30

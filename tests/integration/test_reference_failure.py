@@ -4,11 +4,12 @@ reference and quoting its error, instead of waiting for good; once a good refere
 they restart by themselves and end with the flap tables of `flapscope process`.
 
 The tiny campaign is uploaded without its reference, so that its first measurement session
-is measured and waits (none uploaded yet); then a reference whose every image is blank (the
-right size, no marker in it) is uploaded and fails, failing the waiting session; a second
-measurement session uploaded after that fails at once, unmeasured. The real reference is
-uploaded and replaces the blank one (a campaign has one at a time): the first session is
-only fitted again (its frames kept), the second measured and fitted.
+waits, unmeasured, for the scene of a reference's first frames (none uploaded yet); then a
+reference whose every image is blank (the right size, no marker in it) is uploaded: no
+scene can be measured from it, its frames are refused saying so, it fails and fails the
+waiting session; a second measurement session uploaded after that fails at once,
+unmeasured. The real reference is uploaded and replaces the blank one (a campaign has one
+at a time): both sessions restart, are measured with its scene and fitted.
 """
 
 from __future__ import annotations
@@ -29,7 +30,7 @@ from flapscope.formats.images import decode_image, encode_png
 pytestmark = pytest.mark.integration
 
 REFERENCE, FIRST, SECOND = "50rpm-col0", "750rpm-col4-down", "750rpm-col4-down-cyc1.0"
-WAITING = "waiting for reference session"
+WAITING_SCENE = "waiting for reference frames"
 
 
 def blank_session_zip(folder: Path) -> bytes:
@@ -95,10 +96,10 @@ def test_a_failed_reference_fails_its_sessions_and_a_good_one_restarts_them(
         cid = created["id"]
         ((first_id, first_job),) = [(s["id"], s["job_id"]) for s in created["sessions"]]
 
-        # No reference yet: measured, then waiting, saying what is missing.
-        job = wait_for(pg_stack, first_job, lambda j: j["stage"] == WAITING or ended(j))
-        assert (job["status"], job["reason_code"], job["progress"]) == ("running", "no_reference", 0.9)
-        assert job["error"].startswith("waiting for a reference session: none uploaded yet; upload")
+        # No reference yet: its frames wait for the scene, saying what is missing.
+        job = wait_for(pg_stack, first_job, lambda j: j["stage"] == WAITING_SCENE or ended(j))
+        assert (job["status"], job["reason_code"], job["progress"]) == ("running", "no_reference", 0.0), job["error"]
+        assert job["error"].startswith("waiting for a reference session: none uploaded yet; its first frames")
 
         # A reference whose every frame is refused: it fails, and so does the waiting session.
         bad = post_session(pg_stack, cid, blank_session_zip(sessions / REFERENCE))
@@ -108,8 +109,9 @@ def test_a_failed_reference_fails_its_sessions_and_a_good_one_restarts_them(
         assert bad_frames["failed"] == bad_frames["total"] > 0
         assert ref_job["error"].startswith(
             f"session {REFERENCE!r} could not be processed: no frame could be measured; first problems: "
-            "r0 a0: revolution 0, azimuth 0: no marker found in the left image"
-        )
+            "r0 a0: the scene (marker sizes, depths) could not be measured from reference session "
+            f"{REFERENCE!r}: no stereo marker pair in 8 frames"
+        ), ref_job["error"]
         reason_start = (
             f"the campaign's reference session {REFERENCE!r} failed: {ref_job['error'].rstrip('. ')}; "
         )
@@ -125,8 +127,7 @@ def test_a_failed_reference_fails_its_sessions_and_a_good_one_restarts_them(
             f"reprocess it (POST /api/v1/sessions/{bad['id']}/reprocess) or retry its job "
             f"(POST /api/v1/jobs/{bad['job_id']}/retry), and this session restarts by itself"
         )
-        assert first["frames"]["pending"] == 0 and first["frames"]["measured"] > 0
-        measured = frame_states(c, first_id)
+        assert first["frames"]["pending"] == first["frames"]["total"] > 0  # never measured
 
         # A measurement session uploaded after the reference failed fails at once, unmeasured.
         second = post_session(pg_stack, cid, zip_rendered(sessions / SECOND))
@@ -139,15 +140,15 @@ def test_a_failed_reference_fails_its_sessions_and_a_good_one_restarts_them(
         # The real reference is uploaded and replaces the failed one: both sessions restart.
         good = post_session(pg_stack, cid, zip_rendered(sessions / REFERENCE))
         assert c.get(f"/api/v1/sessions/{bad['id']}").status_code == 404
-        restarted = c.get(f"/api/v1/jobs/{first_job}").json()
-        assert (restarted["status"], restarted["stage"], restarted["error"]) == ("running", WAITING, None)
-        assert c.get(f"/api/v1/jobs/{second['job_id']}").json()["status"] in ("queued", "running")
+        for job_id in (first_job, second["job_id"]):
+            restarted = c.get(f"/api/v1/jobs/{job_id}").json()
+            assert restarted["status"] in ("queued", "running") and restarted["reason_code"] is None
 
         done = pg_stack.wait_jobs([good["job_id"], first_job, second["job_id"]], timeout_s=120)
         assert [j["status"] for j in done] == ["succeeded"] * 3
         assert [j["reason_code"] for j in done] == [None] * 3
-        assert done[1]["attempts"] == 1  # the first session was started once: only its fit ran again
-        assert frame_states(c, first_id) == measured
+        assert done[1]["attempts"] == 2  # started, failed with the reference, started again
+        assert {status for status, _n in frame_states(c, first_id).values()} == {"measured"}
         campaign = c.get(f"/api/v1/campaigns/{cid}").json()
         assert {s["label"]: s["status"] for s in campaign["sessions"]} == dict.fromkeys(
             (REFERENCE, FIRST, SECOND), "succeeded"

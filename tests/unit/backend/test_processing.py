@@ -113,11 +113,20 @@ def test_a_chunk_run_twice_leaves_one_result_and_one_fit(
 
 
 def test_a_measurement_waits_for_its_reference(api: Api, tmp_path: Path, fake_pipeline: Any) -> None:
+    """Every frame of a campaign is measured with the scene of its reference's first frames:
+    without a reference a measurement session's frames wait, unmeasured, then are measured."""
     created = upload(api, tmp_path, {"m1": labelled("m1")}, {"m1": 50})
     cid, job_id = created["id"], created["sessions"][0]["job_id"]
     drain(api)
     job = api.client.get(f"/api/v1/jobs/{job_id}").json()
-    assert (job["status"], job["stage"]) == ("running", "waiting for reference session")
+    assert (job["status"], job["stage"], job["reason_code"]) == (
+        "running",
+        "waiting for reference frames",
+        "no_reference",
+    )
+    assert job["error"].startswith("waiting for a reference session: none uploaded yet; its first frames give")
+    frames = api.client.get(f"/api/v1/sessions/{created['sessions'][0]['id']}").json()["frames"]
+    assert frames["pending"] == frames["total"] == 6 and fake_pipeline.CALLS["measure"] == 0
     folder = (
         write_campaign_folder(tmp_path / "r", sessions={"ref": labelled("ref", "reference")}) / "sessions/ref"
     )

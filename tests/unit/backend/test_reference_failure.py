@@ -1,8 +1,9 @@
-"""Measurement sessions follow their campaign's reference session to an end: they wait while
-it runs (saying so when there is none yet), fail with it by whatever path it fails (its fit,
-its job failing unexpectedly, its deletion), fail at once when they come after it failed,
-and restart by themselves when a new reference is uploaded or the failed one is reprocessed
-or retried, their measured frames kept so that only the fit runs again.
+"""Measurement sessions follow their campaign's reference session to an end: their frames wait
+for the scene measured from its first frames (saying so when there is none yet), they wait
+for its fit, fail with it by whatever path it fails (its fit, its job failing unexpectedly,
+its deletion), fail at once when they come after it failed, and restart by themselves when
+a new reference is uploaded or the failed one is reprocessed or retried, their measured
+frames kept so that only the fit runs again.
 
 On SQLite with the stand-in pipeline (fake_pipeline.py: a reference needs
 ``REFERENCE_NEEDS["revolutions"]`` revolutions, 2 unless a test changes it); tasks are
@@ -24,6 +25,7 @@ from flapscope.formats.images import encode_png
 
 START, MEASURE, FIT = "flapscope.start_session", "flapscope.measure_frames", "flapscope.fit_session"
 WAITING = "waiting for reference session"
+WAITING_SCENE = "waiting for reference frames"
 
 
 def grey(level: int) -> bytes:
@@ -117,17 +119,23 @@ def test_without_a_reference_a_measurement_waits_and_says_none_is_uploaded(
     cid, m1 = created["id"], created["sessions"][0]["id"]
     drain(api)
     job = session(api, m1)["job"]
-    assert (job["status"], job["stage"], job["reason_code"]) == ("running", WAITING, "no_reference")
+    assert (job["status"], job["stage"], job["reason_code"]) == ("running", WAITING_SCENE, "no_reference")
     assert job["error"] == (
-        "waiting for a reference session: none uploaded yet; upload the campaign's reference session "
-        f"(POST /api/v1/campaigns/{cid}/sessions) and this session is fitted once it is processed"
+        "waiting for a reference session: none uploaded yet; its first frames give the scene (marker sizes, "
+        "depths) that every frame is measured with; upload the campaign's reference session "
+        f"(POST /api/v1/campaigns/{cid}/sessions) and this session is measured then"
     )
-    assert session(api, m1)["status"] == "processing"
+    assert session(api, m1)["status"] == "processing" and session(api, m1)["frames"]["pending"] == 6
 
     add_session(api, cid, session_folder(tmp_path, "ref", "reference", 20))
     # A reference exists now: still waiting, but no longer for "none uploaded yet".
     job = session(api, m1)["job"]
-    assert (job["status"], job["stage"], job["reason_code"], job["error"]) == ("running", WAITING, None, None)
+    assert (job["status"], job["stage"], job["reason_code"], job["error"]) == (
+        "running",
+        WAITING_SCENE,
+        None,
+        "waiting for reference frames",
+    )
     drain(api)
     assert state(api, m1) == ("succeeded", "succeeded", "done", None)
     assert flap_levels(api, m1) == flap_of(30)
@@ -141,7 +149,7 @@ def test_a_failing_reference_fails_the_sessions_waiting_on_it_and_a_new_one_rest
     ms = {s["label"]: s["id"] for s in created["sessions"]}
     jobs = {s["label"]: s["job_id"] for s in created["sessions"]}
     drain(api)
-    assert {state(api, sid) for sid in ms.values()} == {("processing", "running", WAITING, "no_reference")}
+    assert {state(api, sid) for sid in ms.values()} == {("processing", "running", WAITING_SCENE, "no_reference")}
 
     bad = add_session(api, cid, session_folder(tmp_path, "ref", "reference", 20, revolutions=1))
     drain(api)
@@ -153,7 +161,7 @@ def test_a_failing_reference_fails_the_sessions_waiting_on_it_and_a_new_one_rest
         s = session(api, sid)
         assert (s["status"], s["job"]["id"], s["job"]["status"]) == ("failed", jobs[label], "failed")
         assert (s["job"]["error"], s["job"]["reason_code"]) == (reason, "reference_failed")
-        assert s["frames"]["measured"] == 6  # measured before they waited: kept for the restart
+        assert s["frames"]["measured"] == 6  # measured with its scene, then waited: kept for the restart
 
     # One reference at a time: a new upload replaces the failed one (its files go too).
     good = session_folder(tmp_path, "ref-2", "reference", 20)
@@ -240,6 +248,9 @@ def test_a_reference_job_failing_unexpectedly_fails_its_waiting_sessions_and_a_r
 
     fixed = fake_pipeline.reference_result
     monkeypatch.setattr(fake_pipeline, "reference_result", crash)
+    # The reference measured (its scene sends m1 on), m1 measured and waiting, then the fit crashes.
+    assert drain(api, limit=2) == [START, MEASURE]
+    assert run_job(api, m1_job) == [START, MEASURE, FIT]  # its fit finds the reference running: waits
     with pytest.raises(RuntimeError, match="the hub solver crashed"):
         drain(api)
     assert state(api, m1) == ("processing", "running", WAITING, None)  # until the worker reports it:
@@ -277,7 +288,7 @@ def test_deleting_the_reference_fails_the_sessions_waiting_on_it_until_a_new_one
     cid, m1 = created["id"], created["sessions"][0]["id"]
     drain(api)
     ref = add_session(api, cid, session_folder(tmp_path, "ref", "reference", 20))
-    assert state(api, m1) == ("processing", "running", WAITING, None)
+    assert state(api, m1) == ("processing", "running", WAITING_SCENE, None)
     assert api.client.delete(f"/api/v1/sessions/{ref['id']}", headers=api.auth).status_code == 204
     s = session(api, m1)
     assert (s["status"], s["job"]["status"], s["job"]["reason_code"]) == (
@@ -299,7 +310,7 @@ def test_deleting_the_reference_fails_the_sessions_waiting_on_it_until_a_new_one
         )
 
     add_session(api, cid, session_folder(tmp_path, "ref", "reference", 25))
-    assert state(api, m1) == ("processing", "running", WAITING, None)
+    assert state(api, m1) == ("pending", "queued", "queued", None)  # never measured: starts again
     drain(api)
     assert state(api, m1) == ("succeeded", "succeeded", "done", None)
     assert flap_levels(api, m1) == flap_of(25)
