@@ -110,8 +110,40 @@ class CameraModel:
 
 
 @dataclass(frozen=True)
+class ParameterCovariance:
+    """The covariance of named calibration parameters (calibration.json's ``covariance``).
+
+    ``parameters``: P names, e.g. ``left.fx`` ... ``right.k3``, ``rvec_rad.x`` ...
+    ``T.z`` (docs/calibration.md lists them and their units: px for fx fy cx cy, none for
+    distortion coefficients, rad for the Rodrigues vector of R, the target's unit (mm)
+    for T); ``matrix``: P rows of P, in those units' products. A parameter not named was
+    held fixed (no variance).
+    """
+
+    parameters: tuple[str, ...]
+    matrix: tuple[tuple[float, ...], ...]
+
+    @property
+    def array(self) -> NDArray[np.float64]:
+        """(P, P) float64."""
+        return np.array(self.matrix, dtype=np.float64).reshape(len(self.parameters), len(self.parameters))
+
+    def std(self) -> dict[str, float]:
+        """Each parameter's standard deviation: the square root of the diagonal."""
+        d = np.sqrt(np.maximum(np.diag(self.array), 0.0))
+        return {n: float(v) for n, v in zip(self.parameters, d, strict=True)}
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"parameters": list(self.parameters), "matrix": [list(r) for r in self.matrix]}
+
+
+@dataclass(frozen=True)
 class Calibration:
-    """A solved stereo calibration: X_right = R X_left + T (mm)."""
+    """A solved stereo calibration: X_right = R X_left + T (mm).
+
+    ``covariance`` and ``std`` (optional, docs/calibration.md): the covariance of the
+    solved rig parameters and their standard deviations, by parameter name.
+    """
 
     image_size: tuple[int, int]
     left: CameraModel
@@ -119,6 +151,16 @@ class Calibration:
     R: Matrix3
     T: tuple[float, float, float]
     rms_px: float | None = None
+    covariance: ParameterCovariance | None = None
+    std: tuple[tuple[str, float], ...] | None = None
+
+    @property
+    def parameter_std(self) -> dict[str, float]:
+        """Standard deviation of each rig parameter: ``std`` if given, else from the
+        covariance's diagonal; empty when the file has neither."""
+        if self.std is not None:
+            return dict(self.std)
+        return {} if self.covariance is None else self.covariance.std()
 
     @property
     def R_array(self) -> NDArray[np.float64]:
@@ -143,6 +185,10 @@ class Calibration:
         }
         if self.rms_px is not None:
             out["rms_px"] = self.rms_px
+        if self.covariance is not None:
+            out["covariance"] = self.covariance.to_dict()
+        if self.std is not None:
+            out["std"] = dict(self.std)
         return out
 
 

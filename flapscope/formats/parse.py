@@ -25,6 +25,7 @@ from flapscope.formats.models import (
     ImagePair,
     MarkerSpec,
     Matrix3,
+    ParameterCovariance,
     Role,
     Rotation,
     Rotor,
@@ -148,6 +149,8 @@ def parse_calibration(obj: dict[str, Any], file: str) -> Calibration:
     if T is not None and np.linalg.norm(T) == 0:
         f.problem("T", "must not be zero: the two cameras cannot be at the same place")
     rms = f.number(obj, "rms_px", required=False, minimum=0.0)
+    covariance = _covariance(f, obj) if "covariance" in obj else None
+    std = _std(f, obj, covariance) if "std" in obj else None
     f.raise_if_any()
     return Calibration(
         image_size=cast(tuple[int, int], size),
@@ -156,7 +159,64 @@ def parse_calibration(obj: dict[str, Any], file: str) -> Calibration:
         R=cast(Matrix3, R),
         T=cast(tuple[float, float, float], T),
         rms_px=rms,
+        covariance=covariance,
+        std=std,
     )
+
+
+def _covariance(f: Fields, obj: dict[str, Any]) -> ParameterCovariance | None:
+    """The optional ``covariance``: unique parameter names and a symmetric positive
+    semi-definite matrix over them (docs/calibration.md)."""
+    cov = f.object(obj, "covariance")
+    if cov is None:
+        return None
+    names = f.array(cov, "parameters", "covariance")
+    if names is None:
+        return None
+    if not names or not all(isinstance(n, str) and n for n in names):
+        f.problem("covariance.parameters", "must be a non-empty array of parameter names (strings)")
+        return None
+    repeated = sorted({n for n in names if names.count(n) > 1})
+    if repeated:
+        f.problem("covariance.parameters", f"names a parameter more than once: {', '.join(repeated)}")
+        return None
+    m = f.matrix(cov, "matrix", "covariance", len(names), len(names))
+    if m is None:
+        return None
+    a = np.array(m, dtype=np.float64)
+    d = np.diag(a)
+    scale = np.sqrt(np.maximum(np.outer(d, d), 0.0))
+    if np.any(d < 0) or not np.all(np.abs(a - a.T) <= 1e-9 * scale + 1e-300):
+        f.problem("covariance.matrix", "must be symmetric with a non-negative diagonal")
+        return None
+    # Positive semi-definite, judged on the correlation matrix so that units do not matter.
+    inv = np.where(d > 0, 1.0 / np.sqrt(np.where(d > 0, d, 1.0)), 0.0)
+    if np.linalg.eigvalsh(a * np.outer(inv, inv)).min() < -1e-6:
+        f.problem("covariance.matrix", "is not positive semi-definite (not a covariance)")
+        return None
+    return ParameterCovariance(tuple(names), m)
+
+
+def _std(
+    f: Fields, obj: dict[str, Any], covariance: ParameterCovariance | None
+) -> tuple[tuple[str, float], ...] | None:
+    """The optional ``std``: parameter name -> standard deviation (>= 0), agreeing with the
+    covariance's diagonal where both name a parameter."""
+    value = obj.get("std")
+    if not isinstance(value, dict) or not value:
+        f.problem("std", "must be a non-empty object of parameter name -> standard deviation")
+        return None
+    out: list[tuple[str, float]] = []
+    diag = covariance.std() if covariance is not None else {}
+    for name, v in value.items():
+        x = f.check_number(v, f"std.{name}", minimum=0.0)
+        if x is None:
+            continue
+        if name in diag and abs(x - diag[name]) > 1e-6 * max(x, diag[name]):
+            f.problem(f"std.{name}", f"{x:g} is not the square root of its covariance ({diag[name]:g})")
+            continue
+        out.append((str(name), x))
+    return tuple(out)
 
 
 def parse_calibration_images(obj: dict[str, Any], file: str) -> CalibrationImages:

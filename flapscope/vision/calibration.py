@@ -2,10 +2,19 @@
 
 Each camera is calibrated on its own (:mod:`flapscope.vision.calibration_camera`:
 ``cv2.calibrateCamera``, OpenCV's 5-coefficient model by default, standout views dropped),
-then the pair (``cv2.stereoCalibrate`` with those intrinsics fixed, or refined on
-request). A pair is used for the stereo solve when both its images gave a usable view;
-pairs that stand out in the stereo solve (RMS > 3 x median and > 0.5 px) are dropped one
-by one like views. Everything dropped says why.
+then the pair with ``cv2.stereoCalibrate``, those intrinsics fixed. A pair is used for the
+stereo solve when both its images gave a usable view; pairs that stand out in the stereo
+solve (RMS > 3 x median and > 0.5 px) are dropped one by one like views. Everything
+dropped says why.
+
+By default (``method="bundle"``) that solution is only the start of a stereo bundle
+adjustment (:mod:`flapscope.vision.calibration_bundle`, docs/calibration.md) that refines
+both cameras' intrinsics and distortion, R, T and every view's pose together, with the
+images that only one camera could use; single corners whose residual stands out (over 5
+robust sigmas) are dropped and named in the report, in each camera's own solve and in the
+adjustment. The solved :class:`~flapscope.formats.Calibration` then carries the
+covariance and standard deviations of its rig parameters. ``method="opencv"`` stops at
+``cv2.stereoCalibrate`` (intrinsics fixed, or refined there with ``refine_intrinsics``).
 
 Refused with :class:`CalibrationError` (message: what to do; ``report``: what was seen):
 fewer than ``min_views`` (default 6) usable views per camera or pairs for the stereo
@@ -28,11 +37,20 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-from flapscope.formats import Bundle, Calibration, CalibrationImages, CameraModel, Target
+from flapscope.formats import Bundle, Calibration, CalibrationImages, CameraModel, ParameterCovariance, Target
 from flapscope.formats.images import Image, ImageError, read_image
+from flapscope.vision.calibration_bundle import (
+    BundleImage,
+    BundleStart,
+    bundle_adjust,
+    distortion_length,
+    rig_parameter_names,
+)
 from flapscope.vision.calibration_camera import (
+    CORNER_SIGMA,
     CRITERIA,
     DIST_FLAGS,
+    MAX_BAD_FRACTION,
     MAX_RMS_PX,
     MIN_VIEWS,
     OUTLIER_FACTOR,
@@ -49,6 +67,7 @@ from flapscope.vision.calibration_camera import (
 from flapscope.vision.calibration_report import (
     CalibrationError,
     CameraReport,
+    DroppedCorner,
     DroppedView,
     PairResidual,
     StereoReport,
@@ -63,7 +82,14 @@ from flapscope.vision.targets import (
     symmetric_orders,
 )
 
+Method = Literal["bundle", "opencv"]
+"""How the stereo rig is solved: ``bundle``, a stereo bundle adjustment of everything
+together, with corner outliers dropped and the covariance; ``opencv``,
+``cv2.stereoCalibrate`` after each camera's own ``cv2.calibrateCamera``."""
+
 __all__ = [
+    "CORNER_SIGMA",
+    "MAX_BAD_FRACTION",
     "MAX_RMS_PX",
     "MIN_VIEWS",
     "OUTLIER_FACTOR",
@@ -72,7 +98,9 @@ __all__ = [
     "CameraCalibration",
     "CameraReport",
     "DistortionModel",
+    "DroppedCorner",
     "DroppedView",
+    "Method",
     "PairResidual",
     "PairView",
     "StereoCalibration",
@@ -84,6 +112,7 @@ __all__ = [
     "calibrate_stereo",
     "calibrate_stereo_images",
     "detect_view",
+    "rig_parameter_names",
 ]
 
 
@@ -123,16 +152,18 @@ def _reconcile_orders(
     left_poses: list[tuple[NDArray[np.float64], NDArray[np.float64]]],
     K_right: NDArray[np.float64],
     dist_right: NDArray[np.float64],
-) -> list[TargetPoints]:
-    """Right views relabelled, where the target's symmetry allows, to agree with the left.
+) -> list[tuple[TargetPoints, NDArray[np.intp]]]:
+    """Right views relabelled, where the target's symmetry allows, to agree with the left,
+    each with its permutation (relabelled point k is point perm[k] of the detection).
 
     A symmetric target (a square grid, a chessboard up to 180 deg) can be labelled
     differently in the two images of a pair; the labelling that puts the right camera where
     the other pairs put it (the median stereo translation) is the one that matches.
     """
-    options: list[list[tuple[TargetPoints, NDArray[np.float64]]]] = []
+    Option = tuple[TargetPoints, NDArray[np.intp], NDArray[np.float64]]
+    options: list[list[Option]] = []
     for lp, rp, (rl, tl) in zip(left, right, left_poses, strict=True):
-        row: list[tuple[TargetPoints, NDArray[np.float64]]] = []
+        row: list[Option] = []
         for perm in symmetric_orders(rp.object_points, *rp.grid):
             relabelled = replace(rp, image_points=rp.image_points[perm])
             ok, rr, tr = cv2.solvePnP(
@@ -142,38 +173,64 @@ def _reconcile_orders(
                 t = _relative_translation(
                     rl, tl, np.asarray(rr, np.float64).ravel(), np.asarray(tr, np.float64).ravel()
                 )
-                row.append((relabelled, t))
-        options.append(row or [(rp, np.full(3, np.inf))])
-    median_t = np.median(np.array([row[0][1] for row in options]), axis=0)
-    return [min(row, key=lambda o: float(np.linalg.norm(o[1] - median_t)))[0] for row in options]
+                row.append((relabelled, perm, t))
+        identity = np.arange(len(rp.image_points), dtype=np.intp)
+        options.append(row or [(rp, identity, np.full(3, np.inf))])
+    median_t = np.median(np.array([row[0][2] for row in options]), axis=0)
+    best = [min(row, key=lambda o: float(np.linalg.norm(o[2] - median_t))) for row in options]
+    return [(o[0], o[1]) for o in best]
 
 
 def calibrate_stereo(
     pairs: Sequence[PairView],
     image_size: tuple[int, int],
     *,
+    method: Method = "bundle",
     distortion: DistortionModel = "k1k2p1p2k3",
-    refine_intrinsics: bool = False,
+    refine_intrinsics: bool | None = None,
     min_views: int = MIN_VIEWS,
     max_rms_px: float = MAX_RMS_PX,
     outlier_factor: float = OUTLIER_FACTOR,
     outlier_min_px: float = OUTLIER_MIN_PX,
+    corner_sigma: float | None = CORNER_SIGMA,
+    max_bad_fraction: float = MAX_BAD_FRACTION,
     target: Target | None = None,
 ) -> StereoCalibration:
     """The stereo calibration (X_right = R X_left + T, T in the target's unit, mm) of a rig.
 
     Each camera is calibrated from every view in which it found the target; the stereo
-    solve uses the pairs found in both images and not dropped from either camera, with
-    each camera's intrinsics fixed (``refine_intrinsics=False``) or as a starting guess.
-    ``image_size`` is (width, height) px. Raises CalibrationError, with the report so far,
-    for too few views or pairs and for an RMS over ``max_rms_px``.
+    solve starts from the pairs found in both images and not dropped from either camera.
+    ``image_size`` is (width, height) px.
+
+    ``method="bundle"`` (the default): a stereo bundle adjustment
+    (:mod:`flapscope.vision.calibration_bundle`) refines both cameras' intrinsics and
+    distortion, R, T and every view's pose together, the views that only one camera
+    could use included; corners whose residual is over ``corner_sigma`` robust sigmas
+    (None: keep all) are dropped, in each camera's own solve and in the adjustment, and
+    a view with more than ``max_bad_fraction`` of its corners so is dropped whole. The
+    calibration carries the covariance and standard deviations of the rig parameters.
+    ``refine_intrinsics=False`` fixes each camera's own intrinsics (R, T and the poses
+    only, and their covariance given those intrinsics).
+
+    ``method="opencv"``: ``cv2.stereoCalibrate`` with each camera's intrinsics fixed
+    (``refine_intrinsics`` None or False) or as a starting guess (True); every corner
+    kept, no covariance.
+
+    Raises CalibrationError, with the report so far, for too few views or pairs and for
+    an RMS over ``max_rms_px``.
     """
+    if method not in ("bundle", "opencv"):
+        raise ValueError(f"method must be 'bundle' or 'opencv', not {method!r}")
+    refine = (method == "bundle") if refine_intrinsics is None else bool(refine_intrinsics)
+    screen = corner_sigma if method == "bundle" else None
     options = {
         "distortion": distortion,
         "min_views": min_views,
         "max_rms_px": max_rms_px,
         "outlier_factor": outlier_factor,
         "outlier_min_px": outlier_min_px,
+        "corner_sigma": screen,
+        "max_bad_fraction": max_bad_fraction,
     }
     if len({p.name for p in pairs}) != len(pairs):
         raise ValueError("pair names must be unique")
@@ -205,25 +262,35 @@ def calibrate_stereo(
     rpts = [p.right for p in chosen if isinstance(p.right, TargetPoints)]
     names = [p.name for p in chosen]
     min_pairs = max(int(min_views), 3)
-    if len(chosen) < min_pairs:
-        message = too_few("stereo", len(chosen), min_pairs, dropped)
+
+    def refuse(message: str, stereo_dropped: Sequence[DroppedView]) -> CalibrationError:
         report = StereoReport.empty(image_size, target, left.report, right.report)
-        raise CalibrationError(message, replace(report, dropped=tuple(dropped), error=message))
+        return CalibrationError(message, replace(report, dropped=tuple(stereo_dropped), error=message))
+
+    if len(chosen) < min_pairs:
+        raise refuse(too_few("stereo", len(chosen), min_pairs, dropped), dropped)
 
     K1, d1 = left.model.K_array, left.model.dist_array
     K2, d2 = right.model.K_array, right.model.dist_array
-    rpts = _reconcile_orders(lpts, rpts, _left_poses(lpts, K1, d1), K2, d2)
+    reconciled = _reconcile_orders(lpts, rpts, _left_poses(lpts, K1, d1), K2, d2)
+    rpts = [r for r, _ in reconciled]
+    rperm = [perm for _, perm in reconciled]
+    lmask = [_corner_mask(left.report, n, len(p.image_points)) for n, p in zip(names, lpts, strict=True)]
+    rmask = [
+        _corner_mask(right.report, n, len(p.image_points))[perm]
+        for n, p, perm in zip(names, rpts, rperm, strict=True)
+    ]
+    both = [a & b for a, b in zip(lmask, rmask, strict=True)]
     flags = DIST_FLAGS[distortion] | (
-        cv2.CALIB_USE_INTRINSIC_GUESS if refine_intrinsics else cv2.CALIB_FIX_INTRINSIC
+        cv2.CALIB_USE_INTRINSIC_GUESS if refine and method == "opencv" else cv2.CALIB_FIX_INTRINSIC
     )
     active = list(range(len(chosen)))
     while True:
-        obj = [f32(lpts[i].object_points) for i in active]
         try:
-            rms, K1s, d1s, K2s, d2s, R, T, _, _, _, _, per_view = cv2.stereoCalibrateExtended(
-                obj,
-                [f32(lpts[i].image_points) for i in active],
-                [f32(rpts[i].image_points) for i in active],
+            rms, K1s, d1s, K2s, d2s, R, T, _, _, rvecs, tvecs, per_view = cv2.stereoCalibrateExtended(
+                [f32(lpts[i].object_points[both[i]]) for i in active],
+                [f32(lpts[i].image_points[both[i]]) for i in active],
+                [f32(rpts[i].image_points[both[i]]) for i in active],
                 K1.copy(),
                 d1.copy(),
                 K2.copy(),
@@ -235,12 +302,11 @@ def calibrate_stereo(
                 criteria=CRITERIA,
             )
         except cv2.error as exc:
-            message = (
+            raise refuse(
                 f"stereo: OpenCV cannot solve these {len(active)} pairs ({exc.msg.strip()}): "
-                "take pairs with the target tilted in different directions"
-            )
-            report = StereoReport.empty(image_size, target, left.report, right.report)
-            raise CalibrationError(message, replace(report, dropped=tuple(dropped), error=message)) from exc
+                "take pairs with the target tilted in different directions",
+                dropped,
+            ) from exc
         pv = np.asarray(per_view, dtype=np.float64).reshape(-1, 2)
         pair_rms = [float(np.sqrt((a * a + b * b) / 2.0)) for a, b in pv]
         standout = find_outlier(pair_rms, outlier_factor, outlier_min_px) if len(active) > min_pairs else None
@@ -257,40 +323,259 @@ def calibrate_stereo(
         )
         del active[k]
 
-    left_model, right_model = left.model, right.model
-    if refine_intrinsics:
-        left_model = CameraModel.from_arrays(np.asarray(K1s, np.float64), np.asarray(d1s, np.float64))
-        right_model = CameraModel.from_arrays(np.asarray(K2s, np.float64), np.asarray(d2s, np.float64))
     R_rows = np.asarray(R, dtype=np.float64).reshape(3, 3)
     T_vec = np.asarray(T, dtype=np.float64).ravel()
-    calibration = Calibration(
-        image_size=image_size,
-        left=left_model,
-        right=right_model,
-        R=tuple(tuple(float(v) for v in row) for row in R_rows),  # type: ignore[arg-type]
-        T=(float(T_vec[0]), float(T_vec[1]), float(T_vec[2])),
-        rms_px=float(rms),
-    )
-    report = StereoReport(
-        image_size=image_size,
-        target=target,
-        left=replace(left.report, model=left_model) if refine_intrinsics else left.report,
-        right=replace(right.report, model=right_model) if refine_intrinsics else right.report,
-        stereo_rms_px=float(rms),
-        baseline=calibration.baseline_mm,
-        pairs=tuple(
-            PairResidual(names[i], pair_rms[j], float(pv[j, 0]), float(pv[j, 1]))
-            for j, i in enumerate(active)
-        ),
-        dropped=tuple(dropped),
-        R=calibration.R,
-        T=calibration.T,
-        refine_intrinsics=refine_intrinsics,
-    )
-    problem = rms_problem("stereo", float(rms), max_rms_px)
+    if method == "opencv":
+        left_model, right_model = left.model, right.model
+        if refine:
+            left_model = CameraModel.from_arrays(np.asarray(K1s, np.float64), np.asarray(d1s, np.float64))
+            right_model = CameraModel.from_arrays(np.asarray(K2s, np.float64), np.asarray(d2s, np.float64))
+        calibration = _calibration(image_size, left_model, right_model, R_rows, T_vec, float(rms))
+        report = StereoReport(
+            image_size=image_size,
+            target=target,
+            left=replace(left.report, model=left_model) if refine else left.report,
+            right=replace(right.report, model=right_model) if refine else right.report,
+            stereo_rms_px=float(rms),
+            baseline=calibration.baseline_mm,
+            pairs=tuple(
+                PairResidual(names[i], pair_rms[j], float(pv[j, 0]), float(pv[j, 1]))
+                for j, i in enumerate(active)
+            ),
+            dropped=tuple(dropped),
+            R=calibration.R,
+            T=calibration.T,
+            refine_intrinsics=refine,
+            method="opencv",
+        )
+    else:
+        stereo = _StereoStart(
+            names=[names[i] for i in active],
+            left=[lpts[i] for i in active],
+            right=[rpts[i] for i in active],
+            right_perm=[rperm[i] for i in active],
+            left_mask=[lmask[i] for i in active],
+            right_mask=[rmask[i] for i in active],
+            poses=[np.r_[np.ravel(r), np.ravel(t)] for r, t in zip(rvecs, tvecs, strict=True)],
+            R=R_rows,
+            T=T_vec,
+        )
+        calibration, report = _bundle(
+            pairs,
+            cams,
+            stereo,
+            dropped,
+            image_size,
+            target,
+            distortion=distortion,
+            refine=refine,
+            corner_sigma=screen,
+            max_bad_fraction=max_bad_fraction,
+        )
+        if len(report.pairs) < min_pairs:
+            raise refuse(too_few("stereo", len(report.pairs), min_pairs, report.dropped), report.dropped)
+    problem = rms_problem("stereo", float(report.stereo_rms_px or 0.0), max_rms_px)
     if problem is not None:
         raise CalibrationError(problem, replace(report, error=problem))
     return StereoCalibration(calibration, report)
+
+
+def _calibration(
+    image_size: tuple[int, int],
+    left: CameraModel,
+    right: CameraModel,
+    R: NDArray[np.float64],
+    T: NDArray[np.float64],
+    rms_px: float,
+    covariance: ParameterCovariance | None = None,
+) -> Calibration:
+    return Calibration(
+        image_size=image_size,
+        left=left,
+        right=right,
+        R=tuple(tuple(float(v) for v in row) for row in R),  # type: ignore[arg-type]
+        T=(float(T[0]), float(T[1]), float(T[2])),
+        rms_px=rms_px,
+        covariance=covariance,
+        std=None if covariance is None else tuple(covariance.std().items()),
+    )
+
+
+def _corner_mask(report: CameraReport, name: str, count: int) -> NDArray[np.bool_]:
+    """(count,) bool: the corners of view ``name`` that its camera's own solve kept."""
+    mask = np.ones(count, dtype=bool)
+    for c in report.corners_dropped:
+        if c.view == name:
+            mask[c.corner] = False
+    return mask
+
+
+@dataclass(frozen=True)
+class _StereoStart:
+    """The pairs that the stereo solve kept (right points relabelled to agree with the left:
+    point k is point right_perm[k] of the detection), the corners each camera kept, the
+    left-frame target poses (6,) and R, T that cv2.stereoCalibrate found."""
+
+    names: list[str]
+    left: list[TargetPoints]
+    right: list[TargetPoints]
+    right_perm: list[NDArray[np.intp]]
+    left_mask: list[NDArray[np.bool_]]
+    right_mask: list[NDArray[np.bool_]]
+    poses: list[NDArray[np.float64]]
+    R: NDArray[np.float64]
+    T: NDArray[np.float64]
+
+
+def _bundle(
+    pairs: Sequence[PairView],
+    cams: dict[str, CameraCalibration],
+    stereo: _StereoStart,
+    dropped: list[DroppedView],
+    image_size: tuple[int, int],
+    target: Target | None,
+    *,
+    distortion: DistortionModel,
+    refine: bool,
+    corner_sigma: float | None,
+    max_bad_fraction: float,
+) -> tuple[Calibration, StereoReport]:
+    """The bundle-adjusted calibration and its report, from the stereo solve's start."""
+    images: list[BundleImage] = []
+    masks: list[NDArray[np.bool_]] = []
+    poses: list[NDArray[np.float64]] = []
+    for v, name in enumerate(stereo.names):
+        lp, rp = stereo.left[v], stereo.right[v]
+        images.append(
+            BundleImage(name, 0, v, False, lp.object_points, lp.image_points, np.arange(len(lp.image_points)))
+        )
+        images.append(BundleImage(name, 1, v, True, rp.object_points, rp.image_points, stereo.right_perm[v]))
+        masks += [stereo.left_mask[v], stereo.right_mask[v]]
+        poses.append(stereo.poses[v])
+    # Views that one camera used in its own solve but that are not in the stereo solve.
+    in_stereo = set(stereo.names)
+    singles: dict[int, str] = {}
+    if refine:
+        by_name = {p.name: p for p in pairs}
+        for c, side in enumerate(("left", "right")):
+            cam = cams[side]
+            for vr in cam.report.views:
+                found = getattr(by_name[vr.name], side)
+                if vr.name in in_stereo or not isinstance(found, TargetPoints):
+                    continue
+                mask = _corner_mask(cam.report, vr.name, len(found.image_points))
+                ok, r, t = cv2.solvePnP(
+                    found.object_points[mask],
+                    found.image_points[mask],
+                    cam.model.K_array,
+                    cam.model.dist_array,
+                    flags=cv2.SOLVEPNP_ITERATIVE,
+                )
+                if not ok:
+                    continue
+                singles[len(poses)] = side
+                images.append(
+                    BundleImage(
+                        vr.name,
+                        c,
+                        len(poses),
+                        False,
+                        found.object_points,
+                        found.image_points,
+                        np.arange(len(found.image_points)),
+                    )
+                )
+                masks.append(mask)
+                poses.append(np.r_[np.ravel(r), np.ravel(t)])
+    left, right = cams["left"], cams["right"]
+    nd = distortion_length(distortion)
+    start = BundleStart(
+        (left.model.K_array, right.model.K_array),
+        (_dist(left.model.dist_array, nd), _dist(right.model.dist_array, nd)),
+        np.asarray(cv2.Rodrigues(stereo.R)[0], np.float64).ravel(),
+        stereo.T,
+        np.array(poses),
+    )
+    result = bundle_adjust(
+        images,
+        start,
+        distortion=distortion,
+        refine_intrinsics=refine,
+        active=masks,
+        corner_sigma=corner_sigma,
+        max_bad_fraction=max_bad_fraction,
+    )
+    for view, reason in sorted(result.dropped_views.items()):
+        name = images[[im.view for im in images].index(view)].name
+        if view in singles:
+            reason = f"{singles[view]} image alone (not in the stereo solve): {reason}"
+        dropped.append(DroppedView(name, reason))
+    left_model = CameraModel.from_arrays(result.K[0], result.dist[0]) if refine else left.model
+    right_model = CameraModel.from_arrays(result.K[1], result.dist[1]) if refine else right.model
+    covariance = ParameterCovariance(
+        result.parameters, tuple(tuple(float(x) for x in row) for row in result.covariance)
+    )
+    calibration = _calibration(
+        image_size, left_model, right_model, result.R, result.T, result.rms_px, covariance
+    )
+    sq = [np.sum(r[a] ** 2) for r, a in zip(result.residuals, result.active, strict=True)]
+    cnt = [int(a.sum()) for a in result.active]
+    pair_rows: list[PairResidual] = []
+    single_rows: list[ViewResidual] = []
+    for v in range(len(poses)):
+        ims = [i for i, im in enumerate(images) if im.view == v and cnt[i] > 0]
+        if not ims:
+            continue
+        if v in singles:
+            (i,) = ims
+            single_rows.append(
+                ViewResidual(f"{singles[v]}: {images[i].name}", float(np.sqrt(sq[i] / cnt[i])), cnt[i])
+            )
+            continue
+        il, ir = ims
+        both = float(np.sqrt((sq[il] + sq[ir]) / (cnt[il] + cnt[ir])))
+        pair_rows.append(
+            PairResidual(
+                images[il].name, both, float(np.sqrt(sq[il] / cnt[il])), float(np.sqrt(sq[ir] / cnt[ir]))
+            )
+        )
+    corners = left.report.corners_dropped + right.report.corners_dropped + result.dropped_corners
+    report = StereoReport(
+        image_size=image_size,
+        target=target,
+        left=replace(left.report, model=left_model),
+        right=replace(right.report, model=right_model),
+        stereo_rms_px=result.rms_px,
+        baseline=calibration.baseline_mm,
+        pairs=tuple(pair_rows),
+        dropped=tuple(dropped),
+        R=calibration.R,
+        T=calibration.T,
+        refine_intrinsics=refine,
+        method="bundle",
+        std=tuple(covariance.std().items()),
+        baseline_std=_baseline_std(result.T, covariance),
+        sigma_px=result.sigma_px,
+        corners_dropped=corners,
+        single_views=tuple(single_rows),
+        iterations=result.iterations,
+    )
+    return calibration, report
+
+
+def _dist(d: NDArray[np.float64], n: int) -> NDArray[np.float64]:
+    out = np.zeros(n)
+    d = np.asarray(d, dtype=np.float64).ravel()[:n]
+    out[: d.size] = d
+    return out
+
+
+def _baseline_std(T: NDArray[np.float64], covariance: ParameterCovariance) -> float:
+    """Standard deviation of |T| (the target's unit) from the covariance of T."""
+    idx = [covariance.parameters.index(n) for n in ("T.x", "T.y", "T.z")]
+    c = covariance.array[np.ix_(idx, idx)]
+    u = T / np.linalg.norm(T)
+    return float(np.sqrt(max(float(u @ c @ u), 0.0)))
 
 
 def _left_poses(
@@ -325,18 +610,22 @@ def calibrate_stereo_images(
     refine: Refine | None = None,
     unreadable: Literal["drop", "raise"] = "drop",
     progress: Callable[[int, int], None] | None = None,
+    method: Method = "bundle",
     distortion: DistortionModel = "k1k2p1p2k3",
-    refine_intrinsics: bool = False,
+    refine_intrinsics: bool | None = None,
     min_views: int = MIN_VIEWS,
     max_rms_px: float = MAX_RMS_PX,
     outlier_factor: float = OUTLIER_FACTOR,
     outlier_min_px: float = OUTLIER_MIN_PX,
+    corner_sigma: float | None = CORNER_SIGMA,
+    max_bad_fraction: float = MAX_BAD_FRACTION,
 ) -> StereoCalibration:
     """The stereo calibration of a calibration-images file whose images ``bundle`` holds.
 
     Paths in ``images`` are relative to ``bundle`` (the folder of the file). An image that
     is missing or cannot be decoded drops its pair, with the reason (``unreadable="drop"``),
     or raises ImageError (``"raise"``). ``progress(done, total)`` is called after each pair.
+    The solve and its options are :func:`calibrate_stereo`'s.
     """
     pairs: list[PairView] = []
     total = len(images.pairs)
@@ -357,12 +646,15 @@ def calibrate_stereo_images(
     return calibrate_stereo(
         pairs,
         images.image_size,
+        method=method,
         distortion=distortion,
         refine_intrinsics=refine_intrinsics,
         min_views=min_views,
         max_rms_px=max_rms_px,
         outlier_factor=outlier_factor,
         outlier_min_px=outlier_min_px,
+        corner_sigma=corner_sigma,
+        max_bad_fraction=max_bad_fraction,
         target=images.target,
     )
 

@@ -28,13 +28,22 @@ import numpy as np
 from numpy.typing import NDArray
 
 from flapscope.formats import CameraModel
-from flapscope.vision.calibration_report import CalibrationError, CameraReport, DroppedView, ViewResidual
+from flapscope.vision.calibration_report import (
+    CalibrationError,
+    CameraReport,
+    DroppedCorner,
+    DroppedView,
+    ViewResidual,
+)
 from flapscope.vision.targets import Detection, TargetMiss, TargetPoints
 
 MIN_VIEWS = 6
 MAX_RMS_PX = 1.0
 OUTLIER_FACTOR = 3.0
 OUTLIER_MIN_PX = 0.5
+CORNER_SIGMA = 5.0
+MAX_BAD_FRACTION = 0.2
+MAD_TO_SIGMA = 1.4826  # a normal distribution's sigma over its median absolute deviation
 
 DistortionModel = Literal["k1k2", "k1k2p1p2", "k1k2p1p2k3", "rational"]
 DIST_FLAGS: dict[str, int] = {
@@ -103,6 +112,35 @@ def too_few(what: str, found: int, min_views: int, dropped: Sequence[DroppedView
     )
 
 
+def screen_corners(
+    residuals: Sequence[NDArray[np.float64]],
+    active: Sequence[NDArray[np.bool_]],
+    corner_sigma: float,
+    max_bad_fraction: float,
+) -> tuple[float, list[NDArray[np.bool_]], list[int]]:
+    """Corners whose residual stands out, against the robust residual scale of all views.
+
+    ``residuals``: (K, 2) px per view; ``active``: (K,) bool per view, the corners in use.
+    The scale sigma is 1.4826 x the median absolute residual coordinate over the active
+    corners (the MAD: one bad corner cannot inflate it); a corner stands out when its 2-D
+    residual is over ``corner_sigma`` sigmas (5 sigma: a good corner does so with
+    probability exp(-12.5) = 4e-6). Returns sigma (px), for each view the corners to drop
+    ((K,) bool, empty where none), and the views in which more than ``max_bad_fraction``
+    of the corners stand out (bad views rather than bad corners; nothing dropped there).
+    """
+    coords = [r[a].ravel() for r, a in zip(residuals, active, strict=True) if a.any()]
+    sigma = MAD_TO_SIGMA * float(np.median(np.abs(np.concatenate(coords)))) if coords else 0.0
+    drop: list[NDArray[np.bool_]] = []
+    bad_views: list[int] = []
+    for i, (r, a) in enumerate(zip(residuals, active, strict=True)):
+        bad = a & (np.hypot(r[:, 0], r[:, 1]) > corner_sigma * sigma) if sigma > 0 else np.zeros_like(a)
+        if bad.any() and int(bad.sum()) + int((~a).sum()) > max_bad_fraction * len(a):
+            bad_views.append(i)
+            bad = np.zeros_like(a)
+        drop.append(bad)
+    return sigma, drop, bad_views
+
+
 @dataclass(frozen=True)
 class _Solved:
     K: NDArray[np.float64]
@@ -111,6 +149,7 @@ class _Solved:
     used: list[int]
     per_view_px: list[float]
     outliers: list[DroppedView]
+    corners: list[DroppedCorner]
 
 
 def _solve_camera(
@@ -123,15 +162,21 @@ def _solve_camera(
     outlier_factor: float,
     outlier_min_px: float,
     label: str,
+    camera: str,
+    corner_sigma: float | None,
+    max_bad_fraction: float,
 ) -> _Solved | None:
-    """Calibrate from the given views, dropping standouts one by one; None if too few."""
+    """Calibrate from the given views, dropping standout corners (when ``corner_sigma`` is
+    set) and then standout views one by one; None if too few views."""
     active = list(range(len(points)))
+    masks = [np.ones(len(p.image_points), dtype=bool) for p in points]
     outliers: list[DroppedView] = []
+    corners: list[DroppedCorner] = []
     while len(active) >= min_views:
-        obj = [f32(points[i].object_points) for i in active]
-        img = [f32(points[i].image_points) for i in active]
+        obj = [f32(points[i].object_points[masks[i]]) for i in active]
+        img = [f32(points[i].image_points[masks[i]]) for i in active]
         try:
-            rms, K, dist, _, _, _, _, per_view = cv2.calibrateCameraExtended(
+            rms, K, dist, rvecs, tvecs, _, _, per_view = cv2.calibrateCameraExtended(
                 obj,
                 img,
                 image_size,
@@ -145,6 +190,21 @@ def _solve_camera(
                 f"{label}: OpenCV cannot solve these {len(active)} views ({exc.msg.strip()}): "
                 "take views with the target tilted in different directions, not all face-on"
             ) from exc
+        if corner_sigma is not None:
+            residuals = []
+            for i, r, t in zip(active, rvecs, tvecs, strict=True):
+                proj = cv2.projectPoints(points[i].object_points, r, t, K, dist)[0].reshape(-1, 2)
+                residuals.append(proj - points[i].image_points)
+            sigma, drop, _ = screen_corners(
+                residuals, [masks[i] for i in active], corner_sigma, max_bad_fraction
+            )
+            for i, r, bad in zip(active, residuals, drop, strict=True):
+                for k in np.flatnonzero(bad):
+                    e = float(np.hypot(*r[k]))
+                    corners.append(DroppedCorner(names[i], camera, int(k), e, e / sigma, label))
+                masks[i] &= ~bad
+            if any(bad.any() for bad in drop):
+                continue
         errors = [float(e) for e in np.asarray(per_view).ravel()]
         standout = find_outlier(errors, outlier_factor, outlier_min_px) if len(active) > min_views else None
         if standout is None:
@@ -155,16 +215,17 @@ def _solve_camera(
                 active,
                 errors,
                 outliers,
+                [c for c in corners if any(names[i] == c.view for i in active)],
             )
-        k, med = standout
+        worst, med = standout
         outliers.append(
             DroppedView(
-                names[active[k]],
-                f"view stands out: RMS {errors[k]:.3f} px > {outlier_factor:g} x the median "
+                names[active[worst]],
+                f"view stands out: RMS {errors[worst]:.3f} px > {outlier_factor:g} x the median "
                 f"{med:.3f} px and > {outlier_min_px:g} px (blur, a moving or bent target, wrong corners)",
             )
         )
-        del active[k]
+        del active[worst]
     return None
 
 
@@ -178,12 +239,18 @@ def calibrate_camera(
     max_rms_px: float = MAX_RMS_PX,
     outlier_factor: float = OUTLIER_FACTOR,
     outlier_min_px: float = OUTLIER_MIN_PX,
+    corner_sigma: float | None = None,
+    max_bad_fraction: float = MAX_BAD_FRACTION,
 ) -> CameraCalibration:
     """One camera's intrinsics and distortion from its views of a target.
 
     ``image_size`` is (width, height) px. Views whose target was not found are dropped with
-    the detector's reason. Raises CalibrationError when too few views remain or the RMS
-    reprojection error is over ``max_rms_px``.
+    the detector's reason. With ``corner_sigma`` (e.g. :data:`CORNER_SIGMA` = 5), corners
+    whose residual is over that many robust sigmas are dropped (reported in
+    ``report.corners_dropped``) and the solve redone before standout views are looked
+    for (:func:`screen_corners`); None (the default) keeps every corner, as OpenCV does.
+    Raises CalibrationError when too few views remain or the RMS reprojection error is
+    over ``max_rms_px``.
     """
     min_views = max(int(min_views), 3)
     label = f"{camera} camera" if camera in ("left", "right") else camera
@@ -200,6 +267,9 @@ def calibrate_camera(
         outlier_factor=outlier_factor,
         outlier_min_px=outlier_min_px,
         label=label,
+        camera=camera,
+        corner_sigma=corner_sigma,
+        max_bad_fraction=max_bad_fraction,
     )
     if solved is None:
         message = too_few(label, len(points), min_views, dropped)
@@ -216,6 +286,7 @@ def calibrate_camera(
         ),
         tuple(dropped + solved.outliers),
         model,
+        corners_dropped=tuple(solved.corners),
     )
     problem = rms_problem(label, solved.rms_px, max_rms_px)
     if problem is not None:

@@ -1,7 +1,9 @@
-"""What a calibration saw: RMS per camera, per view and per pair, views dropped and why.
+"""What a calibration saw: RMS per camera, per view and per pair, views and corners dropped
+and why, and (bundle adjustment) each rig parameter's standard deviation.
 
 ``to_dict()`` gives the JSON report that ``flapscope calibrate`` prints. Lengths are in the
-target's unit (mm, or squares when the pitch is 1), errors in pixels.
+target's unit (mm, or squares when the pitch is 1), errors in pixels; the parameter names
+of ``std`` are docs/calibration.md's (``left.fx`` px, ``rvec_rad.x`` rad, ``T.x`` mm, ...).
 """
 
 from __future__ import annotations
@@ -49,6 +51,33 @@ class DroppedView:
 
 
 @dataclass(frozen=True)
+class DroppedCorner:
+    """One corner (point) of one image left out of a solve because its residual stands out.
+
+    ``corner`` is the point's index in the detection as given (row by row of the target);
+    ``residual_px`` its 2-D reprojection error when it was found out, ``sigmas`` that error
+    over the robust residual scale of its camera; ``stage`` the solve that dropped it.
+    """
+
+    view: str
+    camera: str
+    corner: int
+    residual_px: float
+    sigmas: float
+    stage: str
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "view": self.view,
+            "camera": self.camera,
+            "corner": self.corner,
+            "residual_px": _round(self.residual_px),
+            "sigmas": _round(self.sigmas, 1),
+            "stage": self.stage,
+        }
+
+
+@dataclass(frozen=True)
 class PairResidual:
     """A stereo pair used in the stereo solve: RMS (px) over both images and of each."""
 
@@ -77,6 +106,7 @@ class CameraReport:
     dropped: tuple[DroppedView, ...]
     model: CameraModel | None
     error: str | None = None
+    corners_dropped: tuple[DroppedCorner, ...] = ()
 
     def to_dict(self) -> dict[str, Any]:
         out: dict[str, Any] = {
@@ -88,6 +118,7 @@ class CameraReport:
             "views_dropped": len(self.dropped),
             "views": [v.to_dict() for v in self.views],
             "dropped": [d.to_dict() for d in self.dropped],
+            "corners_dropped": [c.to_dict() for c in self.corners_dropped],
         }
         if self.model is not None:
             out["K"] = [list(r) for r in self.model.K]
@@ -113,6 +144,13 @@ class StereoReport:
     T: tuple[float, float, float] | None = None
     refine_intrinsics: bool = False
     error: str | None = None
+    method: str = "opencv"
+    std: tuple[tuple[str, float], ...] = ()
+    baseline_std: float | None = None
+    sigma_px: float | None = None
+    corners_dropped: tuple[DroppedCorner, ...] = ()
+    single_views: tuple[ViewResidual, ...] = ()
+    iterations: int | None = None
 
     @classmethod
     def empty(
@@ -134,17 +172,26 @@ class StereoReport:
             "right_rms_px": _round(self.right.rms_px if self.right else None),
             "stereo_rms_px": _round(self.stereo_rms_px),
             "baseline": _round(self.baseline, 6),
+            "method": self.method,
             "intrinsics": "refined in the stereo solve" if self.refine_intrinsics else "fixed per camera",
             "pairs_used": len(self.pairs),
             "pairs_dropped": len(self.dropped),
             "pairs": [p.to_dict() for p in self.pairs],
             "dropped": [d.to_dict() for d in self.dropped],
+            "corners_dropped": [c.to_dict() for c in self.corners_dropped],
             "left": None if self.left is None else self.left.to_dict(),
             "right": None if self.right is None else self.right.to_dict(),
         }
         if self.R is not None and self.T is not None:
             out["R"] = [list(r) for r in self.R]
             out["T"] = list(self.T)
+        if self.method == "bundle":
+            out["single_views"] = [v.to_dict() for v in self.single_views]
+            out["sigma_px"] = _round(self.sigma_px, 5)
+            out["iterations"] = self.iterations
+        if self.std:
+            out["std"] = {name: float(f"{value:.4g}") for name, value in self.std}
+            out["baseline_std"] = None if self.baseline_std is None else float(f"{self.baseline_std:.4g}")
         if self.error is not None:
             out["error"] = self.error
         return out

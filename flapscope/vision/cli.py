@@ -31,6 +31,7 @@ from flapscope.vision.calibration import (
     CalibrationError,
     CameraCalibration,
     DistortionModel,
+    Method,
     calibrate_camera_images,
     calibrate_stereo_images,
 )
@@ -41,10 +42,17 @@ _DISTORTIONS = ("k1k2", "k1k2p1p2", "k1k2p1p2k3", "rational")
 
 _DESCRIPTION = """\
 Calibrate a stereo rig from a calibration-images file (formats.md): each camera with
-cv2.calibrateCamera, then the pair with cv2.stereoCalibrate, the intrinsics fixed.
-Views whose target is not found, or whose RMS reprojection error stands out (> 3 x the
-median and > 0.5 px), are dropped and the report says why. The solved calibration is
-written to --out (formats.md calibration.json, rms_px = the stereo RMS).
+cv2.calibrateCamera, then the pair with cv2.stereoCalibrate, then (--method bundle, the
+default) a stereo bundle adjustment that refines both cameras' intrinsics and
+distortion, R, T and every view's pose together (docs/calibration.md). Views whose
+target is not found, or whose RMS reprojection error stands out (> 3 x the median and
+> 0.5 px), are dropped and the report says why; so are single corners whose residual is
+over 5 robust sigmas (view, camera, corner index and residual in "corners_dropped").
+The report gives each rig parameter's standard deviation ("std"). The solved
+calibration is written to --out (formats.md calibration.json, rms_px = the RMS of the
+final solve, with the optional "covariance" and "std" of docs/calibration.md).
+--method opencv stops at cv2.stereoCalibrate with the intrinsics fixed (or refined
+there with --refine-intrinsics), every corner kept and no covariance.
 
 With --camera-only, the arguments are images of one camera and --target says what they
 show; --out then receives {"format": "flapscope.camera/1", "image_size", "K", "dist",
@@ -122,9 +130,23 @@ def register(subparsers: Any) -> None:
         help="distortion model (default k1k2p1p2k3, OpenCV's 5 coefficients)",
     )
     p.add_argument(
+        "--method",
+        choices=("bundle", "opencv"),
+        default=None,
+        help="bundle: stereo bundle adjustment with covariance (the default); "
+        "opencv: cv2.stereoCalibrate after each camera's own calibration",
+    )
+    intrinsics = p.add_mutually_exclusive_group()
+    intrinsics.add_argument(
         "--refine-intrinsics",
         action="store_true",
-        help="let the stereo solve refine each camera's intrinsics instead of keeping them fixed",
+        help="refine each camera's intrinsics in the stereo solve (what --method bundle does anyway; "
+        "with --method opencv: cv2.CALIB_USE_INTRINSIC_GUESS)",
+    )
+    intrinsics.add_argument(
+        "--fix-intrinsics",
+        action="store_true",
+        help="keep each camera's own intrinsics and solve only R, T (what --method opencv does by default)",
     )
     p.set_defaults(handler=run)
 
@@ -192,7 +214,8 @@ def _run_stereo(path: Path, args: argparse.Namespace, options: dict[str, Any]) -
             bundle,
             unreadable="raise",
             progress=_progress("detecting the target"),
-            refine_intrinsics=args.refine_intrinsics,
+            method=cast(Method, args.method or "bundle"),
+            refine_intrinsics=True if args.refine_intrinsics else False if args.fix_intrinsics else None,
             **options,
         )
     except ImageError as exc:
@@ -226,8 +249,13 @@ def _read_images(paths: list[str]) -> list[tuple[str, Image]] | str:
 def _run_camera(args: argparse.Namespace, options: dict[str, Any]) -> int:
     if args.target is None:
         return _error("--camera-only needs --target TYPE:COLUMNS:ROWS:PITCH_MM, e.g. chessboard:9:6:25")
-    if args.refine_intrinsics:
-        return _error("--refine-intrinsics is for the stereo solve, not --camera-only")
+    for flag, given in (
+        ("--refine-intrinsics", args.refine_intrinsics),
+        ("--fix-intrinsics", args.fix_intrinsics),
+        ("--method", args.method is not None),
+    ):
+        if given:
+            return _error(f"{flag} is for the stereo solve, not --camera-only")
     images = _read_images(list(args.inputs))
     if isinstance(images, str):
         return _error(images)
