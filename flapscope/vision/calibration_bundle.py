@@ -392,15 +392,15 @@ def bundle_adjust(
                 [res[i] for i in idx], [act[i] for i in idx], corner_sigma, max_bad_fraction
             )
             for j in bad_views:
-                im, r = images[idx[j]], res[idx[j]]
+                im, r, a = images[idx[j]], res[idx[j]], act[idx[j]]
                 norm = np.hypot(r[:, 0], r[:, 1]) / sigma
-                bad = act[idx[j]] & (norm > corner_sigma)
                 dropped_views.setdefault(
                     im.view,
-                    f"{_SIDES[c]} image: {int(bad.sum())} of its {len(bad)} corners stand out in the "
-                    f"stereo bundle adjustment (residual over {corner_sigma:g} x the robust sigma "
-                    f"{sigma:.3f} px, worst {float(norm[bad].max() * sigma):.2f} px): blur, a moving "
-                    "or bent target, or wrong corners",
+                    f"{_SIDES[c]} image: more than {max_bad_fraction:.0%} of its {len(a)} corners stand "
+                    f"out in the stereo bundle adjustment ({int((~a).sum())} left out already, and "
+                    f"{int((a & (norm > corner_sigma)).sum())} more over {corner_sigma:g} x the "
+                    f"robust sigma {sigma:.3f} px, worst {float(norm[a].max() * sigma):.2f} px): "
+                    "blur, a moving or bent target, or wrong corners",
                 )
             for j, bad in zip(idx, drop, strict=True):
                 im, r = images[j], res[j]

@@ -118,25 +118,33 @@ def screen_corners(
     corner_sigma: float,
     max_bad_fraction: float,
 ) -> tuple[float, list[NDArray[np.bool_]], list[int]]:
-    """Corners whose residual stands out, against the robust residual scale of all views.
+    """The corner of each view whose residual stands out most, against the robust
+    residual scale of all views, when it stands out.
 
     ``residuals``: (K, 2) px per view; ``active``: (K,) bool per view, the corners in use.
     The scale sigma is 1.4826 x the median absolute residual coordinate over the active
-    corners (the MAD: one bad corner cannot inflate it); a corner stands out when its 2-D
-    residual is over ``corner_sigma`` sigmas (5 sigma: a good corner does so with
-    probability exp(-12.5) = 4e-6). Returns sigma (px), for each view the corners to drop
-    ((K,) bool, empty where none), and the views in which more than ``max_bad_fraction``
-    of the corners stand out (bad views rather than bad corners; nothing dropped there).
+    corners (the MAD: a few bad corners cannot inflate it); a corner stands out when its
+    2-D residual is over ``corner_sigma`` sigmas (5 sigma: a good corner does so with
+    probability exp(-12.5) = 4e-6). Only the worst corners of a view are named at a time,
+    those over the bound and within a factor 2 of the view's worst: one bad corner drags
+    the view's fit, and with it its neighbours' residuals (a corner 5 px off pushes its
+    neighbours past 5 sigma of a 0.03 px detector), so the caller drops them, solves again
+    and asks again. Returns sigma (px), for each view the corners to drop ((K,) bool, all
+    False where none), and the views that would then have lost more than
+    ``max_bad_fraction`` of their corners (bad views rather than bad corners; no corner
+    is named there).
     """
     coords = [r[a].ravel() for r, a in zip(residuals, active, strict=True) if a.any()]
     sigma = MAD_TO_SIGMA * float(np.median(np.abs(np.concatenate(coords)))) if coords else 0.0
     drop: list[NDArray[np.bool_]] = []
     bad_views: list[int] = []
     for i, (r, a) in enumerate(zip(residuals, active, strict=True)):
-        bad = a & (np.hypot(r[:, 0], r[:, 1]) > corner_sigma * sigma) if sigma > 0 else np.zeros_like(a)
-        if bad.any() and int(bad.sum()) + int((~a).sum()) > max_bad_fraction * len(a):
+        norm = np.where(a, np.hypot(r[:, 0], r[:, 1]), 0.0)
+        worst = float(norm.max()) if len(a) else 0.0
+        bad = (norm > corner_sigma * sigma) & (norm >= 0.5 * worst) if sigma > 0 else np.zeros(len(a), bool)
+        if bad.any() and int((~a).sum()) + int(bad.sum()) > max_bad_fraction * len(a):
             bad_views.append(i)
-            bad = np.zeros_like(a)
+            bad = np.zeros(len(a), dtype=bool)
         drop.append(bad)
     return sigma, drop, bad_views
 
