@@ -24,6 +24,7 @@ derivatives come from ``cv2.projectPoints``, for all N points of a frame at once
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
+from functools import lru_cache
 
 import cv2
 import numpy as np
@@ -40,6 +41,7 @@ _AXES = ("x", "y", "z")
 _CRIT = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 40, 1e-14)
 
 
+@lru_cache(maxsize=256)
 def _slot(name: str) -> tuple[str, int]:
     """(block, index) of a parameter name: block 'left'/'right' (index into fx fy cx cy
     then dist), 'rvec' or 'T' (index 0-2); ValueError for a name not of docs/calibration.md."""
@@ -130,6 +132,65 @@ def _measured_ideal(uv: F64, cam: CameraModel) -> tuple[F64, F64]:
     return u, du
 
 
+def point_parameter_jacobian(
+    uv_left: F64,
+    uv_right: F64,
+    calibration: Calibration,
+    parameters: Sequence[str],
+    *,
+    xyz: F64 | None = None,
+    sigma_px: F64 | float | None = None,
+) -> F64:
+    """dX/dp (N, 3, P): how each triangulated point (mm, rig frame) moves with each named
+    calibration parameter (per px, per unit coefficient, per rad, per mm), the centres
+    held fixed. Arguments as :func:`calibration_point_covariance`."""
+    ul = np.asarray(uv_left, dtype=np.float64).reshape(-1, 2)
+    ur = np.asarray(uv_right, dtype=np.float64).reshape(-1, 2)
+    n = ul.shape[0]
+    if n == 0:
+        return np.zeros((0, 3, len(parameters)))
+    if xyz is None:
+        x = triangulate_points(ul, ur, calibration, sigma_px=sigma_px).xyz
+    else:
+        x = np.asarray(xyz, dtype=np.float64).reshape(n, 3)
+    zero5 = np.zeros(5)
+    K1, K2 = calibration.left.K_array, calibration.right.K_array
+    rvec = np.asarray(cv2.Rodrigues(calibration.R_array)[0], dtype=np.float64).ravel()
+    # Ideal projections of X and their derivatives: columns rvec(3) tvec(3) f(2) c(2) dist.
+    _, jl = cv2.projectPoints(x, np.zeros(3), np.zeros(3), K1, zero5)
+    _, jr = cv2.projectPoints(x, rvec, calibration.T_array, K2, zero5)
+    jl = np.asarray(jl, dtype=np.float64).reshape(n, 2, -1)
+    jr = np.asarray(jr, dtype=np.float64).reshape(n, 2, -1)
+    jx = np.concatenate([jl[:, :, 3:6], jr[:, :, 3:6] @ calibration.R_array], axis=1)  # (N, 4, 3)
+    measured = {
+        "left": _measured_ideal(ul, calibration.left)[1],
+        "right": _measured_ideal(ur, calibration.right)[1],
+    }
+    ideal = {"left": jl, "right": jr}
+    dr = np.zeros((n, 4, len(parameters)))  # d(u - pi)/dp
+    for i, name in enumerate(parameters):
+        block, k = _slot(name)
+        if block in ("left", "right"):
+            du = measured[block]
+            if k >= du.shape[2]:
+                raise ValueError(f"{name}: the calibration's {block} dist has too few coefficients")
+            rows = slice(0, 2) if block == "left" else slice(2, 4)
+            dr[:, rows, i] = du[:, :, k] - (ideal[block][:, :, 6 + k] if k < 4 else 0.0)
+        elif block == "rvec":
+            dr[:, 2:4, i] = -jr[:, :, k]
+        else:
+            dr[:, 2:4, i] = -jr[:, :, 3 + k]
+    if sigma_px is None:
+        w = np.ones((n, 4))
+    else:
+        s = np.asarray(sigma_px, dtype=np.float64)
+        s2 = np.broadcast_to(s, (n,)) if s.ndim <= 1 else s.reshape(n, 2)
+        sl, sr = (s2, s2) if s2.ndim == 1 else (s2[:, 0], s2[:, 1])
+        w = 1.0 / np.stack([sl, sl, sr, sr], axis=1) ** 2
+    jtw = jx.transpose(0, 2, 1) * w[:, None, :]
+    return np.asarray(np.linalg.solve(jtw @ jx, jtw @ dr), dtype=np.float64)
+
+
 def calibration_point_covariance(
     uv_left: F64,
     uv_right: F64,
@@ -145,53 +206,17 @@ def calibration_point_covariance(
     triangulate_points takes them. ``covariance`` defaults to ``calibration.covariance``
     (parameters named as docs/calibration.md; any subset: the others are taken as exact);
     ValueError if there is none. ``xyz`` (N, 3) mm: the points already triangulated from
-    these centres with this calibration (computed here when None). ``sigma_px`` weights
-    the two images as triangulate_points does (only their ratio matters). Linearised; see
-    the module docstring. About 0.2 ms for N = 17 (docs/calibration.md).
+    these centres with this calibration (computed here when None). ``sigma_px`` (scalar,
+    (N,) or (N, 2) px) weights the two images as triangulate_points does (only their
+    ratio matters). Linearised (J_p Sigma_p J_p', J_p = :func:`point_parameter_jacobian`);
+    see the module docstring. About 0.25 ms a call for N = 17 with ``xyz`` given, 0.6 ms
+    without (docs/calibration.md).
     """
     cov_p = covariance if covariance is not None else calibration.covariance
     if cov_p is None:
         raise ValueError("the calibration has no covariance: solve it with method='bundle'")
-    ul = np.asarray(uv_left, dtype=np.float64).reshape(-1, 2)
-    ur = np.asarray(uv_right, dtype=np.float64).reshape(-1, 2)
-    n = ul.shape[0]
-    if n == 0:
-        return np.zeros((0, 3, 3))
-    if xyz is None:
-        x = triangulate_points(ul, ur, calibration, sigma_px=sigma_px).xyz
-    else:
-        x = np.asarray(xyz, dtype=np.float64).reshape(n, 3)
-    zero5 = np.zeros(5)
-    K1, K2 = calibration.left.K_array, calibration.right.K_array
-    rvec = np.asarray(cv2.Rodrigues(calibration.R_array)[0], dtype=np.float64).ravel()
-    # Ideal projections of X and their derivatives: columns rvec(3) tvec(3) f(2) c(2) dist.
-    _, jl = cv2.projectPoints(x, np.zeros(3), np.zeros(3), K1, zero5)
-    _, jr = cv2.projectPoints(x, rvec, calibration.T_array, K2, zero5)
-    jl = np.asarray(jl, dtype=np.float64).reshape(n, 2, -1)
-    jr = np.asarray(jr, dtype=np.float64).reshape(n, 2, -1)
-    jx = np.concatenate([jl[:, :, 3:6], jr[:, :, 3:6] @ calibration.R_array], axis=1)  # (N, 4, 3)
-    _, dul = _measured_ideal(ul, calibration.left)
-    _, dur = _measured_ideal(ur, calibration.right)
-    names = cov_p.parameters
-    dr = np.zeros((n, 4, len(names)))  # d(u - pi)/dp
-    for i, name in enumerate(names):
-        block, k = _slot(name)
-        if block in ("left", "right"):
-            rows = slice(0, 2) if block == "left" else slice(2, 4)
-            du = dul if block == "left" else dur
-            jp = jl if block == "left" else jr
-            if k >= du.shape[2]:
-                raise ValueError(f"{name}: the calibration's {block} dist has too few coefficients")
-            dr[:, rows, i] = du[:, :, k] - (jp[:, :, 6 + k] if k < 4 else 0.0)
-        elif block == "rvec":
-            dr[:, 2:4, i] = -jr[:, :, k]
-        else:
-            dr[:, 2:4, i] = -jr[:, :, 3 + k]
-    s = np.asarray(sigma_px, dtype=np.float64) if sigma_px is not None else np.array(1.0)
-    s2 = np.broadcast_to(s, (n,)) if s.ndim <= 1 else s.reshape(n, 2)
-    sl, sr = (s2, s2) if s2.ndim == 1 else (s2[:, 0], s2[:, 1])
-    w = 1.0 / np.stack([sl, sl, sr, sr], axis=1) ** 2  # (N, 4)
-    jtw = jx.transpose(0, 2, 1) * w[:, None, :]
-    dxdp = np.linalg.solve(jtw @ jx, jtw @ dr)  # (N, 3, P)
-    out = dxdp @ cov_p.array @ dxdp.transpose(0, 2, 1)
+    jac = point_parameter_jacobian(
+        uv_left, uv_right, calibration, cov_p.parameters, xyz=xyz, sigma_px=sigma_px
+    )
+    out = jac @ cov_p.array @ jac.transpose(0, 2, 1)
     return np.asarray(0.5 * (out + out.transpose(0, 2, 1)), dtype=np.float64)

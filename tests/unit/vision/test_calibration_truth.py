@@ -211,3 +211,27 @@ def test_real_photographs_predict_left_out_pairs_no_worse_than_opencvs_default()
     rms_theirs = float(np.sqrt(np.mean(np.sum(np.concatenate(theirs) ** 2, axis=1))))
     assert rms_ours <= rms_theirs * (1 + 1e-4)
     assert 0.19 < rms_ours < 0.22
+
+
+def test_the_reported_sigmas_match_the_actual_errors(
+    renders: dict[str, tuple[SyntheticRig, list[PairView]]],
+) -> None:
+    """Each rig parameter's error against the truth over its reported standard deviation,
+    z, on the four rendered rigs (four pose sets; 4 x 24 parameters). Rendered corners are
+    not the independent Gaussian errors the covariance assumes (blur, the detector's
+    small biases), so this is the test that counts. Measured: RMS of z 0.93 (toe-right
+    0.87, parallel 0.56, converging 0.71, rolled-wide 1.37), mean e' Sigma^-1 e / P 1.02
+    (0.70, 0.95, 0.90, 1.52); bounds 0.5-2 for both (a covariance off by a factor 2 in
+    sigma fails them). Over 12 draws of Gaussian corner noise instead (no images,
+    test_calibration_bundle) the same figures are 1.03 and 1.01."""
+    zs, chi2 = [], []
+    for rig, pairs in renders.values():
+        cal = calibrate_stereo(pairs, rig.rig.image_size).calibration
+        assert cal.covariance is not None
+        names = cal.covariance.parameters
+        e = parameter_vector(cal, names) - parameter_vector(rig.calibration, names)
+        zs.append(e / np.sqrt(np.diag(cal.covariance.array)))
+        chi2.append(float(e @ np.linalg.solve(cal.covariance.array, e)) / len(names))
+    rms_z = float(np.sqrt(np.mean(np.square(zs))))
+    assert 0.5 < rms_z < 2.0
+    assert 0.5 < float(np.mean(chi2)) < 2.0
