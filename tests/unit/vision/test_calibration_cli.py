@@ -68,6 +68,55 @@ def test_stereo_writes_the_calibration_and_prints_the_report(
     assert solved.baseline_mm == pytest.approx(report["baseline"], abs=1e-5)
 
 
+def test_the_report_gives_each_parameters_std_and_the_file_its_covariance(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """The default solve is the bundle adjustment: the report's "std" names every rig
+    parameter (docs/calibration.md) and agrees with the written covariance's diagonal; on
+    these photos sigma(|T|) is 0.0016 squares of 3.33 and sigma(fx) 0.31 px (measured),
+    one corner (left08's 8, 5.4 robust sigmas) is dropped and named."""
+    source = calibration_images(tmp_path / "rig")
+    code, out, err = run([str(source), "--out", str(tmp_path / "calibration.json")], capsys)
+    assert code == 0, err
+    report = report_of(out)
+    assert report["method"] == "bundle" and report["intrinsics"] == "refined in the stereo solve"
+    assert list(report["std"])[:4] == ["left.fx", "left.fy", "left.cx", "left.cy"]
+    assert list(report["std"])[-6:] == ["rvec_rad.x", "rvec_rad.y", "rvec_rad.z", "T.x", "T.y", "T.z"]
+    assert report["std"]["left.fx"] == pytest.approx(0.31, rel=0.2)
+    assert report["baseline_std"] == pytest.approx(0.0016, rel=0.3)
+    assert [(c["view"], c["camera"], c["corner"]) for c in report["corners_dropped"]] == [
+        ("calib/left08.jpg | calib/right08.jpg", "left", 8)
+    ]
+    solved = read_calibration_file(FolderBundle(tmp_path), "calibration.json")
+    assert isinstance(solved, Calibration) and solved.covariance is not None
+    assert solved.covariance.parameters == tuple(report["std"])
+    for name, value in solved.covariance.std().items():
+        assert report["std"][name] == pytest.approx(value, rel=1e-3)
+
+
+def test_method_opencv_is_the_old_solve(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """--method opencv: cv2.stereoCalibrate with each camera's intrinsics fixed, every
+    corner kept, no covariance; --refine-intrinsics and --fix-intrinsics exclude each
+    other, and neither (nor --method) means anything to --camera-only."""
+    source = calibration_images(tmp_path / "rig")
+    code, out, err = run([str(source), "--method", "opencv", "--out", str(tmp_path / "cal.json")], capsys)
+    assert code == 0, err
+    report = report_of(out)
+    assert report["method"] == "opencv" and report["intrinsics"] == "fixed per camera"
+    assert "std" not in report and report["corners_dropped"] == []
+    assert report["baseline"] == pytest.approx(3.34, abs=0.03)
+    solved = read_calibration_file(FolderBundle(tmp_path), "cal.json")
+    assert isinstance(solved, Calibration) and solved.covariance is None
+    code, out, err = run([str(source), "--fix-intrinsics"], capsys)
+    assert code == 0, err
+    assert list(report_of(out)["std"]) == ["rvec_rad.x", "rvec_rad.y", "rvec_rad.z", "T.x", "T.y", "T.z"]
+    code, _, err = run([str(source), "--fix-intrinsics", "--refine-intrinsics"], capsys)
+    assert code == 2 and "not allowed with argument" in err
+    image = str(CHESS / "left01.jpg")
+    code, _, err = run(["--camera-only", image, "--target", "chessboard:9:6:1", "--method", "opencv"], capsys)
+    assert code == 2 and "--method is for the stereo solve, not --camera-only" in err
+
+
 def test_too_few_pairs_are_refused_with_the_report(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
