@@ -496,15 +496,20 @@ def _bundle(
         stereo.T,
         np.array(poses),
     )
-    result = bundle_adjust(
-        images,
-        start,
-        distortion=distortion,
-        refine_intrinsics=refine,
-        active=masks,
-        corner_sigma=corner_sigma,
-        max_bad_fraction=max_bad_fraction,
-    )
+    try:
+        result = bundle_adjust(
+            images,
+            start,
+            distortion=distortion,
+            refine_intrinsics=refine,
+            active=masks,
+            corner_sigma=corner_sigma,
+            max_bad_fraction=max_bad_fraction,
+        )
+    except ValueError as exc:
+        message = f"stereo bundle adjustment: {exc}"
+        report = StereoReport.empty(image_size, target, left.report, right.report)
+        raise CalibrationError(message, replace(report, dropped=tuple(dropped), error=message)) from exc
     for view, reason in sorted(result.dropped_views.items()):
         name = images[[im.view for im in images].index(view)].name
         if view in singles:

@@ -51,6 +51,7 @@ from flapscope.vision.calibration_report import DroppedCorner
 F64 = NDArray[np.float64]
 
 STAGE = "stereo bundle adjustment"
+_MAX_ROUNDS = 50  # of corner screening: each drops the worst corners of every view
 
 _FULL_DIST = {"k1k2": 5, "k1k2p1p2": 5, "k1k2p1p2k3": 5, "rational": 8}
 _FREE_DIST: dict[str, tuple[int, ...]] = {
@@ -313,33 +314,43 @@ def _solve(
         g_new = g.copy()
         g_new[layout.free] += dg
         poses_new = poses + dv
+        # The reduction the linear model predicts, -2 b'dx - dx'J'J dx: when it is below
+        # 1e-10 of the cost (parameters moving by ~1e-5 of their sigma) there is nothing left.
+        jtj_dg = ne.U @ dg + np.einsum("vgi,vi->g", ne.W, dv)
+        jtj_dv = np.einsum("vgi,g->vi", ne.W, dg) + np.einsum("vij,vj->vi", ne.V, dv)
+        predicted = -2.0 * (ne.bg @ dg + np.sum(ne.bv * dv)) - (dg @ jtj_dg + np.sum(dv * jtj_dv))
+        if predicted <= 1e-10 * ne.cost:
+            break
         cost_new = _cost(images, active, g_new, poses_new, layout)
-        # Predicted reduction of the linear model: -2 b'dx - dx'J'J dx = dx'(mu D dx - b) form.
-        dx_g, dx_v = dg, dv
-        jtj_dx = ne.U @ dx_g + np.einsum("vgi,vi->g", ne.W, dx_v)
-        jtj_dv = np.einsum("vgi,g->vi", ne.W, dx_g) + np.einsum("vij,vj->vi", ne.V, dx_v)
-        predicted = -2.0 * (ne.bg @ dx_g + np.sum(ne.bv * dx_v)) - (dx_g @ jtj_dx + np.sum(dx_v * jtj_dv))
-        step = float(np.max(np.abs(dg) / (np.abs(g[layout.free]) + 1e-6)))
-        if cost_new < ne.cost and predicted > 0:
+        if cost_new < ne.cost:
             rho = (ne.cost - cost_new) / predicted
-            gained = ne.cost - cost_new
+            gained, previous = ne.cost - cost_new, ne.cost
             g, poses = g_new, poses_new
             mu *= max(1.0 / 3.0, 1.0 - (2.0 * rho - 1.0) ** 3)
             nu = 2.0
-            previous = ne.cost
             ne = _normal_equations(images, active, g, poses, layout)
-            if gained <= 1e-12 * previous or step < 1e-12:
+            if gained <= 1e-10 * previous:
                 break
         else:
             mu *= nu
             nu *= 2.0
-            if mu > 1e12 or step < 1e-14:
+            if mu > 1e12:
                 break
     return g, poses, it
 
 
 def _residuals(images: Sequence[BundleImage], g: F64, poses: F64, layout: _Layout) -> list[F64]:
     return [_project(im, g, poses[im.view], layout, jacobian=False)[0].reshape(-1, 2) for im in images]
+
+
+def _used_views(
+    images: Sequence[BundleImage], active: Sequence[NDArray[np.bool_]], views: int
+) -> NDArray[np.bool_]:
+    used = np.zeros(views, dtype=bool)
+    for im, a in zip(images, active, strict=True):
+        if a.any():
+            used[im.view] = True
+    return used
 
 
 def bundle_adjust(
@@ -356,7 +367,8 @@ def bundle_adjust(
     """The stereo bundle adjustment of ``images`` from ``start`` (see the module docstring).
 
     ``active`` (one (K,) bool per image; default all) says which corners may be used.
-    ``corner_sigma`` None keeps every corner. Raises ValueError when no image is usable.
+    ``corner_sigma`` None keeps every corner. Raises ValueError when no image is usable or
+    the views leave a rig parameter undetermined (a singular normal matrix).
     """
     nv = int(start.poses.shape[0])
     layout = _Layout(distortion, refine_intrinsics, nv)
@@ -373,16 +385,13 @@ def bundle_adjust(
     dropped_corners: list[DroppedCorner] = []
     dropped_views: dict[int, str] = {}
     iterations = 0
-    for _ in range(20):
-        used = np.zeros(nv, dtype=bool)
-        for im, a in zip(images, act, strict=True):
-            if a.any():
-                used[im.view] = True
+    for screening in range(_MAX_ROUNDS + 1):
+        used = _used_views(images, act, nv)
         if not used.any():
             raise ValueError("no image of the target is left to adjust")
         g, poses, it = _solve(images, act, g, poses, layout, used, max_iterations)
         iterations += it
-        if corner_sigma is None:
+        if corner_sigma is None or screening == _MAX_ROUNDS:
             break
         res = _residuals(images, g, poses, layout)
         changed = False
@@ -417,20 +426,22 @@ def bundle_adjust(
                 changed = True
         if not changed:
             break
-    used = np.zeros(nv, dtype=bool)
-    for im, a in zip(images, act, strict=True):
-        if a.any():
-            used[im.view] = True
+    used = _used_views(images, act, nv)
     ne = _normal_equations(images, act, g, poses, layout)
     S, _, _ = _schur(ne, 0.0, used)
     n_obs = 2 * sum(int(a.sum()) for a in act)
     n_par = layout.free.size + 6 * int(used.sum())
-    dof = max(n_obs - n_par, 1)
-    sigma2 = ne.cost / dof
-    try:
-        cov = sigma2 * np.linalg.inv(S)
-    except np.linalg.LinAlgError:
-        cov = np.full((layout.free.size, layout.free.size), np.nan)
+    if n_obs <= n_par:
+        raise ValueError(f"{n_obs} residuals cannot determine {n_par} unknowns")
+    sigma2 = ne.cost / (n_obs - n_par)
+    # Judge the rank on the correlation scale, so that the parameters' units do not matter.
+    scale = 1.0 / np.sqrt(np.maximum(np.diag(S), 1e-300))
+    if np.linalg.eigvalsh(S * np.outer(scale, scale)).min() < 1e-12:
+        raise ValueError(
+            "the views do not determine every rig parameter (the normal matrix is singular): "
+            "take views with the target tilted in different directions"
+        )
+    cov = sigma2 * np.linalg.inv(S)
     cov = 0.5 * (cov + cov.T)
     Ks, ds, rs, ts = layout.unpack(g)
     res = _residuals(images, g, poses, layout)

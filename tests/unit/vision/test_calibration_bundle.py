@@ -297,3 +297,41 @@ def test_the_covariance_matches_the_scatter_over_noise_draws() -> None:
     rms_z = float(np.sqrt(np.mean(np.square(zs))))
     assert 0.8 < rms_z < 1.25, rms_z
     assert 0.8 < float(np.mean(chi2)) < 1.25, chi2
+
+
+@pytest.mark.parametrize(("distortion", "free"), [("k1k2", 2), ("k1k2p1p2", 4), ("rational", 8)])
+def test_every_distortion_model_is_adjusted(pairs: list[PairView], distortion: str, free: int) -> None:
+    """Each model's free coefficients are unknowns (and named in the covariance); the rest
+    stay OpenCV's fixed zeros. The true distortion has p1, p2 (k3 = 0): k1k2, without
+    them, fits worse than the 5-coefficient model (RMS measured 0.0745 against 0.0700
+    px; bound a ratio of 1.03-1.15), the others fit the noise (0.0707 px, within 10 %)."""
+    result = calibrate_stereo(pairs, SIZE, distortion=distortion)  # type: ignore[arg-type]
+    cal = result.calibration
+    assert cal.covariance is not None
+    names = cal.covariance.parameters
+    assert len(names) == 2 * (4 + free) + 6
+    every = ("left.k1", "left.k2", "left.p1", "left.p2", "left.k3", "left.k4", "left.k5", "left.k6")
+    assert names[4 : 4 + free] == every[:free]
+    assert len(cal.left.dist) == (8 if distortion == "rational" else 5)
+    assert cal.rms_px is not None
+    if distortion == "k1k2":
+        assert cal.left.dist[2:] == (0.0, 0.0, 0.0)
+        full = calibrate_stereo(pairs, SIZE).calibration.rms_px
+        assert full is not None and 1.03 < cal.rms_px / full < 1.15
+    else:
+        assert cal.rms_px == pytest.approx(0.05 * np.sqrt(2), rel=0.1)
+
+
+def test_views_that_leave_the_rig_undetermined_are_refused(pairs: list[PairView]) -> None:
+    """Left images alone say nothing of the right camera or of R, T (their columns of the
+    Jacobian are zero): refused, not a covariance of nonsense. One flat view fixes the
+    cameras only weakly, through perspective and distortion: not refused, but its
+    standard deviations say so (measured: fx 129 px against 0.8 px from three views)."""
+    images, start = _images_and_start(pairs[:4])
+    with pytest.raises(ValueError, match="the views do not determine every rig parameter"):
+        bundle_adjust([im for im in images if im.camera == 0], start)
+    images, start = _images_and_start(pairs[:1])
+    one = bundle_adjust(images, start)
+    images, start = _images_and_start(pairs[:3])
+    three = bundle_adjust(images, start)
+    assert one.std["left.fx"] > 50 * three.std["left.fx"]
