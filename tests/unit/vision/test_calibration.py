@@ -81,8 +81,11 @@ def pairs() -> list[PairView]:
 
 
 def test_stereo_calibration_recovers_the_true_rig(pairs: list[PairView]) -> None:
-    """Tolerances: over seeds 0-7 of this set-up the errors reach fx 0.034 %, principal point
-    0.52 px, R 0.023 deg, baseline 0.013 %, T 1.6 mm; the bounds are about 3 times those."""
+    """Tolerances: over seeds 0-7 of this set-up the errors of the default solve (the
+    stereo bundle adjustment) reach fx 0.018 %, principal point 0.64 px, R 0.012 deg,
+    baseline 0.0097 %, T 0.61 mm; with each camera's intrinsics fixed (method="opencv",
+    the former default) fx 0.034 %, 0.65 px, 0.022 deg, 0.011 %, 1.57 mm. The bounds,
+    set for the former, are 2 to 6 times the adjustment's figures."""
     result = calibrate_stereo(pairs, SIZE, target=TARGET)
     cal = result.calibration
     for model, K in ((cal.left, K_LEFT), (cal.right, K_RIGHT)):
