@@ -39,9 +39,11 @@ def rendered_calibration(
 @pytest.mark.parametrize(("kind", "count"), [("chessboard", 8), ("acircles", 6)])
 def test_rendered_pairs_give_the_true_calibration(tmp_path: Path, kind: str, count: int) -> None:
     """fx and baseline within 0.2 % of the truth, R within 0.1 deg, every pair used.
-    Measured on the small preset (1024 x 1024): chessboard 8 pairs fx -0.04 / +0.03 %,
-    baseline -0.02 %, R 0.054 deg, RMS 0.038 px; acircles 6-8 pairs fx within 0.03 %,
-    baseline -0.06 %, R 0.022 deg, RMS 0.011 px."""
+    Measured on the small preset (1024 x 1024) with the stereo bundle adjustment:
+    chessboard 8 pairs fx -0.04 / -0.03 %, baseline -0.02 %, R 0.025 deg, RMS 0.036 px;
+    acircles 6-8 pairs fx within 0.016 %, baseline -0.03 %, R 0.011 deg, RMS 0.011 px.
+    (With each camera's intrinsics fixed, the former default: R 0.054 and 0.022 deg,
+    baseline -0.02 and -0.06 %.)"""
     result, truth, images = rendered_calibration(tmp_path, kind, count)
     cal = result.calibration
     assert len(result.report.pairs) == count and not result.report.dropped, result.report.dropped
