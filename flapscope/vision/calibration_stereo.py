@@ -17,7 +17,8 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-from flapscope.formats import Calibration, CameraModel, ParameterCovariance, Target
+from flapscope.formats import Calibration, CameraModel, Target
+from flapscope.formats.models import ParameterCovariance
 from flapscope.vision.calibration_bundle import BundleImage, BundleStart, bundle_adjust, distortion_length
 from flapscope.vision.calibration_camera import CameraCalibration, DistortionModel
 from flapscope.vision.calibration_report import (

@@ -30,7 +30,8 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-from flapscope.formats import Calibration, CameraModel, ParameterCovariance
+from flapscope.formats import Calibration, CameraModel
+from flapscope.formats.models import ParameterCovariance
 from flapscope.vision.triangulate import triangulate_points
 
 F64 = NDArray[np.float64]

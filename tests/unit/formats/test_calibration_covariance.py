@@ -11,7 +11,8 @@ import numpy as np
 import pytest
 from support.formats import CALIBRATION
 
-from flapscope.formats import FormatError, ParameterCovariance, parse_calibration
+from flapscope.formats import FormatError, parse_calibration
+from flapscope.formats.models import ParameterCovariance
 
 NAMES = ["T.x", "T.y", "T.z"]
 MATRIX = [[0.04, 0.001, -0.002], [0.001, 0.09, 0.0], [-0.002, 0.0, 0.25]]

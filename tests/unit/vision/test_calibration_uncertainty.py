@@ -10,7 +10,8 @@ import pytest
 from numpy.typing import NDArray
 from support.calib_truth import STRONG_DISTORTION, ProjectedRig
 
-from flapscope.formats import Calibration, ParameterCovariance
+from flapscope.formats import Calibration
+from flapscope.formats.models import ParameterCovariance
 from flapscope.vision.calibration import calibrate_stereo
 from flapscope.vision.calibration_uncertainty import (
     calibration_point_covariance,
