@@ -233,6 +233,9 @@ class Labelled:
     residual_px: np.ndarray[Any, np.dtype[np.float64]]
     unproven: dict[str, int]
     frames_without_ids: int
+    # (K, 3, 3) mm^2, rig frame: each point's covariance from the calibration's (systematic),
+    # None when the calibration has no covariance or a frame was measured without it.
+    cov_calib_mm2: np.ndarray[Any, np.dtype[np.float64]] | None = None
 
 
 def _blade_markers(campaign: Campaign) -> tuple[int, list[int], float]:
@@ -259,6 +262,7 @@ def _label(
     xyz: list[np.ndarray[Any, np.dtype[np.float64]]] = []
     cov: list[np.ndarray[Any, np.dtype[np.float64]]] = []
     res: list[np.ndarray[Any, np.dtype[np.float64]]] = []
+    cal: list[np.ndarray[Any, np.dtype[np.float64]] | None] = []
     unproven: Counter[str] = Counter()
     empty = 0
     for fp in frames:
@@ -284,6 +288,7 @@ def _label(
         xyz.append(m.xyz_rig_mm[keep])
         cov.append(m.cov_mm2[keep])
         res.append(m.residual_px[keep])
+        cal.append(None if m.cov_calib_mm2 is None else m.cov_calib_mm2[keep])
     if not xyz:
         raise ProcessingError(
             "no frame has a marker whose radius matches the campaign's layout: check campaign.json "
@@ -296,7 +301,8 @@ def _label(
         xyz_mm=np.concatenate(xyz),
         cov_mm2=np.concatenate(cov),
     )
-    return Labelled(table, np.concatenate(res), dict(unproven), empty)
+    cov_calib = None if any(c is None for c in cal) else np.concatenate([c for c in cal if c is not None])
+    return Labelled(table, np.concatenate(res), dict(unproven), empty, cov_calib)
 
 
 # ---- stage 2: reference session ------------------------------------------------------------
@@ -313,6 +319,9 @@ class ReferenceResult:
     points_rig: PointTable
     residual_px: np.ndarray[Any, np.dtype[np.float64]]
     counts: dict[str, Any] = field(default_factory=dict)
+    # (K,) mm: each point's standard deviation along the shaft from the calibration's
+    # covariance (systematic), None without one.
+    sigma_z_calib_mm: np.ndarray[Any, np.dtype[np.float64]] | None = None
 
     def flap_rows(self) -> list[dict[str, Any]]:
         """The reference's own flap table: zero by definition, with the heights' scatter."""
@@ -334,7 +343,7 @@ class ReferenceResult:
         ]
 
     def points_rows(self) -> list[dict[str, Any]]:
-        return _points_rows(self.points_rig, self.hub, self.residual_px)
+        return _points_rows(self.points_rig, self.hub, self.residual_px, self.sigma_z_calib_mm)
 
     def summary(self) -> dict[str, Any]:
         return {
@@ -353,6 +362,9 @@ class ReferenceResult:
             "points": self.points_rig.to_rows(),
             "residual_px": [float(x) for x in self.residual_px],
             "counts": self.counts,
+            "sigma_z_calib_mm": None
+            if self.sigma_z_calib_mm is None
+            else [float(x) for x in self.sigma_z_calib_mm],
         }
 
     @classmethod
@@ -377,6 +389,9 @@ class ReferenceResult:
             points_rig=PointTable.from_rows(data["points"]),
             residual_px=np.array(data["residual_px"], dtype=np.float64),
             counts=dict(data["counts"]),
+            sigma_z_calib_mm=None
+            if data.get("sigma_z_calib_mm") is None
+            else np.array(data["sigma_z_calib_mm"], dtype=np.float64),
         )
 
 
@@ -397,8 +412,18 @@ def _leadlag_from_dict(d: Mapping[str, Any]) -> LeadLagTable:
     )
 
 
+def _sigma_along(
+    axis: np.ndarray[Any, np.dtype[np.float64]], cov: np.ndarray[Any, np.dtype[np.float64]] | None
+) -> np.ndarray[Any, np.dtype[np.float64]] | None:
+    """(K,) standard deviations along ``axis`` (3,) of (K, 3, 3) covariances, or None."""
+    return None if cov is None else np.sqrt(np.maximum(np.einsum("i,kij,j->k", axis, cov, axis), 0.0))
+
+
 def _points_rows(
-    points_rig: PointTable, hub: HubFrame, residual_px: np.ndarray[Any, np.dtype[np.float64]]
+    points_rig: PointTable,
+    hub: HubFrame,
+    residual_px: np.ndarray[Any, np.dtype[np.float64]],
+    sigma_z_calib_mm: np.ndarray[Any, np.dtype[np.float64]] | None,
 ) -> list[dict[str, Any]]:
     xyz_hub = hub.to_hub(points_rig.xyz_mm)
     sz = (
@@ -418,6 +443,7 @@ def _points_rows(
             "y_rig_mm": float(points_rig.xyz_mm[k, 1]),
             "z_rig_mm": float(points_rig.xyz_mm[k, 2]),
             "sigma_z_mm": float(sz[k]),
+            "sigma_z_calib_mm": None if sigma_z_calib_mm is None else float(sigma_z_calib_mm[k]),
             "residual_px": float(residual_px[k]),
         }
         for k in range(len(points_rig))
@@ -499,7 +525,16 @@ def reference_result(
     except FitError:
         ll = None
     counts = _frame_counts(frames, labelled)
-    return ReferenceResult(session.label, hub, heights, ll, labelled.points, labelled.residual_px, counts)
+    return ReferenceResult(
+        session.label,
+        hub,
+        heights,
+        ll,
+        labelled.points,
+        labelled.residual_px,
+        counts,
+        _sigma_along(hub.axis_rig, labelled.cov_calib_mm2),
+    )
 
 
 # ---- stage 2: measurement sessions -----------------------------------------------------------
@@ -518,6 +553,7 @@ class SessionResult:
     residual_px: np.ndarray[Any, np.dtype[np.float64]]
     hub: HubFrame
     counts: dict[str, Any] = field(default_factory=dict)
+    sigma_z_calib_mm: np.ndarray[Any, np.dtype[np.float64]] | None = None  # as ReferenceResult's
 
     def flap_rows(self) -> list[dict[str, Any]]:
         """The flap table, one dict per azimuth and marker with exactly FLAP_COLUMNS keys."""
@@ -546,7 +582,7 @@ class SessionResult:
         ]
 
     def points_rows(self) -> list[dict[str, Any]]:
-        return _points_rows(self.points_rig, self.hub, self.residual_px)
+        return _points_rows(self.points_rig, self.hub, self.residual_px, self.sigma_z_calib_mm)
 
     def summary(self) -> dict[str, Any]:
         t = self.flap.table
@@ -678,6 +714,7 @@ def session_result(
         labelled.residual_px,
         hub,
         counts,
+        _sigma_along(hub.axis_rig, labelled.cov_calib_mm2),
     )
 
 

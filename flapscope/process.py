@@ -51,6 +51,7 @@ POINT_COLUMNS = (
     "y_rig_mm",
     "z_rig_mm",
     "sigma_z_mm",
+    "sigma_z_calib_mm",
     "residual_px",
 )
 LEADLAG_COLUMNS = ("azimuth_index", "azimuth_deg", "lag_deg", "lag_std_deg", "n_used", "n_rejected")

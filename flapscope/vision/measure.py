@@ -18,6 +18,7 @@ from numpy.typing import NDArray
 
 from flapscope.formats import Calibration
 from flapscope.vision.bias import correct_bias
+from flapscope.vision.calibration_uncertainty import calibration_point_covariance
 from flapscope.vision.disks import Camera
 from flapscope.vision.markers import Detections, DetectOptions, Image, detect_markers_many
 from flapscope.vision.stereo import MatchOptions, Rectification, match_markers
@@ -84,8 +85,11 @@ class FrameMeasurement:
     """Matched markers of one frame, ordered along the blade line (N of them).
 
     uv_left, uv_right (N, 2) px distorted image centres (x, y); xyz_rig_mm (N, 3) rig frame;
-    residual_px (N,) reprojection RMS; cov_mm2 (N, 3, 3); sigma_px (N, 2) standard errors of
-    the left and right centres; rejected: refusals by reason (detection and matching).
+    residual_px (N,) reprojection RMS; cov_mm2 (N, 3, 3) mm^2 from the centres' noise (random,
+    independent between frames); sigma_px (N, 2) standard errors of the left and right
+    centres; rejected: refusals by reason (detection and matching); cov_calib_mm2 (N, 3, 3)
+    mm^2 from the calibration's parameter covariance, when the calibration has one: the
+    same error in every frame (systematic), never to be averaged down over frames.
     """
 
     uv_left: FloatArray
@@ -95,6 +99,7 @@ class FrameMeasurement:
     cov_mm2: FloatArray
     sigma_px: FloatArray
     rejected: dict[str, int]
+    cov_calib_mm2: FloatArray | None = None
 
     def __len__(self) -> int:
         return int(self.xyz_rig_mm.shape[0])
@@ -109,6 +114,7 @@ class FrameMeasurement:
             "cov_mm2": self.cov_mm2.tolist(),
             "sigma_px": self.sigma_px.tolist(),
             "rejected": {str(k): int(v) for k, v in self.rejected.items()},
+            "cov_calib_mm2": None if self.cov_calib_mm2 is None else self.cov_calib_mm2.tolist(),
         }
 
     @classmethod
@@ -125,6 +131,7 @@ class FrameMeasurement:
             cov_mm2=arr("cov_mm2", (n, 3, 3)),
             sigma_px=arr("sigma_px", (n, 2)),
             rejected={str(k): int(v) for k, v in dict(data.get("rejected", {})).items()},
+            cov_calib_mm2=None if data.get("cov_calib_mm2") is None else arr("cov_calib_mm2", (n, 3, 3)),
         )
 
 
@@ -185,6 +192,11 @@ def measure_detections(
         rejected["triangulation:residual"] += int((~good).sum())
     if good.sum() < opts.min_points:
         raise FrameError("bad_reprojection", f"no marker pair reprojects within {opts.max_residual_px} px")
+    cov_calib = None
+    if rig.calibration.covariance is not None:
+        cov_calib = calibration_point_covariance(
+            uv_l[good], uv_r[good], rig.calibration, xyz=xyz[good], sigma_px=sig[good]
+        )
     return FrameMeasurement(
         uv_l[good],
         uv_r[good],
@@ -193,6 +205,7 @@ def measure_detections(
         cov[good],
         sig[good],
         {k: v for k, v in rejected.items() if v},
+        cov_calib,
     )
 
 
@@ -283,4 +296,6 @@ def refine_with_bias(
         xyz2 = np.where(ok[:, None], xyz2, measurement.xyz_rig_mm)
         res = np.where(ok, res, measurement.residual_px)
         cov = np.where(ok[:, None, None], cov, measurement.cov_mm2)
-    return FrameMeasurement(uv_l, uv_r, xyz2, res, cov, measurement.sigma_px, dict(measurement.rejected))
+    return FrameMeasurement(
+        uv_l, uv_r, xyz2, res, cov, measurement.sigma_px, dict(measurement.rejected), measurement.cov_calib_mm2
+    )

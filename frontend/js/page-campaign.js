@@ -33,7 +33,37 @@ function renderInfo(campaign) {
   const dl = h("dl", { class: "state-line" }, items.map(([k, v]) => h("div", {}, h("dt", {}, k), h("dd", {}, v))));
   const parts = [dl];
   if (cal.error) parts.push(h("div", { class: "message message-error", role: "alert" }, h("p", {}, "The calibration failed:"), h("pre", {}, cal.error)));
+  if (cal.doctor) parts.push(renderCheck(cal.doctor));
   document.getElementById("campaign-info").replaceChildren(...parts);
+}
+
+// The rig check made when the scene was measured from the reference's first frames
+// (flapscope doctor): the rig's geometry, the scene, the resolution at the rotor, findings.
+function renderCheck(d) {
+  const lines = [];
+  const g = d.geometry;
+  if (g) {
+    const cross = g.crossing_mm === null ? "parallel" : g.crossing_mm > 0 ? `cross at ${fmt(g.crossing_mm, 0)} mm` : "diverge";
+    lines.push(`Baseline ${fmt(g.baseline_mm, 1)} mm (${g.baseline_axis}, right camera towards ${g.right_side}); optical axes ${fmt(g.axes_angle_deg, 2)} deg apart, ${cross}`);
+  }
+  const s = d.scene;
+  if (s) lines.push(`Markers ${fmt(s.marker_px[0], 1)}–${fmt(s.marker_px[1], 1)} px across, depths ${fmt(s.near_mm, 0)}–${fmt(s.far_mm, 0)} mm (${s.source})`);
+  const r = d.resolution || {};
+  if (r.depth_mm) lines.push(`At the rotor (${fmt(r.depth_mm, 0)} mm): ${fmt(r.depth_per_px_mm, 2)} mm of depth per px of disparity; one frame's point to ${fmt(r.depth_sigma_mm, 2)} mm in depth`);
+  const frames = d.frames || [];
+  if (frames.length) {
+    const ok = frames.filter((f) => !f.error);
+    lines.push(`${ok.length} of ${frames.length} probed reference frames give points` + (ok.length ? `, ${ok.map((f) => f.pairs).join(", ")} marker pairs` : ""));
+  }
+  const findings = (d.findings || []).map((f) => h("li", { class: `finding finding-${f.severity}` }, h("strong", {}, `${f.severity}: `), f.what));
+  const kind = d.ok ? (findings.length ? "message-warn" : "message-info") : "message-error";
+  return h(
+    "section",
+    { class: `message ${kind} rig-check`, "aria-label": "Rig check" },
+    h("p", {}, h("strong", {}, d.ok ? "Rig check" : "Rig check: this campaign will not work as it is")),
+    ...lines.map((l) => h("p", {}, l)),
+    findings.length ? h("ul", {}, ...findings) : h("p", {}, "No problems found."),
+  );
 }
 
 // A job's error (why it failed, or what a waiting job is missing): its first clause, or its

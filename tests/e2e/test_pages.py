@@ -53,6 +53,15 @@ def test_campaign_page_shows_the_sessions_states(page: Any, platform: Any) -> No
         if s["id"] in platform.sessions.values():
             assert s["status"] == "succeeded"
     assert page.page.text_content("#campaign-title") == campaign["name"]
+    # The rig check made when the scene was measured: its figures, as the API gives them.
+    doctor = campaign["calibration"]["doctor"]
+    check = page.page.text_content("section.rig-check")
+    g = doctor["geometry"]
+    assert f"Baseline {g['baseline_mm']:.1f} mm ({g['baseline_axis']}, right camera towards {g['right_side']})" in check
+    lo, hi = campaign["calibration"]["scene"]["marker_px"]
+    assert f"Markers {lo:.1f}\u2013{hi:.1f} px across" in check
+    assert f"{len(doctor['frames'])} of {len(doctor['frames'])} probed reference frames give points" in check
+    assert doctor["ok"] is True
     # The campaign's cyclic deltas, as the API gives them.
     cyclic = platform.get(f"/api/v1/campaigns/{platform.campaign_id}/cyclic")
     entry = next(c for c in cyclic if c["label"] == CYCLIC)
@@ -156,7 +165,7 @@ def test_campaign_page_says_what_a_session_waits_for_and_why_it_failed(
             == "waiting for a reference session: none uploaded yet"
         )
         assert note.query_selector("p").text_content() == waiting["error"]
-        assert "waiting for reference session 90 %" in page.page.text_content("table.sessions tbody tr")
+        assert "waiting for reference frames 0 %" in page.page.text_content("table.sessions tbody tr")
 
         ref = write_campaign_folder(tmp_path / "ref", sessions={"ref": labelled("ref", "reference")})
         r = httpx.post(
