@@ -93,6 +93,8 @@ def _init_worker(
     from flapscope.formats import parse_calibration, parse_campaign
 
     cv2.setNumThreads(1)  # one core a process: the pool is the parallelism
+    # A new campaign's bundle: its session folders (often named as another campaign's) anew.
+    _WORKER.pop("subs", None)
     _WORKER["bundle"] = open_bundle(source)
     _WORKER["measurer"] = Measurer(
         parse_campaign(campaign, "campaign.json"),

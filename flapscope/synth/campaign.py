@@ -11,7 +11,7 @@ from __future__ import annotations
 import multiprocessing
 import os
 import threading
-from collections.abc import Iterator
+from collections.abc import Collection, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -65,9 +65,13 @@ Job = FrameJob | CalibrationJob
 
 
 def plan_session(
-    rig: SyntheticRig, state_index: int, revolutions: int
+    rig: SyntheticRig, state_index: int, revolutions: int, *, azimuths: Collection[int] | None = None
 ) -> tuple[list[FrameJob], list[tuple[int, int]]]:
-    """The frames of one session to render and the (revolution, azimuth) pairs dropped."""
+    """The frames of one session to render and the (revolution, azimuth) pairs dropped.
+
+    ``azimuths``: render only these azimuth indices (None: all); the frames rendered, and what
+    is drawn for them, are the same as in the whole session.
+    """
     state = rig.states[state_index]
     opts = rig.options
     jobs: list[FrameJob] = []
@@ -86,6 +90,8 @@ def plan_session(
             under = tuple(
                 int(i) for i in rig.marker_ids[rng.random(len(rig.marker_ids)) < opts.underexposed_rate]
             )
+            if azimuths is not None and az not in azimuths:
+                continue
             if drop:
                 dropped.append((rev, az))
             else:
@@ -162,11 +168,13 @@ def write_campaign(
     workers: int | None,
     progress: bool = False,
     rig: SyntheticRig | None = None,
+    azimuths: Collection[int] | None = None,
 ) -> None:
     """Render the ``preset`` campaign (or ``rig``'s, when given) into the folder ``out``.
 
     ``revolutions`` None takes the preset's; ``workers`` None uses every core; ``progress``
-    draws a progress bar on stderr. ``out`` must not exist or be empty (FileExistsError).
+    draws a progress bar on stderr; ``azimuths`` renders only those azimuth indices of each
+    session (quick tests). ``out`` must not exist or be empty (FileExistsError).
     """
     out = Path(out)
     if out.exists() and any(out.iterdir()):
@@ -182,7 +190,7 @@ def write_campaign(
     for i, state in enumerate(the_rig.states):
         for side in ("left", "right"):
             (_session_dir(out, state) / side).mkdir(parents=True, exist_ok=True)
-        plans.append(plan_session(the_rig, i, revs))
+        plans.append(plan_session(the_rig, i, revs, azimuths=azimuths))
     n_cal = the_rig.rig.calibration_pairs
     jobs: list[Job] = [CalibrationJob(i) for i in range(n_cal)]
     for frame_jobs, _ in plans:

@@ -82,6 +82,9 @@ class RigConfig:
     read_noise_dn: float = 1.5
     full_well_e: float = 10000.0  # electrons at 255 DN: shot noise var = DN * 255 / full_well
     supersample: int = 16  # samples a side in a pixel that an edge crosses
+    # ... of the calibration target's edges: 16 converges (corners move < 0.005 px from 16 to
+    # 32); quick tests take 8 (4 x faster: a chessboard is mostly edges).
+    target_supersample: int = 16
     edge_test: EdgeTest = "pinhole"  # which pixels are sub-sampled (raster.render_plane)
     bit_depth: BitDepth = 8  # of the written images: uint8 or uint16
     white_level: int = 255  # the image value of 255 DN (the data's full scale)

@@ -54,7 +54,6 @@ F64 = NDArray[np.float64]
 # Random streams.
 STREAM_FRAME, STREAM_REVOLUTION, STREAM_CAMPAIGN, STREAM_CAL_POSE, STREAM_CAL_NOISE = 1, 2, 3, 4, 5
 _OUTLINE_POINTS = 720
-_TARGET_SS = 16  # converged: corners move < 0.005 px from 16 to 32
 
 
 def session_key(label: str) -> int:
@@ -537,7 +536,7 @@ class SyntheticRig:
             if x1 > x0 and y1 > y0:
                 plane = Plane(r_c @ t + t_c, r_c @ r[:, 0], r_c @ r[:, 1])
                 img[y0:y1, x0:x1] = render_plane(
-                    cam, img[y0:y1, x0:x1], (x0, y0), plane, pattern, ss=_TARGET_SS, edges=self.rig.edge_test
+                    cam, img[y0:y1, x0:x1], (x0, y0), plane, pattern, ss=self.rig.target_supersample, edges=self.rig.edge_test
                 )
             images.append(finish(img, self.rig, rng, blur=blur))
         return images[0], images[1]

@@ -68,7 +68,9 @@ def test_a_stream_before_any_reference_waits_for_its_scene_then_finishes(
     drain(api)
     assert api.client.get(f"/api/v1/sessions/{sid}").json()["job"]["stage"] == WAITING_SCENE
 
-    r = api.post_zip(f"/api/v1/campaigns/{cid}/sessions", zip_folder(folder(tmp_path, "ref", "reference", 20)))
+    r = api.post_zip(
+        f"/api/v1/campaigns/{cid}/sessions", zip_folder(folder(tmp_path, "ref", "reference", 20))
+    )
     assert r.status_code == 202, r.text
     drain(api)
     s = api.client.get(f"/api/v1/sessions/{sid}").json()
@@ -86,7 +88,9 @@ def test_a_reference_showing_nothing_fails_and_so_do_the_sessions_that_waited(
     api: Api, tmp_path: Path, fake_pipeline: Any
 ) -> None:
     cid = empty_campaign(api, tmp_path)
-    r = api.post_zip(f"/api/v1/campaigns/{cid}/sessions", zip_folder(folder(tmp_path, "m1", "measurement", 50)))
+    r = api.post_zip(
+        f"/api/v1/campaigns/{cid}/sessions", zip_folder(folder(tmp_path, "m1", "measurement", 50))
+    )
     m1 = r.json()
     drain(api)
     bad = api.post_zip(
@@ -95,14 +99,19 @@ def test_a_reference_showing_nothing_fails_and_so_do_the_sessions_that_waited(
     drain(api)
     ref_job = api.client.get(f"/api/v1/jobs/{bad['job_id']}").json()
     assert ref_job["status"] == "failed"
-    assert "the scene (marker sizes, depths) could not be measured from reference session 'ref'" in ref_job["error"]
+    assert (
+        "the scene (marker sizes, depths) could not be measured from reference session 'ref'"
+        in ref_job["error"]
+    )
     job = api.client.get(f"/api/v1/jobs/{m1['job_id']}").json()
     assert (job["status"], job["reason_code"]) == ("failed", "reference_failed")
     assert job["error"].startswith("the campaign's reference session 'ref' failed: ")
     cal = api.client.get(f"/api/v1/campaigns/{cid}").json()["calibration"]
     assert cal["scene"] is None and cal["doctor"]["ok"] is False
     # A good reference replaces it: the scene is measured from it and m1 is measured and fitted.
-    r = api.post_zip(f"/api/v1/campaigns/{cid}/sessions", zip_folder(folder(tmp_path, "ref", "reference", 20)))
+    r = api.post_zip(
+        f"/api/v1/campaigns/{cid}/sessions", zip_folder(folder(tmp_path, "ref", "reference", 20))
+    )
     assert r.status_code == 202, r.text
     drain(api)
     assert api.client.get(f"/api/v1/jobs/{m1['job_id']}").json()["status"] == "succeeded"
