@@ -44,8 +44,9 @@ from flapscope.rotor.flap import FlapResult, FlapTable, ReferenceHeights, comput
 from flapscope.rotor.hub import HubFrame, build_hub_frame
 from flapscope.rotor.leadlag import LeadLagTable, lead_lag
 from flapscope.rotor.points import PointTable
+from flapscope.rotor.shaft import axis_from_blade_lines
 from flapscope.vision.calibration import calibrate_stereo_images
-from flapscope.vision.ids import AxisError, assign_ids, estimate_axis_from_blade_lines
+from flapscope.vision.ids import assign_ids
 from flapscope.vision.measure import (
     FrameError,
     FrameMeasurement,
@@ -487,8 +488,8 @@ def reference_result(
             f"at least {MIN_REFERENCE_FRAMES} azimuths of one revolution (ideally every azimuth)"
         )
     try:
-        point, direction = estimate_axis_from_blade_lines([f.measurement.xyz_rig_mm for f in frames])
-    except AxisError as exc:
+        point, direction = axis_from_blade_lines([f.measurement.xyz_rig_mm for f in frames])
+    except FitError as exc:
         raise ProcessingError(f"reference session {session.label!r}: {exc}") from exc
     _blade, ids_of_blade, _ = _blade_markers(campaign)
     rotor = campaign.rotor

@@ -5,8 +5,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from flapscope.rotor.errors import FitError
+from flapscope.rotor.shaft import axis_from_blade_lines
 from flapscope.synth import SyntheticRig
-from flapscope.vision.ids import AxisError, assign_ids, estimate_axis_from_blade_lines, radii_from_axis
+from flapscope.vision.ids import assign_ids, radii_from_axis
 
 
 @pytest.fixture(scope="module")
@@ -61,7 +63,7 @@ def test_common_offset_missing_and_extra_markers(rig: SyntheticRig) -> None:
 def test_axis_from_blade_lines_of_the_reference_session(rig: SyntheticRig) -> None:
     """18 azimuths of the flat reference: the axis within 0.2 deg and 3 mm, ids all right."""
     frames = [rig.frame_truth(rig.reference, 0, az).centre_rig_mm for az in range(18)]
-    point, direction = estimate_axis_from_blade_lines(frames)
+    point, direction = axis_from_blade_lines(frames)
     p, a = _true_axis(rig)
     angle = np.degrees(np.arccos(abs(direction @ a)))
     miss = radii_from_axis(point[None], p, a)[0]
@@ -73,14 +75,14 @@ def test_axis_from_blade_lines_of_the_reference_session(rig: SyntheticRig) -> No
 
 def test_axis_from_few_azimuths_is_still_good_for_ids(rig: SyntheticRig) -> None:
     frames = [rig.frame_truth(rig.states[4], 0, az).centre_rig_mm for az in (1, 5, 9)]
-    point, direction = estimate_axis_from_blade_lines(frames)
+    point, direction = axis_from_blade_lines(frames)
     res = assign_ids(frames[0], point, direction, rig.campaign.markers)
     assert np.array_equal(res.ids, np.arange(1, 18)), res
 
 
 def test_axis_needs_lines_at_different_azimuths(rig: SyntheticRig) -> None:
     pts = rig.frame_truth(rig.reference, 0, 0).centre_rig_mm
-    with pytest.raises(AxisError, match="at least 2"):
-        estimate_axis_from_blade_lines([pts])
-    with pytest.raises(AxisError, match="parallel"):
-        estimate_axis_from_blade_lines([pts, pts + 1.0])
+    with pytest.raises(FitError, match="at least 2"):
+        axis_from_blade_lines([pts])
+    with pytest.raises(FitError, match="parallel"):
+        axis_from_blade_lines([pts, pts + 1.0])
