@@ -12,6 +12,9 @@ from celery import Celery
 
 from backend.db import TaskMessage
 from backend.settings import Settings, get_settings
+from workers.broker import install as install_atomic_filesystem
+
+install_atomic_filesystem()
 
 
 def create_celery(settings: Settings) -> Celery:

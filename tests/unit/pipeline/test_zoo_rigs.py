@@ -23,8 +23,9 @@ rig's 1000 mm baseline at 5 m gives 27 mm of depth per px of disparity, the wors
 one revolution, so per-frame noise; bound 0.6 mm. Every rendered azimuth and at least 90 %
 of the layout's markers give a row, but on the oblique rig 60 %: seen 40 deg off the shaft,
 at 8 deg of pitch the blade's leading edge comes within 2 px of the markers on one side of
-the disk, and the detector refuses a marker with sky in the ring just outside it (measured
-62 of 96 rows there); the shaft axis within 0.1 deg of the truth, pointing up (to the
+the disk, and the detector refuses a marker with sky in the ring just outside it (its blur
+would reach the centre's mask), so 2 of the 6 azimuths give no frame at all (measured 62
+of 96 rows there); the shaft axis within 0.1 deg of the truth, pointing up (to the
 thrust side) whichever side the cameras are on.
 """
 
@@ -142,7 +143,8 @@ def test_flap_against_truth_on_every_rig(
     print(f"{name}: flap RMS error {rms:.3f} mm over {len(rows)} rows")
     assert rms <= FLAP_RMS_MM
     rendered = {int(f.azimuth_index) for f in read_campaign(run.campaign).sessions[0].session.frames}
-    assert {int(r["azimuth_index"]) for r in rows} == rendered
+    got = {int(r["azimuth_index"]) for r in rows}
+    assert got == rendered if name not in ROWS_SHARE else got <= rendered, (got, rendered)
     assert len(rows) >= ROWS_SHARE.get(name, 0.9) * len(rendered) * run.rig.rotor.marker_count
     # The shaft axis, pointing up (to the thrust side) wherever the cameras are.
     hub = json.loads((run.out / "hub_frame.json").read_text())
