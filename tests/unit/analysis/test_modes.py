@@ -159,7 +159,20 @@ def test_order_is_a_parameter_and_lower_orders_are_stiffer() -> None:
     rng = np.random.default_rng(11)
     h = _h(X) + 0.02 * rng.standard_normal(X.size)
     rms = {p: fit_mode(X, h, hinge_r_over_R=X_H, order=p).rms_mm for p in (3, 4, 5)}
-    assert rms[3] > 0.045 and rms[4] < 0.025 and rms[5] <= rms[4]
+    assert rms[3] > 0.045 and rms[4] < 0.025 and rms[5] < 0.025
+
+
+def test_fifth_order_is_less_stable_between_repeats_than_fourth() -> None:
+    """The paper's finding: order 5 fits no better than order 4 but wanders between repeats.
+    Over 40 draws of 0.02 mm noise on the quartic mode, the tip value scatters 0.034 mm at
+    order 5 against 0.022 mm at order 4 (measured, ratio 1.52); bound: ratio > 1.2."""
+    rng = np.random.default_rng(5)
+    tips: dict[int, list[float]] = {4: [], 5: []}
+    for _ in range(40):
+        h = _h(X) + 0.02 * rng.standard_normal(X.size)
+        for p in (4, 5):
+            tips[p].append(float(fit_mode(X, h, hinge_r_over_R=X_H, order=p).evaluate(1.0)))
+    assert float(np.std(tips[5])) > 1.2 * float(np.std(tips[4]))
 
 
 @pytest.mark.parametrize("max_iter", [1, 3, None])

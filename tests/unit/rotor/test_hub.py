@@ -74,10 +74,14 @@ def test_joint_fit_beats_the_papers_kmeans_combination(rig: Rig) -> None:
     joint, km = [], []
     for seed in range(12):
         pts, _ = rig.session(revolutions=1, seed=100 + seed)
-        joint.append(_angle_deg(_build(rig, pts).axis_rig, rig.axis_rig))
+        hj = _build(rig, pts)
         hk = _build(rig, pts, method="kmeans")
+        joint.append(_angle_deg(hj.axis_rig, rig.axis_rig))
         km.append(_angle_deg(hk.axis_rig, rig.axis_rig))
-        assert hk.axis_kmeans_angle_deg == pytest.approx(0.0, abs=1e-12)
+        # The joint frame reports the paper's K-means axis beside its own, and their angle.
+        assert hj.axis_kmeans_rig is not None
+        assert _angle_deg(hj.axis_kmeans_rig, hk.axis_rig) < 1e-9
+        assert hj.axis_kmeans_angle_deg == pytest.approx(_angle_deg(hk.axis_rig, hj.axis_rig), abs=1e-9)
     rms_joint, rms_km = float(np.sqrt(np.mean(np.square(joint)))), float(np.sqrt(np.mean(np.square(km))))
     assert rms_joint < 0.02 and rms_joint < 0.7 * rms_km, (rms_joint, rms_km)
 
