@@ -23,6 +23,8 @@ from sqlalchemy import Engine, create_engine, event
 from sqlalchemy.engine import make_url
 from sqlalchemy.orm import Session, sessionmaker
 
+from backend.states import TaskName
+
 log = logging.getLogger(__name__)
 
 _OUTBOX = "flapscope_outbox"
@@ -140,9 +142,9 @@ class Database:
         self.engine.dispose()
 
 
-def enqueue_after_commit(db: Session, name: str, *args: Any, countdown: float | None = None) -> None:
+def enqueue_after_commit(db: Session, name: TaskName, *args: Any, countdown: float | None = None) -> None:
     """Send task ``name`` once this session's transaction has committed (never before)."""
-    db.info.setdefault(_OUTBOX, []).append(TaskMessage(name, args, countdown))
+    db.info.setdefault(_OUTBOX, []).append(TaskMessage(TaskName(name).value, args, countdown))
 
 
 def on_rollback(db: Session, callback: Callable[[], None]) -> None:

@@ -10,7 +10,8 @@ from __future__ import annotations
 
 import uuid
 from datetime import UTC, datetime
-from typing import Any
+from enum import StrEnum
+from typing import Any, Generic, TypeVar
 
 from sqlalchemy import (
     JSON,
@@ -23,9 +24,23 @@ from sqlalchemy import (
     MetaData,
     String,
     Text,
+    TypeDecorator,
     UniqueConstraint,
 )
+from sqlalchemy.engine import Dialect
 from sqlalchemy.orm import DeclarativeBase, Mapped, mapped_column
+
+from backend.states import (
+    CalibrationKind,
+    CalibrationStatus,
+    FrameStatus,
+    JobKind,
+    JobStatus,
+    ReasonCode,
+    Role,
+    SessionStatus,
+    Stage,
+)
 
 NAMING_CONVENTION = {
     "ix": "ix_%(column_0_label)s",
@@ -35,9 +50,26 @@ NAMING_CONVENTION = {
     "pk": "pk_%(table_name)s",
 }
 
-# Statuses of api.md.
-SESSION_STATUSES = ("pending", "processing", "succeeded", "failed")
-JOB_STATUSES = ("queued", "running", "succeeded", "failed")
+E = TypeVar("E", bound=StrEnum)
+
+
+class EnumText(TypeDecorator[E], Generic[E]):
+    """A :class:`~enum.StrEnum` kept as its value in a plain ``VARCHAR`` (no database enum type,
+    no constraint: adding a member needs no migration). Values are checked on the way in, and
+    come back as members."""
+
+    impl = String
+    cache_ok = True
+
+    def __init__(self, enum: type[E], length: int) -> None:
+        super().__init__(length)
+        self.enum = enum
+
+    def process_bind_param(self, value: Any, dialect: Dialect) -> str | None:
+        return None if value is None else self.enum(value).value
+
+    def process_result_value(self, value: Any, dialect: Dialect) -> E | None:
+        return None if value is None else self.enum(value)
 
 
 def new_id() -> str:
@@ -71,13 +103,17 @@ class Calibration(Base):
 
     id: Mapped[str] = mapped_column(String(32), primary_key=True, default=new_id)
     campaign_id: Mapped[str] = mapped_column(ForeignKey("campaigns.id", ondelete="CASCADE"), unique=True)
-    kind: Mapped[str] = mapped_column(String(20), comment="'solved' or 'images'")
+    kind: Mapped[CalibrationKind] = mapped_column(
+        EnumText(CalibrationKind, 20), comment="'solved' or 'images'"
+    )
     path: Mapped[str] = mapped_column(String(500), comment="the file's path in the campaign")
     spec: Mapped[dict[str, Any]] = mapped_column(comment="the calibration file as uploaded")
     files: Mapped[list[Any]] = mapped_column(default=list, comment="[{path, key, sha256}] of its images")
     image_width: Mapped[int] = mapped_column(Integer)
     image_height: Mapped[int] = mapped_column(Integer)
-    status: Mapped[str] = mapped_column(String(20), comment="pending, succeeded or failed")
+    status: Mapped[CalibrationStatus] = mapped_column(
+        EnumText(CalibrationStatus, 20), comment="pending, succeeded or failed"
+    )
     solved: Mapped[dict[str, Any] | None] = mapped_column(comment="calibration.json once solved")
     report: Mapped[dict[str, Any] | None] = mapped_column()
     error: Mapped[str | None] = mapped_column(Text)
@@ -96,13 +132,13 @@ class Session(Base):
     id: Mapped[str] = mapped_column(String(32), primary_key=True, default=new_id)
     campaign_id: Mapped[str] = mapped_column(ForeignKey("campaigns.id", ondelete="CASCADE"), index=True)
     label: Mapped[str] = mapped_column(String(200))
-    role: Mapped[str] = mapped_column(String(20))
+    role: Mapped[Role] = mapped_column(EnumText(Role, 20))
     rotor_speed_rpm: Mapped[float] = mapped_column(Float)
     collective_deg: Mapped[float] = mapped_column(Float)
     collective_approach: Mapped[str | None] = mapped_column(String(10))
     cyclic_deg: Mapped[float] = mapped_column(Float)
     azimuths_per_rev: Mapped[int] = mapped_column(Integer)
-    status: Mapped[str] = mapped_column(String(20), default="pending")
+    status: Mapped[SessionStatus] = mapped_column(EnumText(SessionStatus, 20), default=SessionStatus.PENDING)
     streaming: Mapped[bool] = mapped_column(Boolean, default=False)
     open: Mapped[bool] = mapped_column(Boolean, default=False, comment="a stream still taking frames")
     spec: Mapped[dict[str, Any]] = mapped_column(comment="session.json as uploaded or opened")
@@ -131,7 +167,9 @@ class Frame(Base):
     right_key: Mapped[str] = mapped_column(String(500))
     left_sha256: Mapped[str] = mapped_column(String(64))
     right_sha256: Mapped[str] = mapped_column(String(64))
-    status: Mapped[str] = mapped_column(String(20), default="pending", comment="pending, measured, failed")
+    status: Mapped[FrameStatus] = mapped_column(
+        EnumText(FrameStatus, 20), default=FrameStatus.PENDING, comment="pending, measured, failed"
+    )
     error: Mapped[str | None] = mapped_column(Text)
     n_points: Mapped[int | None] = mapped_column(Integer)
 
@@ -201,16 +239,18 @@ class Job(Base):
     __table_args__ = (Index("ix_jobs_campaign_id_stage", "campaign_id", "stage"),)
 
     id: Mapped[str] = mapped_column(String(32), primary_key=True, default=new_id)
-    kind: Mapped[str] = mapped_column(String(20), comment="'session' or 'calibration'")
+    kind: Mapped[JobKind] = mapped_column(EnumText(JobKind, 20), comment="'session' or 'calibration'")
     campaign_id: Mapped[str] = mapped_column(ForeignKey("campaigns.id", ondelete="CASCADE"))
     session_id: Mapped[str | None] = mapped_column(ForeignKey("sessions.id", ondelete="CASCADE"), index=True)
-    status: Mapped[str] = mapped_column(String(20), default="queued")
-    stage: Mapped[str] = mapped_column(String(40), default="queued")
+    status: Mapped[JobStatus] = mapped_column(EnumText(JobStatus, 20), default=JobStatus.QUEUED)
+    stage: Mapped[Stage] = mapped_column(
+        EnumText(Stage, 40), default=Stage.QUEUED, comment="a stage code (backend/states.py Stage)"
+    )
     progress: Mapped[float] = mapped_column(Float, default=0.0)
     attempts: Mapped[int] = mapped_column(Integer, default=0)
     error: Mapped[str | None] = mapped_column(Text)
-    reason_code: Mapped[str | None] = mapped_column(
-        String(40),
+    reason_code: Mapped[ReasonCode | None] = mapped_column(
+        EnumText(ReasonCode, 40),
         comment="why it waits or failed, when the cause is outside the job: 'no_reference', 'reference_failed'",
     )
     created_at: Mapped[datetime] = mapped_column(default=utcnow)

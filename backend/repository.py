@@ -28,6 +28,7 @@ from backend.models import (
     Session,
     utcnow,
 )
+from backend.states import FrameStatus, JobKind, JobStatus, ReasonCode, Role, Stage
 
 T = TypeVar("T")
 
@@ -105,7 +106,7 @@ def session_by_label(db: DB, campaign_id: str, label: str) -> Session | None:
 
 
 def reference_session(db: DB, campaign_id: str) -> Session | None:
-    stmt = select(Session).where(Session.campaign_id == campaign_id, Session.role == "reference")
+    stmt = select(Session).where(Session.campaign_id == campaign_id, Session.role == Role.REFERENCE)
     return db.scalars(stmt).first()
 
 
@@ -135,7 +136,7 @@ def list_frames(db: DB, session_id: str) -> list[Frame]:
     return list(db.scalars(stmt))
 
 
-def frame_ids(db: DB, session_id: str, statuses: Iterable[str]) -> list[str]:
+def frame_ids(db: DB, session_id: str, statuses: Iterable[FrameStatus]) -> list[str]:
     stmt = (
         select(Frame.id)
         .where(Frame.session_id == session_id, Frame.status.in_(list(statuses)))
@@ -144,10 +145,10 @@ def frame_ids(db: DB, session_id: str, statuses: Iterable[str]) -> list[str]:
     return list(db.scalars(stmt))
 
 
-def frame_counts(db: DB, session_id: str) -> dict[str, int]:
+def frame_counts(db: DB, session_id: str) -> dict[FrameStatus, int]:
     """Frames of a session by status: pending, measured, failed (all present, maybe 0)."""
     stmt = select(Frame.status, func.count()).where(Frame.session_id == session_id).group_by(Frame.status)
-    counts = {"pending": 0, "measured": 0, "failed": 0}
+    counts = dict.fromkeys(FrameStatus, 0)
     counts.update({status: int(n) for status, n in db.execute(stmt).all()})
     return counts
 
@@ -155,19 +156,19 @@ def frame_counts(db: DB, session_id: str) -> dict[str, int]:
 def revolution_done(db: DB, session_id: str, revolution: int) -> int:
     """How many frames of one revolution are no longer pending."""
     stmt = select(func.count()).where(
-        Frame.session_id == session_id, Frame.revolution == revolution, Frame.status != "pending"
+        Frame.session_id == session_id, Frame.revolution == revolution, Frame.status != FrameStatus.PENDING
     )
     return int(db.scalar(stmt) or 0)
 
 
-def reset_frames(db: DB, session_id: str, statuses: Iterable[str]) -> None:
+def reset_frames(db: DB, session_id: str, statuses: Iterable[FrameStatus]) -> None:
     """Mark frames pending again and drop their stage-1 results."""
     ids = select(Frame.id).where(Frame.session_id == session_id, Frame.status.in_(list(statuses)))
     db.execute(delete(FramePoints).where(FramePoints.frame_id.in_(ids)))
     db.execute(
         update(Frame)
         .where(Frame.session_id == session_id, Frame.status.in_(list(statuses)))
-        .values(status="pending", error=None, n_points=None)
+        .values(status=FrameStatus.PENDING, error=None, n_points=None)
     )
 
 
@@ -180,7 +181,7 @@ def save_frame_result(
         db.execute(
             insert(FramePoints), [{"frame_id": frame.id, "session_id": frame.session_id, "data": data}]
         )
-    frame.status = "measured" if error is None else "failed"
+    frame.status = FrameStatus.MEASURED if error is None else FrameStatus.FAILED
     frame.error = error
     frame.n_points = n_points
 
@@ -190,7 +191,7 @@ def frame_points(db: DB, session_id: str) -> list[dict[str, Any]]:
     stmt = (
         select(FramePoints.data)
         .join(Frame, Frame.id == FramePoints.frame_id)
-        .where(FramePoints.session_id == session_id, Frame.status == "measured")
+        .where(FramePoints.session_id == session_id, Frame.status == FrameStatus.MEASURED)
         .order_by(Frame.revolution, Frame.azimuth_index)
     )
     return list(db.scalars(stmt))
@@ -289,28 +290,31 @@ def latest_jobs(db: DB, session_ids: Sequence[str]) -> dict[str, Job]:
 def calibration_job(db: DB, campaign_id: str) -> Job | None:
     stmt = (
         select(Job)
-        .where(Job.campaign_id == campaign_id, Job.kind == "calibration")
+        .where(Job.campaign_id == campaign_id, Job.kind == JobKind.CALIBRATION)
         .order_by(Job.created_at.desc())
         .limit(1)
     )
     return db.scalars(stmt).first()
 
 
-def jobs_in_stage(db: DB, campaign_id: str, stage: str) -> list[Job]:
+def jobs_in_stage(db: DB, campaign_id: str, stage: Stage) -> list[Job]:
     stmt = select(Job).where(
-        Job.campaign_id == campaign_id, Job.kind == "session", Job.stage == stage, Job.status != "failed"
+        Job.campaign_id == campaign_id,
+        Job.kind == JobKind.SESSION,
+        Job.stage == stage,
+        Job.status != JobStatus.FAILED,
     )
     return list(db.scalars(stmt))
 
 
-def failed_jobs_with_reason(db: DB, campaign_id: str, reason_code: str) -> list[Job]:
+def failed_jobs_with_reason(db: DB, campaign_id: str, reason_code: ReasonCode) -> list[Job]:
     """The campaign's failed session jobs whose ``reason_code`` is ``reason_code``, oldest first."""
     stmt = (
         select(Job)
         .where(
             Job.campaign_id == campaign_id,
-            Job.kind == "session",
-            Job.status == "failed",
+            Job.kind == JobKind.SESSION,
+            Job.status == JobStatus.FAILED,
             Job.reason_code == reason_code,
         )
         .order_by(Job.created_at, Job.id)

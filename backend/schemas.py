@@ -3,12 +3,23 @@
 from __future__ import annotations
 
 from datetime import datetime
-from typing import Any, Literal
+from typing import Any, Literal, TypeVar
 
-from pydantic import BaseModel, Field
+from pydantic import BaseModel, Field, computed_field
 
-SessionStatus = Literal["pending", "processing", "succeeded", "failed"]
-JobStatus = Literal["queued", "running", "succeeded", "failed"]
+from backend.states import (
+    CalibrationKind,
+    CalibrationStatus,
+    FrameStatus,
+    JobKind,
+    JobStatus,
+    ReasonCode,
+    Role,
+    SessionStatus,
+    Stage,
+)
+
+T = TypeVar("T")
 
 
 class ErrorOut(BaseModel):
@@ -39,14 +50,16 @@ class JobRef(BaseModel):
 
 class JobOut(BaseModel):
     id: str
-    kind: Literal["session", "calibration"]
+    kind: JobKind
     status: JobStatus
     progress: float = Field(ge=0.0, le=1.0)
-    stage: str
+    stage: Stage = Field(
+        description="where the job is, as a stable code for scripts; `stage_label` says it in words"
+    )
     error: str | None = Field(
         description="why it failed and what to do; while it waits on something missing, what that is"
     )
-    reason_code: Literal["no_reference", "reference_failed"] | None = Field(
+    reason_code: ReasonCode | None = Field(
         default=None,
         description="when the cause lies outside the job: 'no_reference' (waiting: the campaign has no "
         "reference session yet), 'reference_failed' (failed because the campaign's reference session failed "
@@ -58,6 +71,11 @@ class JobOut(BaseModel):
     created_at: datetime
     started_at: datetime | None
     finished_at: datetime | None
+
+    @computed_field(description="the stage in words, as the dashboard shows it")  # type: ignore[prop-decorator]
+    @property
+    def stage_label(self) -> str:
+        return self.stage.label
 
 
 class FrameCounts(BaseModel):
@@ -74,7 +92,7 @@ class SessionOut(BaseModel):
     id: str
     campaign_id: str
     label: str
-    role: Literal["reference", "measurement"]
+    role: Role
     status: SessionStatus
     rotor_speed_rpm: float
     collective_deg: float
@@ -90,8 +108,8 @@ class SessionOut(BaseModel):
 
 
 class CalibrationOut(BaseModel):
-    kind: Literal["solved", "images"]
-    status: Literal["pending", "succeeded", "failed"]
+    kind: CalibrationKind
+    status: CalibrationStatus
     image_size: list[int]
     rms_px: float | None
     error: str | None
@@ -154,7 +172,7 @@ class FrameOut(BaseModel):
     revolution: int
     azimuth_index: int
     time_s: float | None
-    status: Literal["pending", "measured", "failed"]
+    status: FrameStatus
     error: str | None
     n_points: int | None
     left_sha256: str
@@ -166,7 +184,7 @@ class FrameAccepted(BaseModel):
     revolution: int
     azimuth_index: int
     replaced: bool = Field(description="a pair was already stored for this revolution and azimuth")
-    status: Literal["pending", "measured", "failed"]
+    status: FrameStatus
 
 
 class CompareSession(BaseModel):

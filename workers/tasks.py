@@ -19,6 +19,7 @@ from backend.db import Database, TaskMessage
 from backend.services import processing
 from backend.services.processing import Context, JobGone
 from backend.settings import get_settings
+from backend.states import TaskName
 from backend.storage import Storage
 from workers.celery_app import app, send
 
@@ -84,25 +85,25 @@ def _run(step: Callable[..., None], *args: Any) -> None:
         log.info("nothing to do: %s", exc)
 
 
-@app.task(base=FlapscopeTask, name="flapscope.solve_calibration")
+@app.task(base=FlapscopeTask, name=TaskName.SOLVE_CALIBRATION.value)
 def solve_calibration(job_id: str) -> None:
     """Solve a campaign's calibration from its stored target images."""
     _run(processing.solve_calibration, job_id)
 
 
-@app.task(base=FlapscopeTask, name="flapscope.start_session")
+@app.task(base=FlapscopeTask, name=TaskName.START_SESSION.value)
 def start_session(job_id: str) -> None:
     """Queue detection of a session's frames in chunks."""
     _run(processing.start_session, job_id)
 
 
-@app.task(base=FlapscopeTask, name="flapscope.measure_frames")
+@app.task(base=FlapscopeTask, name=TaskName.MEASURE_FRAMES.value)
 def measure_frames(job_id: str, frame_ids: list[str]) -> None:
     """Stage 1 of a chunk of frames: detect, match, triangulate."""
     _run(processing.measure_frames, job_id, frame_ids)
 
 
-@app.task(base=FlapscopeTask, name="flapscope.fit_session")
+@app.task(base=FlapscopeTask, name=TaskName.FIT_SESSION.value)
 def fit_session(job_id: str, final: bool) -> None:
     """Stage 2 of a session: flap, fits and points (provisional while a stream runs)."""
     _run(processing.fit_session, job_id, final)

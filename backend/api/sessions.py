@@ -91,7 +91,7 @@ async def put_frame(
         revolution=accepted.revolution,
         azimuth_index=accepted.azimuth_index,
         replaced=accepted.replaced,
-        status=accepted.status,  # type: ignore[arg-type]
+        status=accepted.status,
     )
 
 

@@ -19,9 +19,18 @@ from backend.db import enqueue_after_commit, on_rollback
 from backend.errors import BadUpload, Conflict, InvalidContent, NotFound
 from backend.models import Calibration, Campaign, Job, Session, new_id
 from backend.services import reference
-from backend.services.stages import TASK_SOLVE, TASK_START, WAITING_CALIBRATION
 from backend.services.textcheck import check_campaign_text, check_session_text
 from backend.settings import Settings
+from backend.states import (
+    CalibrationKind,
+    CalibrationStatus,
+    FrameStatus,
+    JobKind,
+    Role,
+    SessionStatus,
+    Stage,
+    TaskName,
+)
 from backend.storage import Storage
 from backend.uploads import CheckedZip, PairCheck, PairLoader, ZipLimits, check_pairs, open_checked_zip
 from flapscope.formats import (
@@ -83,7 +92,7 @@ def _check_session_images(bundle: Bundle, spec: SessionSpec, image_size: tuple[i
 
 
 def _store_session(
-    db: DB, storage: Storage, campaign_id: str, spec: SessionSpec, bundle: Bundle, *, status: str
+    db: DB, storage: Storage, campaign_id: str, spec: SessionSpec, bundle: Bundle, *, status: SessionStatus
 ) -> Session:
     """Write a session's images to storage and add its row and its frame rows (in bulk)."""
     sid = new_id()
@@ -110,19 +119,19 @@ def _store_session(
                 "left_sha256": keys["left"][1],
                 "right_key": keys["right"][0],
                 "right_sha256": keys["right"][1],
-                "status": "pending",
+                "status": FrameStatus.PENDING,
             }
         )
     repo.insert_frames(db, frames)
     return row
 
 
-def _session_row(sid: str, campaign_id: str, spec: SessionSpec, *, status: str) -> Session:
+def _session_row(sid: str, campaign_id: str, spec: SessionSpec, *, status: SessionStatus) -> Session:
     return Session(
         id=sid,
         campaign_id=campaign_id,
         label=spec.label,
-        role=spec.role,
+        role=Role(spec.role),
         rotor_speed_rpm=spec.rotor_speed_rpm,
         collective_deg=spec.collective_deg,
         collective_approach=spec.collective_approach,
@@ -135,12 +144,12 @@ def _session_row(sid: str, campaign_id: str, spec: SessionSpec, *, status: str) 
 
 def _queue_session(db: DB, session: Session, calibration: Calibration) -> Job:
     """A job for the session; started now, or by the calibration task once it is solved."""
-    job = Job(kind="session", campaign_id=session.campaign_id, session_id=session.id)
-    if calibration.status == "pending":
-        job.stage = WAITING_CALIBRATION
+    job = Job(kind=JobKind.SESSION, campaign_id=session.campaign_id, session_id=session.id)
+    if calibration.status == CalibrationStatus.PENDING:
+        job.stage = Stage.WAITING_CALIBRATION
     repo.add(db, job)
-    if calibration.status == "succeeded":
-        enqueue_after_commit(db, TASK_START, job.id)
+    if calibration.status == CalibrationStatus.SUCCEEDED:
+        enqueue_after_commit(db, TaskName.START_SESSION, job.id)
     return job
 
 
@@ -197,23 +206,25 @@ def register_campaign(db: DB, storage: Storage, settings: Settings, data: bytes)
                 )
     calibration = Calibration(
         campaign_id=cid,
-        kind="images" if isinstance(cal, CalibrationImages) else "solved",
+        kind=CalibrationKind.IMAGES if isinstance(cal, CalibrationImages) else CalibrationKind.SOLVED,
         path=cb.campaign.calibration,
         spec=cal.to_dict(),
         files=files,
         image_width=size[0],
         image_height=size[1],
-        status="pending" if isinstance(cal, CalibrationImages) else "succeeded",
+        status=CalibrationStatus.PENDING
+        if isinstance(cal, CalibrationImages)
+        else CalibrationStatus.SUCCEEDED,
         solved=None if isinstance(cal, CalibrationImages) else cal.to_dict(),
     )
     repo.add(db, campaign, calibration)
     if isinstance(cal, CalibrationImages):
-        cal_job = Job(kind="calibration", campaign_id=cid, stage="queued")
+        cal_job = Job(kind=JobKind.CALIBRATION, campaign_id=cid, stage=Stage.QUEUED)
         repo.add(db, cal_job)
-        enqueue_after_commit(db, TASK_SOLVE, cal_job.id)
+        enqueue_after_commit(db, TaskName.SOLVE_CALIBRATION, cal_job.id)
     created = []
     for entry in cb.sessions:
-        row = _store_session(db, storage, cid, entry.session, entry.bundle, status="pending")
+        row = _store_session(db, storage, cid, entry.session, entry.bundle, status=SessionStatus.PENDING)
         job = _queue_session(db, row, calibration)
         created.append(SessionCreated(row.id, row.label, job.id))
     zf.close()
@@ -232,10 +243,10 @@ def check_new_session(db: DB, campaign: Campaign, spec: SessionSpec, where: str)
         )
     if issues:
         raise InvalidContent(f"{where} does not fit the campaign: " + "; ".join(issues), issues=issues)
-    ref = repo.reference_session(db, campaign.id) if spec.role == "reference" else None
+    ref = repo.reference_session(db, campaign.id) if Role(spec.role) is Role.REFERENCE else None
     # A failed reference gave nothing to keep: a new one replaces it (reference.replace_failed),
     # under its own label or another.
-    replaced = ref is not None and ref.status == "failed"
+    replaced = ref is not None and ref.status == SessionStatus.FAILED
     same_label = repo.session_by_label(db, campaign.id, spec.label)
     if same_label is not None and not (replaced and ref is not None and same_label.id == ref.id):
         raise Conflict(
@@ -255,7 +266,7 @@ def campaign_calibration(db: DB, campaign_id: str, *, lock: bool = True) -> tupl
     calibration = repo.get_calibration(db, campaign_id, lock=lock)
     if calibration is None:  # pragma: no cover - added with its campaign
         raise NotFound(f"campaign {campaign_id!r} has no calibration")
-    if calibration.status == "failed":
+    if calibration.status == CalibrationStatus.FAILED:
         raise Conflict(f"the campaign's calibration failed ({calibration.error}); nothing can be measured")
     return campaign, calibration
 
@@ -303,7 +314,7 @@ def register_session(
     campaign, calibration, zf, bundle, spec = _read_session_upload(
         db, settings, campaign_id, data, lock=False
     )
-    if spec.role == "reference":
+    if Role(spec.role) is Role.REFERENCE:
         # A new reference replaces a failed one and restarts the sessions that failed because
         # of it. Their sessions and jobs are locked before the calibration (the one order); a
         # refusal below rolls it all back with the rest.
@@ -316,7 +327,7 @@ def register_session(
         _check_session_images(
             bundle, spec, (calibration.image_width, calibration.image_height), "session.json"
         )
-    row = _store_session(db, storage, campaign.id, spec, bundle, status="pending")
+    row = _store_session(db, storage, campaign.id, spec, bundle, status=SessionStatus.PENDING)
     key = f"campaigns/{campaign.id}/sessions/{row.id}/archive.zip"
     row.archive_key = key
     row.archive_sha256 = storage.put(key, data)

@@ -16,7 +16,16 @@ from backend.db import enqueue_after_commit, on_commit
 from backend.errors import Conflict, NotFound
 from backend.models import Job, Session, utcnow
 from backend.services import reference
-from backend.services.stages import STAGE_QUEUED, TASK_SOLVE, TASK_START, WAITING_CALIBRATION
+from backend.states import (
+    CalibrationStatus,
+    FrameStatus,
+    JobKind,
+    JobStatus,
+    Role,
+    SessionStatus,
+    Stage,
+    TaskName,
+)
 from backend.storage import Storage
 
 
@@ -38,7 +47,7 @@ def delete_campaign(db: DB, storage: Storage, campaign_id: str) -> None:
 def delete_session(db: DB, storage: Storage, session_id: str) -> None:
     """Remove a session, its results and its files; a reference's waiting sessions fail, saying so."""
     session = _session(db, session_id)
-    if session.role == "reference":
+    if session.role == Role.REFERENCE:
         reference.fail_dependents(db, session, reference.deleted_reason(session))
     prefix = f"campaigns/{session.campaign_id}/sessions/{session.id}"
     repo.delete_session(db, session.id)
@@ -47,10 +56,10 @@ def delete_session(db: DB, storage: Storage, session_id: str) -> None:
 
 def _start(db: DB, job: Job) -> None:
     calibration = repo.get_calibration(db, job.campaign_id, lock=True)
-    if calibration is not None and calibration.status == "pending":
-        job.stage = WAITING_CALIBRATION
+    if calibration is not None and calibration.status == CalibrationStatus.PENDING:
+        job.stage = Stage.WAITING_CALIBRATION
     else:
-        enqueue_after_commit(db, TASK_START, job.id)
+        enqueue_after_commit(db, TaskName.START_SESSION, job.id)
 
 
 def reprocess_session(db: DB, session_id: str) -> Job:
@@ -59,15 +68,15 @@ def reprocess_session(db: DB, session_id: str) -> Job:
     if session.streaming and session.open:
         raise Conflict(f"session {session.label!r} is still streaming; close it before reprocessing")
     previous = repo.latest_job(db, session.id)
-    job = Job(kind="session", campaign_id=session.campaign_id, session_id=session.id)
+    job = Job(kind=JobKind.SESSION, campaign_id=session.campaign_id, session_id=session.id)
     repo.add(db, job)
-    if previous is not None and previous.status in ("queued", "running"):
+    if previous is not None and previous.status in (JobStatus.QUEUED, JobStatus.RUNNING):
         previous = repo.get_job(db, previous.id, lock=True) or previous
-        previous.status, previous.error = "failed", f"superseded by job {job.id} (reprocess)"
-    repo.reset_frames(db, session.id, ["measured", "failed", "pending"])
+        previous.status, previous.error = JobStatus.FAILED, f"superseded by job {job.id} (reprocess)"
+    repo.reset_frames(db, session.id, list(FrameStatus))
     repo.delete_results(db, session.id)
-    session.status = "pending"
-    if session.role == "reference":
+    session.status = SessionStatus.PENDING
+    if session.role == Role.REFERENCE:
         # Sessions that failed because of it wait for it again (before the calibration's lock:
         # the one order).
         reference.restart_dependents(db, session.campaign_id, session.id)
@@ -92,16 +101,16 @@ def retry_job(db: DB, job_id: str, *, stalled_after_s: float = 600.0) -> Job:
         raise NotFound(f"no job {job_id!r}")
     session = _session(db, job.session_id) if job.session_id else None
     job = repo.get_job(db, job_id, lock=True) or job
-    if job.status == "running":
+    if job.status == JobStatus.RUNNING:
         if session is not None and session.streaming and session.open:
             raise Conflict(f"job {job.id} is streaming; close the stream first")
         idle = _stalled_for(job)
         if idle < stalled_after_s:
             raise Conflict(
-                f"job {job.id} is running (stage {job.stage!r}, last moved {idle:.0f} s ago); a running job "
+                f"job {job.id} is running (stage {job.stage.value!r}, last moved {idle:.0f} s ago); a running job "
                 f"can be retried once it has not moved for {stalled_after_s:g} s (FLAPSCOPE_STALLED_JOB_AFTER_S)"
             )
-    elif job.status not in ("failed", "queued"):
+    elif job.status not in (JobStatus.FAILED, JobStatus.QUEUED):
         raise Conflict(
             f"job {job.id} is {job.status}; only a failed (or a queued, or a stalled running) job can be retried"
         )
@@ -109,23 +118,28 @@ def retry_job(db: DB, job_id: str, *, stalled_after_s: float = 600.0) -> Job:
         latest = repo.latest_job(db, session.id)
         if latest is not None and latest.id != job.id:
             raise Conflict(f"job {job.id} was superseded by job {latest.id}; retry that one")
-    job.status, job.stage, job.error, job.progress = "queued", STAGE_QUEUED, None, 0.0
+    job.status, job.stage, job.error, job.progress = JobStatus.QUEUED, Stage.QUEUED, None, 0.0
     job.reason_code = None
-    if job.kind == "calibration":
+    if job.kind == JobKind.CALIBRATION:
         calibration = repo.get_calibration(db, job.campaign_id, lock=True)
         if calibration is not None:
-            calibration.status, calibration.error = "pending", None
+            calibration.status, calibration.error = CalibrationStatus.PENDING, None
         for s in repo.list_sessions(db, job.campaign_id):
             sj = repo.latest_job(db, s.id)
-            if sj is not None and sj.status == "failed":
-                sj.status, sj.stage, sj.error, sj.reason_code = "queued", WAITING_CALIBRATION, None, None
-                s.status = "pending"
-        enqueue_after_commit(db, TASK_SOLVE, job.id)
+            if sj is not None and sj.status == JobStatus.FAILED:
+                sj.status, sj.stage, sj.error, sj.reason_code = (
+                    JobStatus.QUEUED,
+                    Stage.WAITING_CALIBRATION,
+                    None,
+                    None,
+                )
+                s.status = SessionStatus.PENDING
+        enqueue_after_commit(db, TaskName.SOLVE_CALIBRATION, job.id)
         return job
     if session is not None:
-        repo.reset_frames(db, session.id, ["failed"])
-        session.status = "pending"
-        if session.role == "reference":
+        repo.reset_frames(db, session.id, [FrameStatus.FAILED])
+        session.status = SessionStatus.PENDING
+        if session.role == Role.REFERENCE:
             # Sessions that failed because of it wait for it again (before the calibration's
             # lock: the one order).
             reference.restart_dependents(db, session.campaign_id, session.id)

@@ -30,20 +30,18 @@ from backend.db import Database, enqueue_after_commit
 from backend.models import Job, Session, utcnow
 from backend.services import reference
 from backend.services.reference import mark_failed as _fail
-from backend.services.stages import (
-    REFERENCE_FAILED,
-    STAGE_DONE,
-    STAGE_FITTING,
-    STAGE_MEASURING,
-    STAGE_SOLVING,
-    STAGE_STREAMING,
-    TASK_FIT,
-    TASK_MEASURE,
-    TASK_START,
-    WAITING_CALIBRATION,
-    WAITING_REFERENCE,
-)
 from backend.settings import Settings
+from backend.states import (
+    CalibrationStatus,
+    FrameStatus,
+    JobKind,
+    JobStatus,
+    ReasonCode,
+    Role,
+    SessionStatus,
+    Stage,
+    TaskName,
+)
 from backend.storage import Storage, StorageError, StoredBundle
 from flapscope.formats import (
     Frame as FrameSpec,
@@ -190,13 +188,13 @@ def _hold_for_scene(ctx: Context, job_id: str, frame_ids: list[str]) -> None:
     reference has failed; measure the chunk again if the scene came meanwhile."""
     with ctx.database.transaction() as db:
         ref, session, job = _locked_with_reference(db, job_id)
-        if session is None or job.status != "running":
+        if session is None or job.status != JobStatus.RUNNING:
             return
         calibration = repo.get_calibration(db, job.campaign_id)
         if calibration is not None and calibration.scene is not None:
-            enqueue_after_commit(db, TASK_MEASURE, job.id, frame_ids)
-        elif ref is not None and ref.status == "failed":
-            _fail(job, session, reference.failed_reason(db, ref), reason_code=REFERENCE_FAILED)
+            enqueue_after_commit(db, TaskName.MEASURE_FRAMES, job.id, frame_ids)
+        elif ref is not None and ref.status == SessionStatus.FAILED:
+            _fail(job, session, reference.failed_reason(db, ref), reason_code=ReasonCode.REFERENCE_FAILED)
         else:
             reference.park_for_scene(job, session, ref)
 
@@ -228,7 +226,7 @@ def _locked_with_reference(db: DB, job_id: str) -> tuple[Session | None, Session
     first = repo.get_session(db, job.session_id) if job.session_id else None
     ref = (
         reference.lock_reference(db, job.campaign_id)
-        if first is not None and first.role != "reference"
+        if first is not None and first.role != Role.REFERENCE
         else None
     )
     session, job = _locked(db, job_id)
@@ -243,20 +241,20 @@ def fail_job(ctx: Context, job_id: str, reason: str) -> None:
             session, job = _locked(db, job_id)
         except JobGone:
             return
-        if job.status in ("succeeded", "failed"):
+        if job.status in (JobStatus.SUCCEEDED, JobStatus.FAILED):
             # Finished already (or superseded by a reprocess): a late report of a task of its
             # own changes nothing, and must not fail a session its newer job is processing.
             return
         _fail(job, session, reason)
-        if session is not None and session.role == "reference":
+        if session is not None and session.role == Role.REFERENCE:
             reference.fail_dependents(db, session, reference.failed_reason(db, session))
-        if job.kind == "calibration":
+        if job.kind == JobKind.CALIBRATION:
             # Nothing else would ever settle the calibration or the sessions waiting on it.
             calibration = repo.get_calibration(db, job.campaign_id, lock=True)
-            if calibration is not None and calibration.status == "pending":
-                calibration.status = "failed"
+            if calibration is not None and calibration.status == CalibrationStatus.PENDING:
+                calibration.status = CalibrationStatus.FAILED
                 calibration.error = f"the calibration could not be solved: {reason}"
-                for j in repo.jobs_in_stage(db, job.campaign_id, WAITING_CALIBRATION):
+                for j in repo.jobs_in_stage(db, job.campaign_id, Stage.WAITING_CALIBRATION):
                     s = repo.get_session(db, j.session_id) if j.session_id else None
                     _fail(j, s, f"the campaign's calibration failed: {reason}")
 
@@ -270,12 +268,12 @@ def solve_calibration(ctx: Context, job_id: str) -> None:
 
     with ctx.database.transaction() as db:
         job = _job(db, job_id)
-        if job.status in ("succeeded", "failed"):
+        if job.status in (JobStatus.SUCCEEDED, JobStatus.FAILED):
             return
         calibration = repo.get_calibration(db, job.campaign_id, lock=True)
         if calibration is None:
             raise JobGone(f"campaign {job.campaign_id} no longer exists")
-        job.status, job.stage, job.started_at = "running", STAGE_SOLVING, utcnow()
+        job.status, job.stage, job.started_at = JobStatus.RUNNING, Stage.SOLVING, utcnow()
         job.attempts += 1
         images = parse_calibration_images(calibration.spec, calibration.path)
         base = calibration.path.rsplit("/", 1)[0] + "/" if "/" in calibration.path else ""
@@ -291,20 +289,24 @@ def solve_calibration(ctx: Context, job_id: str) -> None:
         calibration = repo.get_calibration(db, job.campaign_id, lock=True)
         if calibration is None:
             raise JobGone(f"campaign {job.campaign_id} no longer exists")
-        waiting = repo.jobs_in_stage(db, job.campaign_id, WAITING_CALIBRATION)
+        waiting = repo.jobs_in_stage(db, job.campaign_id, Stage.WAITING_CALIBRATION)
         if solved is None:
             reason = f"the calibration could not be solved: {error}"
-            calibration.status, calibration.error = "failed", reason
+            calibration.status, calibration.error = CalibrationStatus.FAILED, reason
             _fail(job, None, reason)
             for j in waiting:
                 s = repo.get_session(db, j.session_id) if j.session_id else None
                 _fail(j, s, f"the campaign's calibration failed: {error}")
             return
-        calibration.solved, calibration.report, calibration.status = solved.to_dict(), report, "succeeded"
-        job.status, job.stage, job.progress, job.finished_at = "succeeded", STAGE_DONE, 1.0, utcnow()
+        calibration.solved, calibration.report, calibration.status = (
+            solved.to_dict(),
+            report,
+            CalibrationStatus.SUCCEEDED,
+        )
+        job.status, job.stage, job.progress, job.finished_at = JobStatus.SUCCEEDED, Stage.DONE, 1.0, utcnow()
         for j in waiting:
-            j.stage = "queued"
-            enqueue_after_commit(db, TASK_START, j.id)
+            j.stage = Stage.QUEUED
+            enqueue_after_commit(db, TaskName.START_SESSION, j.id)
 
 
 # Sessions: start, measure, fit ------------------------------------------------------
@@ -314,61 +316,63 @@ def start_session(ctx: Context, job_id: str) -> None:
     """Queue detection of a session's pending frames in chunks (or its fit, if none are left)."""
     with ctx.database.transaction() as db:
         ref, session, job = _locked_with_reference(db, job_id)
-        if session is None or job.status in ("succeeded", "failed"):
+        if session is None or job.status in (JobStatus.SUCCEEDED, JobStatus.FAILED):
             return
-        if job.status == "running" and job.stage != "queued":
+        if job.status == JobStatus.RUNNING and job.stage != Stage.QUEUED:
             # Started already: a redelivered message. Send again what the stored state says is
             # next, in case the first delivery committed but its messages were lost.
             _resend(ctx, db, job, session)
             return
         calibration = repo.get_calibration(db, job.campaign_id, lock=True)
-        if calibration is None or calibration.status == "pending":
-            job.stage = WAITING_CALIBRATION
+        if calibration is None or calibration.status == CalibrationStatus.PENDING:
+            job.stage = Stage.WAITING_CALIBRATION
             return
-        if calibration.status == "failed":
+        if calibration.status == CalibrationStatus.FAILED:
             _fail(job, session, f"the campaign's calibration failed: {calibration.error}")
             return
-        if ref is not None and ref.status == "failed" and not session.open:
+        if ref is not None and ref.status == SessionStatus.FAILED and not session.open:
             # Its fit could never run: say so now rather than after measuring every frame.
-            _fail(job, session, reference.failed_reason(db, ref), reason_code=REFERENCE_FAILED)
+            _fail(job, session, reference.failed_reason(db, ref), reason_code=ReasonCode.REFERENCE_FAILED)
             return
-        if not (job.status == "running" and job.started_at is not None):
+        if not (job.status == JobStatus.RUNNING and job.started_at is not None):
             # A job sent on after its frames waited for the scene was started already.
             job.started_at = utcnow()
             job.attempts += 1
-        job.status, job.stage = "running", STAGE_MEASURING
-        session.status = "processing"
-        pending = repo.frame_ids(db, session.id, ["pending"])
+        job.status, job.stage = JobStatus.RUNNING, Stage.MEASURING
+        session.status = SessionStatus.PROCESSING
+        pending = repo.frame_ids(db, session.id, [FrameStatus.PENDING])
         n = ctx.settings.chunk_frames
         for i in range(0, len(pending), n):
-            enqueue_after_commit(db, TASK_MEASURE, job.id, pending[i : i + n])
+            enqueue_after_commit(db, TaskName.MEASURE_FRAMES, job.id, pending[i : i + n])
         if not pending:
-            job.stage = STAGE_FITTING
-            enqueue_after_commit(db, TASK_FIT, job.id, True)
+            job.stage = Stage.FITTING
+            enqueue_after_commit(db, TaskName.FIT_SESSION, job.id, True)
         _progress(db, job, session)
 
 
 def _resend(ctx: Context, db: DB, job: Job, session: Session) -> None:
     """The pending chunks of a measuring job, or the final fit of a fitting one with none pending."""
-    if job.stage not in (STAGE_MEASURING, STAGE_FITTING):
+    if job.stage not in (Stage.MEASURING, Stage.FITTING):
         return  # streaming or waiting: the next step comes from elsewhere
-    pending = repo.frame_ids(db, session.id, ["pending"])
-    if job.stage == STAGE_MEASURING:
+    pending = repo.frame_ids(db, session.id, [FrameStatus.PENDING])
+    if job.stage == Stage.MEASURING:
         n = ctx.settings.chunk_frames
         for i in range(0, len(pending), n):
-            enqueue_after_commit(db, TASK_MEASURE, job.id, pending[i : i + n])
+            enqueue_after_commit(db, TaskName.MEASURE_FRAMES, job.id, pending[i : i + n])
         if pending:
             return
-        job.stage = STAGE_FITTING
+        job.stage = Stage.FITTING
     if not pending:
-        enqueue_after_commit(db, TASK_FIT, job.id, True)
+        enqueue_after_commit(db, TaskName.FIT_SESSION, job.id, True)
 
 
-def _progress(db: DB, job: Job, session: Session) -> dict[str, int]:
+def _progress(db: DB, job: Job, session: Session) -> dict[FrameStatus, int]:
     counts = repo.frame_counts(db, session.id)
     total = sum(counts.values())
-    if total and job.status == "running":
-        job.progress = round(MEASURED_SHARE * (counts["measured"] + counts["failed"]) / total, 4)
+    if total and job.status == JobStatus.RUNNING:
+        job.progress = round(
+            MEASURED_SHARE * (counts[FrameStatus.MEASURED] + counts[FrameStatus.FAILED]) / total, 4
+        )
     return counts
 
 
@@ -380,7 +384,7 @@ def measure_frames(ctx: Context, job_id: str, frame_ids: list[str]) -> None:
         job = repo.get_job(db, job_id)
         if job is None:
             raise JobGone(f"job {job_id} no longer exists")
-        if job.status != "running":
+        if job.status != JobStatus.RUNNING:
             return  # superseded, failed or already finished
         campaign = repo.get_campaign(db, job.campaign_id)
         calibration = repo.get_calibration(db, job.campaign_id)
@@ -394,7 +398,7 @@ def measure_frames(ctx: Context, job_id: str, frame_ids: list[str]) -> None:
         ]
         campaign_spec, solved = campaign.spec, calibration.solved
         own = repo.get_session(db, job.session_id) if job.session_id else None
-        is_reference = own is not None and own.role == "reference"
+        is_reference = own is not None and own.role == Role.REFERENCE
     results: list[tuple[str, str, dict[str, Any] | None, int | None, str | None]] = []
     try:
         scene: dict[str, Any] | None = ensure_scene(ctx, job_id)
@@ -419,7 +423,7 @@ def measure_frames(ctx: Context, job_id: str, frame_ids: list[str]) -> None:
                 results.append((fid, lsha + rsha, None, None, str(exc)))
     with ctx.database.transaction() as db:
         session, job = _locked(db, job_id)
-        if session is None or job.status != "running":
+        if session is None or job.status != JobStatus.RUNNING:
             return
         revolutions = set()
         current = {f.id: f for f in repo.frames_by_ids(db, [r[0] for r in results])}
@@ -437,13 +441,13 @@ def measure_frames(ctx: Context, job_id: str, frame_ids: list[str]) -> None:
             for rev in sorted(revolutions):
                 complete = repo.revolution_done(db, session.id, rev) >= session.azimuths_per_rev
                 if complete and (rev + 1) % every == 0:
-                    enqueue_after_commit(db, TASK_FIT, job.id, False)
+                    enqueue_after_commit(db, TaskName.FIT_SESSION, job.id, False)
                     break
-        elif job.stage in (STAGE_MEASURING, STAGE_FITTING) and counts["pending"] == 0:
+        elif job.stage in (Stage.MEASURING, Stage.FITTING) and counts[FrameStatus.PENDING] == 0:
             # Fitting already: a redelivered last chunk, whose first delivery may not have sent the
             # fit. A second fit replaces the first's results, and one after success does nothing.
-            job.stage = STAGE_FITTING
-            enqueue_after_commit(db, TASK_FIT, job.id, True)
+            job.stage = Stage.FITTING
+            enqueue_after_commit(db, TaskName.FIT_SESSION, job.id, True)
 
 
 def _session_spec(session: Session, frames: list[Any], *, every: bool = False) -> SessionSpec:
@@ -451,7 +455,7 @@ def _session_spec(session: Session, frames: list[Any], *, every: bool = False) -
     return SessionSpec(
         campaign=str(session.spec.get("campaign", "")),
         label=session.label,
-        role="reference" if session.role == "reference" else "measurement",
+        role="reference" if session.role == Role.REFERENCE else "measurement",
         rotor_speed_rpm=session.rotor_speed_rpm,
         collective_deg=session.collective_deg,
         cyclic_deg=session.cyclic_deg,
@@ -459,7 +463,7 @@ def _session_spec(session: Session, frames: list[Any], *, every: bool = False) -
         frames=tuple(
             FrameSpec(f.revolution, f.azimuth_index, f.left_path, f.right_path, f.time_s)
             for f in frames
-            if every or f.status == "measured"
+            if every or f.status == FrameStatus.MEASURED
         ),
         collective_approach="up"
         if session.collective_approach == "up"
@@ -479,16 +483,20 @@ def fit_session(ctx: Context, job_id: str, final: bool) -> None:
         campaign = repo.get_campaign(db, job.campaign_id)
         if session is None or campaign is None:
             raise JobGone(f"the session of job {job_id} no longer exists")
-        if job.status != "running" or (final and job.stage not in (STAGE_FITTING, WAITING_REFERENCE)):
+        if job.status != JobStatus.RUNNING or (
+            final and job.stage not in (Stage.FITTING, Stage.WAITING_REFERENCE)
+        ):
             return
         if not final and not (session.streaming and session.open):
             return
         ref_data: dict[str, Any] | None = None
         ref_fit_id: int | None = None
-        if session.role == "measurement":
+        if session.role == Role.MEASUREMENT:
             ref = repo.reference_session(db, campaign.id)
             ref_fit = (
-                repo.get_fit(db, ref.id, "result") if ref is not None and ref.status == "succeeded" else None
+                repo.get_fit(db, ref.id, "result")
+                if ref is not None and ref.status == SessionStatus.SUCCEEDED
+                else None
             )
             ready = ref_fit is not None
             if ref_fit is not None:
@@ -498,7 +506,9 @@ def fit_session(ctx: Context, job_id: str, final: bool) -> None:
         frames = repo.list_frames(db, session.id)
         spec = _session_spec(session, frames)
         points = repo.frame_points(db, session.id)
-        errors = [f"r{f.revolution} a{f.azimuth_index}: {f.error}" for f in frames if f.status == "failed"]
+        errors = [
+            f"r{f.revolution} a{f.azimuth_index}: {f.error}" for f in frames if f.status == FrameStatus.FAILED
+        ]
         campaign_obj = parse_campaign(campaign.spec, "campaign.json")
         calibration = repo.get_calibration(db, campaign.id)
         solved = calibration.solved if calibration is not None else None
@@ -518,7 +528,7 @@ def fit_session(ctx: Context, job_id: str, final: bool) -> None:
         fps = [pipeline.FramePoints.from_dict(d) for d in points]
         # The stereo rig corrects the centres' perspective bias, as `flapscope process` does.
         rig = None if solved is None or scene is None else _measurer(campaign.spec, solved, scene).rig
-        if session.role == "reference":
+        if session.role == Role.REFERENCE:
             rr = pipeline.reference_result(campaign_obj, spec, fps, rig=rig)
             outcome = {
                 "flap": rr.flap_rows(),
@@ -543,16 +553,18 @@ def fit_session(ctx: Context, job_id: str, final: bool) -> None:
         error = str(exc)
     with ctx.database.transaction() as db:
         ref, session_row, job = _locked_with_reference(db, job_id)
-        if session_row is None or job.status != "running":
+        if session_row is None or job.status != JobStatus.RUNNING:
             return
-        if session_row.role == "measurement":
+        if session_row.role == Role.MEASUREMENT:
             current = (
-                repo.get_fit(db, ref.id, "result") if ref is not None and ref.status == "succeeded" else None
+                repo.get_fit(db, ref.id, "result")
+                if ref is not None and ref.status == SessionStatus.SUCCEEDED
+                else None
             )
             if current is None or current.id != ref_fit_id:
                 # The reference changed while this fit ran (reprocessed, failed, deleted,
                 # replaced): what was computed against the old one is not kept.
-                if final and job.stage in (STAGE_FITTING, WAITING_REFERENCE):
+                if final and job.stage in (Stage.FITTING, Stage.WAITING_REFERENCE):
                     reference.follow(db, job, session_row, ref)
                 return
         if not final:
@@ -561,16 +573,16 @@ def fit_session(ctx: Context, job_id: str, final: bool) -> None:
             return
         if outcome is None:
             _fail(job, session_row, f"session {session_row.label!r} could not be processed: {error}")
-            if session_row.role == "reference":
+            if session_row.role == Role.REFERENCE:
                 reference.fail_dependents(db, session_row, reference.failed_reason(db, session_row))
             return
         repo.replace_results(db, session_row.id, provisional=False, **outcome)
-        job.status, job.stage, job.progress, job.finished_at = "succeeded", STAGE_DONE, 1.0, utcnow()
+        job.status, job.stage, job.progress, job.finished_at = JobStatus.SUCCEEDED, Stage.DONE, 1.0, utcnow()
         job.error, job.reason_code = None, None
-        session_row.status = "succeeded"
-        if session_row.role == "reference":
-            for waiting in repo.jobs_in_stage(db, session_row.campaign_id, WAITING_REFERENCE):
-                enqueue_after_commit(db, TASK_FIT, waiting.id, True)
+        session_row.status = SessionStatus.SUCCEEDED
+        if session_row.role == Role.REFERENCE:
+            for waiting in repo.jobs_in_stage(db, session_row.campaign_id, Stage.WAITING_REFERENCE):
+                enqueue_after_commit(db, TaskName.FIT_SESSION, waiting.id, True)
 
 
 def _follow_reference(ctx: Context, job_id: str) -> None:
@@ -578,13 +590,16 @@ def _follow_reference(ctx: Context, job_id: str) -> None:
     wakes the session), fail with it if it failed, or fit now if it was fitted meanwhile."""
     with ctx.database.transaction() as db:
         ref, session, job = _locked_with_reference(db, job_id)
-        if session is None or job.status != "running" or job.stage not in (STAGE_FITTING, WAITING_REFERENCE):
+        if (
+            session is None
+            or job.status != JobStatus.RUNNING
+            or job.stage not in (Stage.FITTING, Stage.WAITING_REFERENCE)
+        ):
             return
         reference.follow(db, job, session, ref)
 
 
 __all__ = [
-    "STAGE_STREAMING",
     "Context",
     "JobGone",
     "fail_job",

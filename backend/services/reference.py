@@ -4,7 +4,7 @@ A measurement session is fitted against the hub frame of its campaign's referenc
 Once every frame of it is measured, its job
 
 - is fitted, when the reference has succeeded;
-- waits (stage ``waiting for reference session``) while the reference is queued or running,
+- waits (stage ``waiting_reference``) while the reference is queued or running,
   and also while the campaign has no reference session at all (one may be uploaded later),
   then with reason code ``no_reference`` and ``error`` saying that none is uploaded yet;
 - fails with reason code ``reference_failed`` and an error that quotes the reference's own
@@ -29,29 +29,20 @@ from sqlalchemy.orm import Session as DB
 from backend import repository as repo
 from backend.db import enqueue_after_commit, on_commit
 from backend.models import Job, Session, utcnow
-from backend.services.stages import (
-    NO_REFERENCE,
-    REFERENCE_FAILED,
-    STAGE_FITTING,
-    STAGE_QUEUED,
-    STAGE_STREAMING,
-    TASK_FIT,
-    TASK_MEASURE,
-    TASK_START,
-    WAITING_REFERENCE,
-    WAITING_SCENE,
-)
+from backend.states import FrameStatus, JobStatus, ReasonCode, SessionStatus, Stage, TaskName
 from backend.storage import Storage
 
 
-def mark_failed(job: Job, session: Session | None, reason: str, *, reason_code: str | None = None) -> None:
+def mark_failed(
+    job: Job, session: Session | None, reason: str, *, reason_code: ReasonCode | None = None
+) -> None:
     """Record on the job (and its session) that it failed, with a reason a person can act on."""
-    job.status = "failed"
+    job.status = JobStatus.FAILED
     job.error = reason
     job.reason_code = reason_code
     job.finished_at = utcnow()
     if session is not None:
-        session.status = "failed"
+        session.status = SessionStatus.FAILED
 
 
 def lock_reference(db: DB, campaign_id: str) -> Session | None:
@@ -69,7 +60,11 @@ def lock_reference(db: DB, campaign_id: str) -> Session | None:
 
 def is_ready(db: DB, ref: Session | None) -> bool:
     """Whether measurement sessions can be fitted against ``ref`` now."""
-    return ref is not None and ref.status == "succeeded" and repo.get_fit(db, ref.id, "result") is not None
+    return (
+        ref is not None
+        and ref.status == SessionStatus.SUCCEEDED
+        and repo.get_fit(db, ref.id, "result") is not None
+    )
 
 
 def failed_reason(db: DB, ref: Session) -> str:
@@ -104,21 +99,24 @@ def follow(db: DB, job: Job, session: Session, ref: Session | None) -> None:
     its campaign's reference ``ref`` (all three locked, ``ref`` first)."""
     if ref is None:
         job.stage, job.reason_code, job.error = (
-            WAITING_REFERENCE,
-            NO_REFERENCE,
+            Stage.WAITING_REFERENCE,
+            ReasonCode.NO_REFERENCE,
             no_reference_note(job.campaign_id),
         )
     elif is_ready(db, ref):
-        job.stage, job.reason_code, job.error = STAGE_FITTING, None, None
-        enqueue_after_commit(db, TASK_FIT, job.id, True)
-    elif ref.status == "failed":
-        mark_failed(job, session, failed_reason(db, ref), reason_code=REFERENCE_FAILED)
+        job.stage, job.reason_code, job.error = Stage.FITTING, None, None
+        enqueue_after_commit(db, TaskName.FIT_SESSION, job.id, True)
+    elif ref.status == SessionStatus.FAILED:
+        mark_failed(job, session, failed_reason(db, ref), reason_code=ReasonCode.REFERENCE_FAILED)
     else:
-        job.stage, job.reason_code, job.error = WAITING_REFERENCE, None, None
+        job.stage, job.reason_code, job.error = Stage.WAITING_REFERENCE, None, None
 
 
 def _waiting(
-    db: DB, campaign_id: str, ref_id: str | None, stages: tuple[str, ...] = (WAITING_REFERENCE, WAITING_SCENE)
+    db: DB,
+    campaign_id: str,
+    ref_id: str | None,
+    stages: tuple[Stage, ...] = (Stage.WAITING_REFERENCE, Stage.WAITING_REFERENCE_FRAMES),
 ) -> list[tuple[Session, Job]]:
     """The campaign's jobs waiting for its reference (to be fitted, or for its scene to be
     measured with), each with its session, both locked."""
@@ -129,7 +127,7 @@ def _waiting(
                 continue
             session = repo.get_session(db, candidate.session_id, lock=True)
             job = repo.get_job(db, candidate.id, lock=True)
-            if session is None or job is None or job.status != "running" or job.stage != stage:
+            if session is None or job is None or job.status != JobStatus.RUNNING or job.stage != stage:
                 continue  # moved on meanwhile
             out.append((session, job))
     return out
@@ -148,25 +146,25 @@ def scene_note(campaign_id: str, ref: Session | None) -> str:
 
 def park_for_scene(job: Job, session: Session, ref: Session | None) -> None:
     """Hold a measurement session's frames until its reference's scene is measured (locked rows)."""
-    job.stage = WAITING_SCENE
-    job.reason_code = NO_REFERENCE if ref is None else None
+    job.stage = Stage.WAITING_REFERENCE_FRAMES
+    job.reason_code = ReasonCode.NO_REFERENCE if ref is None else None
     job.error = scene_note(job.campaign_id, ref)
 
 
 def wake_for_scene(db: DB, campaign_id: str, chunk_frames: int) -> int:
     """Send on the jobs whose frames waited for the campaign's scene, now measured: an open
     stream measures its pending frames, any other job starts again. Returns how many."""
-    woken = _waiting(db, campaign_id, None, (WAITING_SCENE,))
+    woken = _waiting(db, campaign_id, None, (Stage.WAITING_REFERENCE_FRAMES,))
     for session, job in woken:
         job.reason_code, job.error = None, None
         if session.streaming and session.open:
-            job.stage = STAGE_STREAMING
-            pending = repo.frame_ids(db, session.id, ["pending"])
+            job.stage = Stage.STREAMING
+            pending = repo.frame_ids(db, session.id, [FrameStatus.PENDING])
             for i in range(0, len(pending), chunk_frames):
-                enqueue_after_commit(db, TASK_MEASURE, job.id, pending[i : i + chunk_frames])
+                enqueue_after_commit(db, TaskName.MEASURE_FRAMES, job.id, pending[i : i + chunk_frames])
         else:
-            job.stage = STAGE_QUEUED
-            enqueue_after_commit(db, TASK_START, job.id)
+            job.stage = Stage.QUEUED
+            enqueue_after_commit(db, TaskName.START_SESSION, job.id)
     return len(woken)
 
 
@@ -177,7 +175,7 @@ def fail_dependents(db: DB, ref: Session, reason: str) -> int:
     """
     waiting = _waiting(db, ref.campaign_id, ref.id)
     for session, job in waiting:
-        mark_failed(job, session, reason, reason_code=REFERENCE_FAILED)
+        mark_failed(job, session, reason, reason_code=ReasonCode.REFERENCE_FAILED)
     return len(waiting)
 
 
@@ -192,29 +190,36 @@ def restart_dependents(db: DB, campaign_id: str, ref_id: str | None) -> int:
     reference succeeds (its fit wakes every waiting job); the others start again.
     """
     for _session, waiting in _waiting(db, campaign_id, ref_id):
-        if waiting.reason_code == NO_REFERENCE:
+        if waiting.reason_code == ReasonCode.NO_REFERENCE:
             waiting.reason_code = None
-            waiting.error = None if waiting.stage == WAITING_REFERENCE else "waiting for reference frames"
+            waiting.error = (
+                None if waiting.stage == Stage.WAITING_REFERENCE else "waiting for reference frames"
+            )
     n = 0
-    for candidate in repo.failed_jobs_with_reason(db, campaign_id, REFERENCE_FAILED):
+    for candidate in repo.failed_jobs_with_reason(db, campaign_id, ReasonCode.REFERENCE_FAILED):
         if candidate.session_id is None or candidate.session_id == ref_id:
             continue
         session = repo.get_session(db, candidate.session_id, lock=True)
         job = repo.get_job(db, candidate.id, lock=True)
-        if session is None or job is None or job.status != "failed" or job.reason_code != REFERENCE_FAILED:
+        if (
+            session is None
+            or job is None
+            or job.status != JobStatus.FAILED
+            or job.reason_code != ReasonCode.REFERENCE_FAILED
+        ):
             continue
         latest = repo.latest_job(db, session.id)
         if latest is None or latest.id != job.id:
             continue
         job.error, job.reason_code, job.finished_at = None, None, None
         counts = repo.frame_counts(db, session.id)
-        if counts["pending"] == 0 and counts["measured"] + counts["failed"] > 0:
-            job.status, job.stage = "running", WAITING_REFERENCE
-            session.status = "processing"
+        if counts[FrameStatus.PENDING] == 0 and counts[FrameStatus.MEASURED] + counts[FrameStatus.FAILED] > 0:
+            job.status, job.stage = JobStatus.RUNNING, Stage.WAITING_REFERENCE
+            session.status = SessionStatus.PROCESSING
         else:
-            job.status, job.stage, job.progress = "queued", STAGE_QUEUED, 0.0
-            session.status = "pending"
-            enqueue_after_commit(db, TASK_START, job.id)
+            job.status, job.stage, job.progress = JobStatus.QUEUED, Stage.QUEUED, 0.0
+            session.status = SessionStatus.PENDING
+            enqueue_after_commit(db, TaskName.START_SESSION, job.id)
         n += 1
     return n
 
@@ -228,8 +233,7 @@ def replace_failed(db: DB, storage: Storage, campaign_id: str) -> None:
     """
     restart_dependents(db, campaign_id, None)
     failed = repo.reference_session(db, campaign_id)
-    if failed is not None and failed.status == "failed":
+    if failed is not None and failed.status == SessionStatus.FAILED:
         prefix = f"campaigns/{campaign_id}/sessions/{failed.id}"
         repo.delete_session(db, failed.id)
         on_commit(db, lambda: storage.delete_prefix(prefix))
-

@@ -29,6 +29,7 @@ from backend.schemas import (
     JobOut,
     SessionOut,
 )
+from backend.states import Role, SessionStatus
 from flapscope.formats import parse_campaign
 
 FIT_KINDS = ("modes", "laws", "leadlag", "summary")
@@ -48,8 +49,8 @@ def session_out(db: DB, session: Session, job: Job | None = None) -> SessionOut:
         id=session.id,
         campaign_id=session.campaign_id,
         label=session.label,
-        role="reference" if session.role == "reference" else "measurement",
-        status=session.status,  # type: ignore[arg-type]
+        role=session.role,
+        status=session.status,
         rotor_speed_rpm=session.rotor_speed_rpm,
         collective_deg=session.collective_deg,
         collective_approach=session.collective_approach,  # type: ignore[arg-type]
@@ -107,8 +108,8 @@ def campaign_out(db: DB, campaign_id: str) -> CampaignOut:
         created_at=campaign.created_at,
         spec=campaign.spec,
         calibration=CalibrationOut(
-            kind="images" if cal.kind == "images" else "solved",
-            status=cal.status,  # type: ignore[arg-type]
+            kind=cal.kind,
+            status=cal.status,
             image_size=[cal.image_width, cal.image_height],
             rms_px=float(rms) if isinstance(rms, int | float) else None,
             error=cal.error,
@@ -134,7 +135,7 @@ def fit(db: DB, session_id: str, kind: str) -> Any:
     session = get_session(db, session_id)
     row = repo.get_fit(db, session.id, kind)
     if row is None:
-        if session.role == "reference" and kind in ("modes", "laws", "leadlag"):
+        if session.role == Role.REFERENCE and kind in ("modes", "laws", "leadlag"):
             raise Conflict(f"{session.label!r} is the reference session: it has no {kind} (its flap is zero)")
         raise Conflict(f"session {session.label!r} has no {kind} yet (status {session.status})")
     return row.data
@@ -155,7 +156,9 @@ def cyclic(db: DB, campaign_id: str) -> list[dict[str, Any]]:
     """Cyclic-pitch deltas of a campaign, from its fitted measurement sessions."""
     campaign = get_campaign(db, campaign_id)
     sessions = [
-        s for s in repo.list_sessions(db, campaign.id) if s.role == "measurement" and s.status == "succeeded"
+        s
+        for s in repo.list_sessions(db, campaign.id)
+        if s.role == Role.MEASUREMENT and s.status == SessionStatus.SUCCEEDED
     ]
     fits = repo.fits_of_kind(db, [s.id for s in sessions], "result")
     if not fits:

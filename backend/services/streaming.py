@@ -23,16 +23,18 @@ from backend.errors import Conflict, InvalidContent, NotFound
 from backend.models import Frame, Job, Session, new_id, utcnow
 from backend.services import reference
 from backend.services.ingest import _format_error, _session_row, campaign_calibration, check_new_session
-from backend.services.stages import (
-    STAGE_FITTING,
-    STAGE_MEASURING,
-    STAGE_STREAMING,
-    TASK_FIT,
-    TASK_MEASURE,
-    WAITING_SCENE,
-)
 from backend.services.textcheck import check_session_text
 from backend.settings import Settings
+from backend.states import (
+    CalibrationStatus,
+    FrameStatus,
+    JobKind,
+    JobStatus,
+    Role,
+    SessionStatus,
+    Stage,
+    TaskName,
+)
 from backend.storage import Storage, sha256
 from backend.uploads import PairCheck, check_pair
 from flapscope.formats import FormatError, parse_session
@@ -46,14 +48,14 @@ class FrameAccepted:
     revolution: int
     azimuth_index: int
     replaced: bool
-    status: str
+    status: FrameStatus
 
 
 def open_stream(db: DB, storage: Storage, campaign_id: str, obj: Any) -> tuple[Session, Job]:
     """A session open for streaming, from a session.json whose ``frames`` is empty; a streamed
     reference replaces a failed one, as an uploaded one does."""
     campaign, calibration = campaign_calibration(db, campaign_id)  # a failed calibration: 409
-    if calibration.status != "succeeded":
+    if calibration.status != CalibrationStatus.SUCCEEDED:
         # Frames are measured as they arrive, which needs the solved calibration.
         raise Conflict(
             "the campaign's calibration is not solved yet (it is being solved from its images); "
@@ -75,17 +77,17 @@ def open_stream(db: DB, storage: Storage, campaign_id: str, obj: Any) -> tuple[S
         )
     check_new_session(db, campaign, spec, "session.json")
     check_session_text(spec, "session.json")
-    if spec.role == "reference":
+    if Role(spec.role) is Role.REFERENCE:
         reference.replace_failed(db, storage, campaign.id)
-    row = _session_row(new_id(), campaign.id, spec, status="processing")
+    row = _session_row(new_id(), campaign.id, spec, status=SessionStatus.PROCESSING)
     row.streaming = True
     row.open = True
     job = Job(
-        kind="session",
+        kind=JobKind.SESSION,
         campaign_id=campaign.id,
         session_id=row.id,
-        status="running",
-        stage=STAGE_STREAMING,
+        status=JobStatus.RUNNING,
+        stage=Stage.STREAMING,
         attempts=1,
         started_at=utcnow(),
     )
@@ -203,16 +205,16 @@ def put_frame(
     frame.right_path = keys["right"].rsplit("/", 1)[1]
     frame.left_key, frame.right_key = keys["left"], keys["right"]
     frame.left_sha256, frame.right_sha256 = shas["left"], shas["right"]
-    frame.status = "pending"
+    frame.status = FrameStatus.PENDING
     frame.error = None
     frame.time_s = time_s
     db.flush()
     repo.save_frame_result(db, frame, None, None, None)
-    frame.status = "pending"
+    frame.status = FrameStatus.PENDING
     job = repo.latest_job(db, session.id)
     if job is not None:
-        enqueue_after_commit(db, TASK_MEASURE, job.id, [frame.id])
-    return FrameAccepted(session.id, revolution, azimuth_index, replaced, "pending")
+        enqueue_after_commit(db, TaskName.MEASURE_FRAMES, job.id, [frame.id])
+    return FrameAccepted(session.id, revolution, azimuth_index, replaced, FrameStatus.PENDING)
 
 
 def close_stream(db: DB, session_id: str) -> Job:
@@ -228,10 +230,10 @@ def close_stream(db: DB, session_id: str) -> Job:
         raise Conflict(f"session {session.label!r} has no frames yet; PUT some before closing it")
     job = repo.get_job(db, job.id, lock=True) or job
     session.open = False
-    if job.stage == WAITING_SCENE:
+    if job.stage == Stage.WAITING_REFERENCE_FRAMES:
         return job  # its frames wait for the reference's scene; then it starts, and finishes, as an upload
-    job.stage = STAGE_MEASURING
-    if counts["pending"] == 0:
-        job.stage = STAGE_FITTING
-        enqueue_after_commit(db, TASK_FIT, job.id, True)
+    job.stage = Stage.MEASURING
+    if counts[FrameStatus.PENDING] == 0:
+        job.stage = Stage.FITTING
+        enqueue_after_commit(db, TaskName.FIT_SESSION, job.id, True)
     return job

@@ -52,6 +52,14 @@ export function pathId() {
 }
 
 /** A status as a coloured badge with its word (colour is never the only cue). */
+/**
+ * A job's stage as a person reads it: the API's `stage_label` ("waiting for reference
+ * session"), not its `stage` code ("waiting_reference"), which is for scripts.
+ */
+export function stageText(job) {
+  return job.stage_label || job.stage || job.status;
+}
+
 export function statusBadge(status) {
   return h("span", { class: `badge badge-${status}` }, status);
 }

@@ -2,7 +2,7 @@
 // (live while any is processing), uploads with progress, and its cyclic-pitch deltas.
 
 import { API, getJSON, sleep } from "./api.js";
-import { breadcrumbs, csvLink, fmt, fmtCollective, h, mountHeader, pathId, showMessage, statusBadge, table } from "./dom.js";
+import { breadcrumbs, csvLink, fmt, fmtCollective, h, mountHeader, pathId, showMessage, stageText, statusBadge, table } from "./dom.js";
 import { drawCyclic } from "./figures.js";
 import { normCyclic } from "./shapes.js";
 import { followJobs, mountUpload } from "./upload.js";
@@ -80,7 +80,7 @@ function progressCell(session) {
   if (!job) return "\u2013";
   if (job.status === "failed") return job.error ? jobNote(job.error) : h("span", { class: "figure-note" }, "failed");
   if (job.status === "succeeded") return h("span", { class: "figure-note" }, "done");
-  const bar = h("span", {}, h("progress", { max: "1", value: String(job.progress), "aria-label": `Progress of ${session.label}` }), ` ${job.stage} ${fmt(100 * job.progress, 0)} %`);
+  const bar = h("span", {}, h("progress", { max: "1", value: String(job.progress), "aria-label": `Progress of ${session.label}` }), ` ${stageText(job)} ${fmt(100 * job.progress, 0)} %`);
   return job.error ? h("div", {}, bar, jobNote(job.error)) : bar;
 }
 

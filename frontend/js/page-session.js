@@ -3,7 +3,7 @@
 // session is pending or processing the page polls it and redraws as results come in.
 
 import { API, getJSON, getToken, postEmpty, sleep } from "./api.js";
-import { breadcrumbs, clearMessage, fmt, fmtCollective, h, mountHeader, pathId, showMessage, statusBadge } from "./dom.js";
+import { breadcrumbs, clearMessage, fmt, fmtCollective, h, mountHeader, pathId, showMessage, stageText, statusBadge } from "./dom.js";
 import { drawCyclic, drawLeadlag, drawPoints } from "./figures.js";
 import { normCyclic, normLaws, normLeadlag, normModes } from "./shapes.js";
 import { renderCounts, renderCsvLinks, renderFlapTable } from "./session-tables.js";
@@ -54,7 +54,7 @@ function renderState(session, campaign) {
         { class: "progress-row" },
         h("span", { class: "label" }, "Processing"),
         h("progress", { id: "job-progress", max: "1", value: String(job.progress), "aria-label": "Processing progress" }),
-        h("span", {}, `${job.stage || job.status} ${fmt(100 * job.progress, 0)} %`),
+        h("span", {}, `${stageText(job)} ${fmt(100 * job.progress, 0)} %`),
       ),
     );
   } else {
@@ -95,7 +95,7 @@ function renderState(session, campaign) {
     showMessage(message, "info", "Results so far are provisional: the session is still ", h("strong", {}, session.status), ". The plots update by themselves as frames are measured.");
   } else if (running(session)) {
     const note = job && job.error ? h("p", { id: "job-note" }, job.error) : null;
-    showMessage(message, "info", h("p", {}, "No results yet: the session is ", h("strong", {}, session.status), `${job ? ` (${job.stage || job.status})` : ""}. This page updates by itself when they arrive.`), note);
+    showMessage(message, "info", h("p", {}, "No results yet: the session is ", h("strong", {}, session.status), `${job ? ` (${stageText(job)})` : ""}. This page updates by itself when they arrive.`), note);
   } else if (session.role === "reference" && session.status === "succeeded") {
     showMessage(message, "info", "This is the reference session: it defines the hub frame and the zero of flap, so it has no flap modes, time laws or lead-lag. Its points and counts are below.");
   } else {

@@ -1,7 +1,7 @@
 // Upload of a campaign or session zip with a progress bar, and the live progress of jobs.
 
 import { API, ApiError, getJSON, getToken, sleep, uploadZip } from "./api.js";
-import { fmt, h, showMessage, statusBadge } from "./dom.js";
+import { fmt, h, showMessage, stageText, statusBadge } from "./dom.js";
 
 const JOB_POLL_MS = 1000;
 
@@ -104,7 +104,7 @@ export async function followJobs(container, jobs, { onChange } = {}) {
         continue;
       }
       r.bar.value = job.progress;
-      r.stage.textContent = `${job.stage || ""} ${fmt(100 * job.progress, 0)} %${job.error ? ` \u2013 ${job.error}` : ""}`;
+      r.stage.textContent = `${stageText(job)} ${fmt(100 * job.progress, 0)} %${job.error ? ` \u2013 ${job.error}` : ""}`;
       if (job.status !== r.last) {
         r.status.replaceChildren(statusBadge(job.status));
         r.last = job.status;

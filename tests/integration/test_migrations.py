@@ -1,5 +1,5 @@
 """The Alembic migrations build exactly the models' schema, and come down again, on SQLite
-and on PostgreSQL."""
+and on PostgreSQL; 0004 turns the stored stage sentences into codes, and back."""
 
 from __future__ import annotations
 
@@ -8,11 +8,12 @@ from pathlib import Path
 import pytest
 from alembic.autogenerate import compare_metadata
 from alembic.migration import MigrationContext
-from sqlalchemy import inspect
+from sqlalchemy import inspect, select, text
 
-from backend.db import make_engine
+from backend.db import Database, make_engine
 from backend.migrate import downgrade, upgrade
-from backend.models import Base
+from backend.models import Base, Job
+from backend.states import Stage
 
 pytestmark = pytest.mark.integration
 
@@ -70,3 +71,64 @@ def test_the_sqlite_pragmas_hold_and_postgresql_needs_none(
                 assert c.exec_driver_sql("SELECT 1").scalar() == 1
     finally:
         engine.dispose()
+
+
+# What 0003 stored (the sentences the dashboard showed) and what 0004 stores instead.
+STORED_BEFORE_AND_AFTER_0004 = {
+    "queued": "queued",
+    "waiting for calibration": "waiting_calibration",
+    "solving calibration": "solving",
+    "measuring": "measuring",
+    "streaming": "streaming",
+    "waiting for reference frames": "waiting_reference_frames",
+    "waiting for reference session": "waiting_reference",
+    "fitting": "fitting",
+    "done": "done",
+}
+
+
+def stages(url: str) -> dict[str, str]:
+    engine = make_engine(url)
+    try:
+        with engine.connect() as c:
+            return {str(i): str(s) for i, s in c.execute(text("SELECT id, stage FROM jobs")).all()}
+    finally:
+        engine.dispose()
+
+
+@pytest.mark.parametrize("kind", ["sqlite", "postgresql"])
+def test_stage_sentences_become_codes_and_back(kind: str, tmp_path: Path, fresh_pg_url: str) -> None:
+    url = f"sqlite:///{tmp_path / 's.db'}" if kind == "sqlite" else fresh_pg_url
+    upgrade(url, "0003")
+    engine = make_engine(url)
+    try:
+        with engine.begin() as c:
+            c.execute(
+                text("INSERT INTO campaigns (id, name, spec, created_at) VALUES ('c', 'c', '{}', :t)"),
+                {"t": "2026-12-01T00:00:00+00:00"},
+            )
+            for i, sentence in enumerate(STORED_BEFORE_AND_AFTER_0004):
+                c.execute(
+                    text(
+                        "INSERT INTO jobs (id, kind, campaign_id, status, stage, progress, attempts, "
+                        "created_at, updated_at) VALUES (:id, 'session', 'c', 'running', :stage, 0, 0, :t, :t)"
+                    ),
+                    {"id": f"j{i}", "stage": sentence, "t": "2026-12-01T00:00:00+00:00"},
+                )
+    finally:
+        engine.dispose()
+    before = stages(url)
+    upgrade(url)
+    after = stages(url)
+    assert {before[j]: after[j] for j in before} == STORED_BEFORE_AND_AFTER_0004
+    # Every stored value is a Stage the models read back, with the old sentence as its label.
+    database = Database.from_url(url)
+    try:
+        with database.transaction(read_only=True) as db:
+            jobs = {j.id: j.stage for j in db.scalars(select(Job))}
+        assert all(isinstance(stage, Stage) for stage in jobs.values())
+        assert {before[j]: jobs[j].label for j in before} == {s: s for s in STORED_BEFORE_AND_AFTER_0004}
+    finally:
+        database.dispose()
+    downgrade(url, "0003")
+    assert stages(url) == before

@@ -30,7 +30,7 @@ from flapscope.formats.images import decode_image, encode_png
 pytestmark = pytest.mark.integration
 
 REFERENCE, FIRST, SECOND = "50rpm-col0", "750rpm-col4-down", "750rpm-col4-down-cyc1.0"
-WAITING_SCENE = "waiting for reference frames"
+WAITING_SCENE = "waiting_reference_frames"
 
 
 def blank_session_zip(folder: Path) -> bytes:

@@ -16,6 +16,7 @@ from backend.db import TaskMessage
 from backend.deps import Platform
 from backend.migrate import upgrade
 from backend.settings import Settings
+from backend.states import TaskName
 
 # Starlette's test client warns, once at import, that it prefers the httpx2 package to the
 # locked httpx; the client works the same with either, so that one warning is silenced here.
@@ -93,15 +94,15 @@ def drain(api: Api, *, limit: int = 1000) -> list[str]:
 
     ctx = processing.Context(api.platform.database, api.platform.storage, api.platform.settings)
     steps = {
-        "flapscope.solve_calibration": processing.solve_calibration,
-        "flapscope.start_session": processing.start_session,
-        "flapscope.measure_frames": processing.measure_frames,
-        "flapscope.fit_session": processing.fit_session,
+        TaskName.SOLVE_CALIBRATION: processing.solve_calibration,
+        TaskName.START_SESSION: processing.start_session,
+        TaskName.MEASURE_FRAMES: processing.measure_frames,
+        TaskName.FIT_SESSION: processing.fit_session,
     }
     ran: list[str] = []
     while api.recorder.sent and len(ran) < limit:
         message = api.recorder.sent.pop(0)
-        steps[message.name](ctx, *message.args)
+        steps[TaskName(message.name)](ctx, *message.args)
         ran.append(message.name)
     return ran
 

@@ -119,8 +119,9 @@ def test_a_measurement_waits_for_its_reference(api: Api, tmp_path: Path, fake_pi
     cid, job_id = created["id"], created["sessions"][0]["job_id"]
     drain(api)
     job = api.client.get(f"/api/v1/jobs/{job_id}").json()
-    assert (job["status"], job["stage"], job["reason_code"]) == (
+    assert (job["status"], job["stage"], job["stage_label"], job["reason_code"]) == (
         "running",
+        "waiting_reference_frames",
         "waiting for reference frames",
         "no_reference",
     )
@@ -267,7 +268,8 @@ def test_a_calibration_is_solved_once_before_its_sessions(
     assert [m.name for m in api.recorder.sent] == ["flapscope.solve_calibration"]
     c = api.client.get(f"/api/v1/campaigns/{created['id']}").json()
     assert (c["calibration"]["kind"], c["calibration"]["status"]) == ("images", "pending")
-    assert c["sessions"][0]["job"]["stage"] == "waiting for calibration"
+    job = c["sessions"][0]["job"]
+    assert (job["stage"], job["stage_label"]) == ("waiting_calibration", "waiting for calibration")
 
     drain(api)  # the stand-in cannot solve yet: the calibration and its sessions fail, saying why
     c = api.client.get(f"/api/v1/campaigns/{created['id']}").json()

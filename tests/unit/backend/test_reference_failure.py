@@ -24,8 +24,8 @@ from backend.services import processing
 from flapscope.formats.images import encode_png
 
 START, MEASURE, FIT = "flapscope.start_session", "flapscope.measure_frames", "flapscope.fit_session"
-WAITING = "waiting for reference session"
-WAITING_SCENE = "waiting for reference frames"
+WAITING = "waiting_reference"
+WAITING_SCENE = "waiting_reference_frames"
 
 
 def grey(level: int) -> bytes:

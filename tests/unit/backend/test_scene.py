@@ -20,7 +20,7 @@ from support.platform import Api, drain, zip_folder
 
 from flapscope.formats.images import encode_png
 
-WAITING_SCENE = "waiting for reference frames"
+WAITING_SCENE = "waiting_reference_frames"
 
 
 def grey(level: int) -> bytes:
