@@ -2,12 +2,15 @@
 
 from __future__ import annotations
 
+from typing import Any
+
 from fastapi import FastAPI
 from sqlalchemy import text
 
-from backend.api import campaigns, compare, jobs, pages, sessions
+from backend.api import campaigns, compare, docs, jobs, pages, sessions
+from backend.api.common import bound_limits
 from backend.db import Database, Sender
-from backend.deps import Platform, PlatformDep
+from backend.deps import NoUnknownQuery, Platform, PlatformDep
 from backend.errors import install_handlers
 from backend.schemas import Health
 from backend.settings import Settings, get_settings
@@ -37,13 +40,27 @@ def create_app(settings: Settings | None = None, *, sender: Sender | None = None
     platform = Platform(settings=settings, database=database, storage=Storage(settings.resolved_storage_url))
     # A bound on every body (JSON included); uploads and pairs have their own, finer limits.
     max_body = max(settings.max_upload_bytes, settings.max_frame_bytes)
-    app = FastAPI(title="Flapscope", version="1", description=DESCRIPTION, max_body_size=max_body)
+    app = FastAPI(
+        title="Flapscope",
+        version="1",
+        description=DESCRIPTION,
+        max_body_size=max_body,
+        docs_url=None,  # served by backend.api.docs, with no CDN
+        redoc_url=None,
+    )
     app.state.platform = platform
     install_handlers(app)
+    # Every API route refuses a query parameter it does not declare.
     for module in (campaigns, sessions, jobs, compare):
-        app.include_router(module.router)
+        app.include_router(module.router, dependencies=[NoUnknownQuery])
 
-    @app.get("/api/v1/health", response_model=Health, tags=["health"], summary="Liveness and the database")
+    @app.get(
+        "/api/v1/health",
+        response_model=Health,
+        tags=["health"],
+        summary="Liveness and the database",
+        dependencies=[NoUnknownQuery],
+    )
     def health(p: PlatformDep) -> Health:
         with p.database.transaction(read_only=True) as db:
             db.execute(text("SELECT 1"))
@@ -53,5 +70,11 @@ def create_app(settings: Settings | None = None, *, sender: Sender | None = None
             broker=p.settings.resolved_broker_url.split(":")[0],
         )
 
+    def openapi() -> dict[str, Any]:
+        # The largest page is a setting: the schema says this process's value (idempotent).
+        return bound_limits(FastAPI.openapi(app), settings.max_page_size)
+
+    app.openapi = openapi  # type: ignore[method-assign]
+    docs.mount(app)
     pages.mount(app)
     return app

@@ -4,14 +4,15 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from datetime import UTC, timedelta
-from typing import Annotated
+from typing import Annotated, Any
 
 from fastapi import Depends, Request
+from fastapi.routing import APIRoute
 from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
 
 from backend import tokens
 from backend.db import Database
-from backend.errors import Unauthorized
+from backend.errors import Unauthorized, UnknownParameter
 from backend.models import utcnow
 from backend.settings import Settings
 from backend.storage import Storage
@@ -71,3 +72,44 @@ def require_read(platform: PlatformDep, credentials: Credentials) -> str | None:
 
 WriteToken = Annotated[str, Depends(require_write)]
 ReadToken = Annotated[str | None, Depends(require_read)]
+
+
+_DECLARED: dict[int, tuple[str, ...]] = {}
+
+
+def _query_names(dependant: Any) -> set[str]:
+    """The query parameters a route declares, its dependencies' included (by their alias)."""
+    names = {field.alias for field in dependant.query_params}
+    for sub in dependant.dependencies:
+        names |= _query_names(sub)
+    return names
+
+
+def declared_query(route: APIRoute) -> tuple[str, ...]:
+    """The query parameters ``route`` takes, sorted (worked out once per route)."""
+    key = id(route)
+    if key not in _DECLARED:
+        _DECLARED[key] = tuple(sorted(_query_names(route.dependant)))
+    return _DECLARED[key]
+
+
+def reject_unknown_query(request: Request) -> None:
+    """422 for a query parameter the route does not declare: a misspelt filter (``?stauts=``)
+    must not silently answer everything."""
+    route = request.scope.get("route")
+    if not isinstance(route, APIRoute):
+        return
+    declared = declared_query(route)
+    unknown = sorted(set(request.query_params) - set(declared))
+    if not unknown:
+        return
+    takes = f"it takes {', '.join(declared)}" if declared else "it takes no query parameter"
+    names = ", ".join(repr(u) for u in unknown)
+    raise UnknownParameter(
+        f"unknown query parameter{'s' if len(unknown) > 1 else ''} {names} for "
+        f"{request.method} {route.path}: {takes}",
+        issues=[f"query.{u}: not a parameter of this route" for u in unknown],
+    )
+
+
+NoUnknownQuery = Depends(reject_unknown_query)

@@ -37,6 +37,10 @@ class InvalidContent(FlapscopeError):
     status_code = 422
 
 
+class UnknownParameter(InvalidContent):
+    """A query parameter the route does not take (a misspelt filter must not match everything)."""
+
+
 class NotFound(FlapscopeError):
     status_code = 404
 

@@ -10,9 +10,10 @@ read after them cannot race another worker's.
 from __future__ import annotations
 
 from collections.abc import Iterable, Sequence
+from dataclasses import dataclass
 from typing import Any, TypeVar
 
-from sqlalchemy import delete, func, insert, select, update
+from sqlalchemy import Select, delete, distinct, func, insert, select, update
 from sqlalchemy.orm import Session as DB
 
 from backend.models import (
@@ -28,7 +29,7 @@ from backend.models import (
     Session,
     utcnow,
 )
-from backend.states import FrameStatus, JobKind, JobStatus, ReasonCode, Role, Stage
+from backend.states import FrameStatus, JobKind, JobStatus, ReasonCode, Role, SessionStatus, Stage
 
 T = TypeVar("T")
 
@@ -46,6 +47,26 @@ FLAP_FIELDS = (
 POINT_FIELDS = ("revolution", "azimuth_index", "marker_id", "x_mm", "y_mm", "z_mm", "residual_px")
 
 
+@dataclass(frozen=True)
+class PageRequest:
+    """Which part of a list to read: ``limit`` rows (``None``: all) from ``offset`` on."""
+
+    limit: int | None
+    offset: int = 0
+
+
+EVERY = PageRequest(None)
+
+
+def _page(db: DB, stmt: Select[*tuple[Any, ...]], page: PageRequest) -> tuple[list[Any], int]:
+    """The rows of ``stmt`` (ordered) on ``page``, and how many rows it has in all."""
+    total = int(db.scalar(select(func.count()).select_from(stmt.order_by(None).subquery())) or 0)
+    paged = stmt.offset(page.offset) if page.offset else stmt
+    if page.limit is not None:
+        paged = paged.limit(page.limit)
+    return list(db.execute(paged).all()), total
+
+
 def add(db: DB, *rows: object) -> None:
     """Insert rows in the order given (parents first: the models declare no relationships)."""
     for row in rows:
@@ -60,14 +81,26 @@ def get_campaign(db: DB, campaign_id: str) -> Campaign | None:
     return db.get(Campaign, campaign_id)
 
 
-def list_campaigns(db: DB) -> list[tuple[Campaign, int]]:
+def list_campaigns(
+    db: DB, *, name: str | None = None, page: PageRequest = EVERY
+) -> tuple[list[tuple[Campaign, int]], int]:
+    """Campaigns (named ``name``, if given), oldest first, each with its session count; and how
+    many there are in all."""
     counts = select(Session.campaign_id, func.count().label("n")).group_by(Session.campaign_id).subquery()
     stmt = (
         select(Campaign, func.coalesce(counts.c.n, 0))
         .outerjoin(counts, counts.c.campaign_id == Campaign.id)
         .order_by(Campaign.created_at, Campaign.id)
     )
-    return [(c, int(n)) for c, n in db.execute(stmt).all()]
+    if name is not None:
+        stmt = stmt.where(Campaign.name == name)
+    rows, total = _page(db, stmt, page)
+    return [(c, int(n)) for c, n in rows], total
+
+
+def campaign_names(db: DB, campaign_ids: Iterable[str]) -> dict[str, str]:
+    stmt = select(Campaign.id, Campaign.name).where(Campaign.id.in_(list(set(campaign_ids))))
+    return {i: n for i, n in db.execute(stmt).all()}
 
 
 def delete_campaign(db: DB, campaign_id: str) -> None:
@@ -93,6 +126,29 @@ def list_sessions(db: DB, campaign_id: str) -> list[Session]:
         select(Session).where(Session.campaign_id == campaign_id).order_by(Session.created_at, Session.label)
     )
     return list(db.scalars(stmt))
+
+
+def find_sessions(
+    db: DB,
+    *,
+    campaign_id: str | None = None,
+    label: str | None = None,
+    statuses: Sequence[SessionStatus] = (),
+    role: Role | None = None,
+    page: PageRequest = EVERY,
+) -> tuple[list[Session], int]:
+    """Sessions that match every filter given, oldest first; and how many match in all."""
+    stmt = select(Session).order_by(Session.created_at, Session.label, Session.id)
+    if campaign_id is not None:
+        stmt = stmt.where(Session.campaign_id == campaign_id)
+    if label is not None:
+        stmt = stmt.where(Session.label == label)
+    if statuses:
+        stmt = stmt.where(Session.status.in_(list(statuses)))
+    if role is not None:
+        stmt = stmt.where(Session.role == role)
+    rows, total = _page(db, stmt, page)
+    return [r[0] for r in rows], total
 
 
 def sessions_by_ids(db: DB, ids: Sequence[str]) -> list[Session]:
@@ -143,6 +199,42 @@ def frame_ids(db: DB, session_id: str, statuses: Iterable[FrameStatus]) -> list[
         .order_by(Frame.revolution, Frame.azimuth_index)
     )
     return list(db.scalars(stmt))
+
+
+def find_frames(
+    db: DB, session_id: str, *, statuses: Sequence[FrameStatus] = (), page: PageRequest = EVERY
+) -> tuple[list[Frame], int]:
+    """A session's frames (of ``statuses``, if given) in revolution and azimuth order; and how
+    many match in all."""
+    stmt = select(Frame).where(Frame.session_id == session_id).order_by(Frame.revolution, Frame.azimuth_index)
+    if statuses:
+        stmt = stmt.where(Frame.status.in_(list(statuses)))
+    rows, total = _page(db, stmt, page)
+    return [r[0] for r in rows], total
+
+
+def frame_stats(db: DB, session_ids: Sequence[str]) -> dict[str, tuple[dict[FrameStatus, int], int]]:
+    """For each session: its frames by status (all present, maybe 0) and how many revolutions
+    they span."""
+    ids = list(session_ids)
+    out: dict[str, tuple[dict[FrameStatus, int], int]] = {i: (dict.fromkeys(FrameStatus, 0), 0) for i in ids}
+    if not ids:
+        return out
+    by_status = (
+        select(Frame.session_id, Frame.status, func.count())
+        .where(Frame.session_id.in_(ids))
+        .group_by(Frame.session_id, Frame.status)
+    )
+    for sid, status, n in db.execute(by_status).all():
+        out[sid][0][status] = int(n)
+    revolutions = (
+        select(Frame.session_id, func.count(distinct(Frame.revolution)))
+        .where(Frame.session_id.in_(ids))
+        .group_by(Frame.session_id)
+    )
+    for sid, n in db.execute(revolutions).all():
+        out[sid] = (out[sid][0], int(n))
+    return out
 
 
 def frame_counts(db: DB, session_id: str) -> dict[FrameStatus, int]:
@@ -283,8 +375,38 @@ def latest_job(db: DB, session_id: str) -> Job | None:
 
 
 def latest_jobs(db: DB, session_ids: Sequence[str]) -> dict[str, Job]:
-    stmt = select(Job).where(Job.session_id.in_(list(session_ids))).order_by(Job.created_at)
+    """Each session's latest job, as :func:`latest_job` chooses it (the last one wins here)."""
+    stmt = select(Job).where(Job.session_id.in_(list(session_ids))).order_by(Job.created_at, Job.id.desc())
     return {j.session_id: j for j in db.scalars(stmt) if j.session_id is not None}
+
+
+def find_jobs(
+    db: DB,
+    *,
+    campaign_id: str | None = None,
+    session_id: str | None = None,
+    kinds: Sequence[JobKind] = (),
+    statuses: Sequence[JobStatus] = (),
+    stages: Sequence[Stage] = (),
+    reason_codes: Sequence[ReasonCode] = (),
+    page: PageRequest = EVERY,
+) -> tuple[list[Job], int]:
+    """Jobs that match every filter given, oldest first; and how many match in all."""
+    stmt = select(Job).order_by(Job.created_at, Job.id)
+    if campaign_id is not None:
+        stmt = stmt.where(Job.campaign_id == campaign_id)
+    if session_id is not None:
+        stmt = stmt.where(Job.session_id == session_id)
+    for column, values in (
+        (Job.kind, kinds),
+        (Job.status, statuses),
+        (Job.stage, stages),
+        (Job.reason_code, reason_codes),
+    ):
+        if values:
+            stmt = stmt.where(column.in_(list(values)))
+    rows, total = _page(db, stmt, page)
+    return [r[0] for r in rows], total
 
 
 def calibration_job(db: DB, campaign_id: str) -> Job | None:

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from datetime import datetime
-from typing import Any, Literal, TypeVar
+from typing import Any, Generic, Literal, TypeVar
 
 from pydantic import BaseModel, Field, computed_field
 
@@ -105,6 +105,23 @@ class SessionOut(BaseModel):
     frames: FrameCounts
     job: JobOut | None
     created_at: datetime
+
+
+class Page(BaseModel, Generic[T]):
+    """One page of a list: its items, and where it lies in all that match."""
+
+    items: list[T]
+    total: int = Field(ge=0, description="how many items match the filters, whatever the page")
+    limit: int = Field(ge=1, description="the most items a page holds (the request's limit or the default)")
+    offset: int = Field(ge=0, description="how many matching items come before this page's first")
+
+
+class SessionPage(Page[SessionOut]):
+    """Sessions, filtered and paged."""
+
+
+class JobPage(Page[JobOut]):
+    """Jobs, filtered and paged."""
 
 
 class CalibrationOut(BaseModel):

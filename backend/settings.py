@@ -48,6 +48,10 @@ class Settings(BaseSettings):
     max_frame_bytes: int = Field(default=256 * MiB, gt=0)
     max_revolution: int = Field(default=1_000_000, gt=0)
 
+    # Lists: a page without `limit` has the default size; a `limit` above the maximum is a 422.
+    default_page_size: int = Field(default=100, gt=0, description="items a list route gives without ?limit=")
+    max_page_size: int = Field(default=1000, gt=0, description="the largest ?limit= a list route takes")
+
     # Processing.
     chunk_frames: int = Field(default=50, gt=0, description="frames per detection task")
     provisional_every_revolutions: int = Field(default=1, gt=0)
@@ -72,6 +76,8 @@ class Settings(BaseSettings):
                 "FLAPSCOPE_BROKER_URL: the memory transport does not cross processes, so no worker "
                 "would ever see a task. Use redis://... or leave it unset for the filesystem broker."
             )
+        if self.default_page_size > self.max_page_size:
+            problems.append("FLAPSCOPE_DEFAULT_PAGE_SIZE must not exceed FLAPSCOPE_MAX_PAGE_SIZE")
         if self.max_entry_bytes > self.max_uncompressed_bytes:
             problems.append("FLAPSCOPE_MAX_ENTRY_BYTES must not exceed FLAPSCOPE_MAX_UNCOMPRESSED_BYTES")
         if self.environment == "production" and db.startswith("sqlite"):

@@ -4,15 +4,23 @@ from __future__ import annotations
 
 from typing import Annotated, Any
 
-from fastapi import APIRouter, Body, Request, Response, status
+from fastapi import APIRouter, Body, Query, Request, Response, status
 
 from backend.api.common import (
     CSV_RESPONSE,
+    NO_NUL,
     ZIP_BODY,
     CampaignId,
+    LabelFilter,
+    PageDep,
+    RoleFilter,
+    SessionStatusFilter,
+    WholeOrPageDep,
     csv_response,
     errors,
     in_transaction,
+    listed,
+    total_header,
     zip_upload,
 )
 from backend.deps import PlatformDep, ReadToken, WriteToken
@@ -22,6 +30,7 @@ from backend.schemas import (
     CampaignSummary,
     ErrorOut,
     SessionCreated,
+    SessionPage,
     StreamOpened,
 )
 from backend.services import ingest, manage, results, streaming
@@ -49,10 +58,35 @@ async def create_campaign(request: Request, platform: PlatformDep, _token: Write
     )
 
 
-@router.get("", response_model=list[CampaignSummary], responses=errors(401), summary="The campaigns")
-def list_campaigns(platform: PlatformDep, _token: ReadToken) -> list[CampaignSummary]:
+@router.get(
+    "",
+    response_model=list[CampaignSummary],
+    responses={**listed("the campaigns, oldest first"), **errors(401)},
+    summary="The campaigns (every one, or a page of them with ?limit=), oldest first",
+    description=(
+        "A plain list, as api.md has it: every matching campaign without `limit`, a page of at most "
+        "`limit` from `offset` with it; `X-Total-Count` says how many match, whatever the page."
+    ),
+)
+def list_campaigns(
+    platform: PlatformDep,
+    _token: ReadToken,
+    response: Response,
+    page: WholeOrPageDep,
+    name: Annotated[
+        str | None,
+        Query(
+            min_length=1,
+            max_length=200,
+            pattern=NO_NUL,
+            description="only the campaigns of this name (exact)",
+        ),
+    ] = None,
+) -> list[CampaignSummary]:
     with platform.database.transaction(read_only=True) as db:
-        return results.list_campaigns(db)
+        campaigns, total = results.list_campaigns(db, name=name, page=page)
+    total_header(response, total)
+    return campaigns
 
 
 @router.get(
@@ -103,6 +137,25 @@ async def create_session(
         ),
     )
     return SessionCreated(id=created.id, label=created.label, job_id=created.job_id)
+
+
+@router.get(
+    "/{campaign_id}/sessions",
+    response_model=SessionPage,
+    responses=errors(401, 404),
+    summary="A campaign's sessions, filtered and paged: {items, total, limit, offset}, oldest first",
+)
+def list_campaign_sessions(
+    campaign_id: CampaignId,
+    platform: PlatformDep,
+    _token: ReadToken,
+    page: PageDep,
+    label: LabelFilter = None,
+    status: SessionStatusFilter = None,
+    role: RoleFilter = None,
+) -> SessionPage:
+    with platform.database.transaction(read_only=True) as db:
+        return results.campaign_sessions(db, campaign_id, page, label=label, statuses=status or (), role=role)
 
 
 @router.post(

@@ -5,13 +5,16 @@ from __future__ import annotations
 from collections.abc import Callable, Sequence
 from typing import Annotated, Any, TypeVar
 
-from fastapi import Path, Request
+from fastapi import Depends, Path, Query, Request
 from fastapi.responses import Response
 from sqlalchemy.orm import Session as DB
 from starlette.concurrency import run_in_threadpool
 
-from backend.deps import Platform
+from backend.deps import Platform, PlatformDep
+from backend.errors import InvalidContent
+from backend.repository import PageRequest
 from backend.schemas import ErrorOut
+from backend.states import Role, SessionStatus
 from backend.uploads import read_limited, zip_from_body
 
 T = TypeVar("T")
@@ -20,6 +23,108 @@ ID_PATTERN = "^[0-9a-f]{32}$"
 CampaignId = Annotated[str, Path(pattern=ID_PATTERN, description="a campaign id (32 hex digits)")]
 SessionId = Annotated[str, Path(pattern=ID_PATTERN, description="a session id (32 hex digits)")]
 JobId = Annotated[str, Path(pattern=ID_PATTERN, description="a job id (32 hex digits)")]
+
+# Filters of the list routes. Text filters match exactly; a NUL can match nothing stored.
+NO_NUL = "^[^\\x00]*$"
+CampaignFilter = Annotated[
+    str | None, Query(pattern=ID_PATTERN, description="only those of this campaign (its id)")
+]
+SessionFilter = Annotated[
+    str | None, Query(pattern=ID_PATTERN, description="only those of this session (its id)")
+]
+LabelFilter = Annotated[
+    str | None,
+    Query(
+        min_length=1, max_length=200, pattern=NO_NUL, description="only the session with this label (exact)"
+    ),
+]
+
+SessionStatusFilter = Annotated[
+    list[SessionStatus] | None,
+    Query(description="only the sessions of this status; repeat it for any of several"),
+]
+RoleFilter = Annotated[Role | None, Query(description="only the sessions of this role")]
+
+# Paging: ?limit= items from ?offset= on, in a fixed order; the total says how many match.
+MAX_OFFSET = 2**31 - 1
+TOTAL_HEADER = "X-Total-Count"
+_LIMIT = (
+    "how many items to give, at most FLAPSCOPE_MAX_PAGE_SIZE (the schema's maximum; a larger limit is a 422)"
+)
+_OFFSET = "how many matching items to skip first (the order is fixed: oldest first)"
+Offset = Annotated[int, Query(ge=0, le=MAX_OFFSET, description=_OFFSET)]
+
+
+def _bounded(platform: Platform, limit: int) -> int:
+    largest = platform.settings.max_page_size
+    if limit > largest:
+        raise InvalidContent(
+            f"limit: {limit} is more than the largest page, {largest} (FLAPSCOPE_MAX_PAGE_SIZE); "
+            "page with ?limit= and ?offset=",
+            issues=[f"query.limit: at most {largest}"],
+        )
+    return limit
+
+
+def page_request(
+    platform: PlatformDep,
+    limit: Annotated[
+        int | None, Query(ge=1, description=_LIMIT + "; default FLAPSCOPE_DEFAULT_PAGE_SIZE (100)")
+    ] = None,
+    offset: Offset = 0,
+) -> PageRequest:
+    """A page of a list route that answers ``{"items", "total", "limit", "offset"}``."""
+    size = platform.settings.default_page_size if limit is None else _bounded(platform, limit)
+    return PageRequest(limit=size, offset=offset)
+
+
+def whole_or_page_request(
+    platform: PlatformDep,
+    limit: Annotated[
+        int | None, Query(ge=1, description=_LIMIT + "; without it, every matching item (as before paging)")
+    ] = None,
+    offset: Offset = 0,
+) -> PageRequest:
+    """A page of a list route that answers a plain list (its total in ``X-Total-Count``): every
+    item without ``?limit=``, as the route did before it paged."""
+    return PageRequest(limit=None if limit is None else _bounded(platform, limit), offset=offset)
+
+
+PageDep = Annotated[PageRequest, Depends(page_request)]
+WholeOrPageDep = Annotated[PageRequest, Depends(whole_or_page_request)]
+
+
+def total_header(response: Response, total: int) -> None:
+    response.headers[TOTAL_HEADER] = str(total)
+
+
+def listed(description: str) -> dict[int | str, dict[str, Any]]:
+    """The 200 response of a plain-list route, with its ``X-Total-Count`` header documented."""
+    return {
+        200: {
+            "description": description,
+            "headers": {
+                TOTAL_HEADER: {
+                    "description": "how many items match the filters, whatever the page",
+                    "schema": {"type": "integer", "minimum": 0},
+                }
+            },
+        }
+    }
+
+
+def bound_limits(schema: dict[str, Any], largest: int) -> dict[str, Any]:
+    """Write FLAPSCOPE_MAX_PAGE_SIZE into the schema as each ``limit`` parameter's maximum."""
+    for operations in schema.get("paths", {}).values():
+        for operation in operations.values():
+            for param in operation.get("parameters", []) if isinstance(operation, dict) else []:
+                if param.get("in") != "query" or param.get("name") != "limit":
+                    continue
+                for branch in [param.get("schema", {}), *param.get("schema", {}).get("anyOf", [])]:
+                    if branch.get("type") == "integer":
+                        branch["maximum"] = largest
+    return schema
+
 
 _REASONS = {
     400: "the body is not what this route takes (not a zip, unsafe entries, ...)",

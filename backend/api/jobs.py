@@ -2,14 +2,55 @@
 
 from __future__ import annotations
 
-from fastapi import APIRouter, status
+from typing import Annotated
 
-from backend.api.common import JobId, errors
+from fastapi import APIRouter, Query, status
+
+from backend.api.common import CampaignFilter, JobId, PageDep, SessionFilter, errors
 from backend.deps import PlatformDep, ReadToken, WriteToken
-from backend.schemas import JobOut
+from backend.schemas import JobOut, JobPage
 from backend.services import manage, results
+from backend.states import JobKind, JobStatus, ReasonCode, Stage
 
 router = APIRouter(prefix="/api/v1/jobs", tags=["jobs"])
+
+
+@router.get(
+    "",
+    response_model=JobPage,
+    responses=errors(401),
+    summary="Jobs of any campaigns, filtered and paged: {items, total, limit, offset}, oldest first",
+)
+def list_jobs(
+    platform: PlatformDep,
+    _token: ReadToken,
+    page: PageDep,
+    campaign: CampaignFilter = None,
+    session: SessionFilter = None,
+    kind: Annotated[
+        list[JobKind] | None, Query(description="only jobs of this kind; repeat for several")
+    ] = None,
+    status: Annotated[
+        list[JobStatus] | None, Query(description="only jobs of this status; repeat for several")
+    ] = None,
+    stage: Annotated[
+        list[Stage] | None, Query(description="only jobs at this stage (its code); repeat for several")
+    ] = None,
+    reason_code: Annotated[
+        list[ReasonCode] | None, Query(description="only jobs with this reason code; repeat for several")
+    ] = None,
+) -> JobPage:
+    with platform.database.transaction(read_only=True) as db:
+        return results.find_jobs(
+            db,
+            page,
+            campaign_id=campaign,
+            session_id=session,
+            kinds=kind or (),
+            statuses=status or (),
+            stages=stage or (),
+            reason_codes=reason_code or (),
+        )
 
 
 @router.get(

@@ -6,15 +6,52 @@ from typing import Annotated, Any
 
 from fastapi import APIRouter, Path, Query, Request, Response, status
 
-from backend.api.common import CSV_RESPONSE, PAIR_BODY, SessionId, csv_response, errors, in_transaction
+from backend.api.common import (
+    CSV_RESPONSE,
+    PAIR_BODY,
+    CampaignFilter,
+    LabelFilter,
+    PageDep,
+    RoleFilter,
+    SessionId,
+    SessionStatusFilter,
+    WholeOrPageDep,
+    csv_response,
+    errors,
+    in_transaction,
+    listed,
+    total_header,
+)
 from backend.deps import PlatformDep, ReadToken, WriteToken
 from backend.errors import BadUpload, UnsupportedMediaType
 from backend.repository import FLAP_FIELDS, POINT_FIELDS
-from backend.schemas import FlapRow, FrameAccepted, FrameOut, JobRef, PointRow, SessionOut
+from backend.schemas import FlapRow, FrameAccepted, FrameOut, JobRef, PointRow, SessionOut, SessionPage
 from backend.services import manage, results, streaming
+from backend.states import FrameStatus
 from backend.uploads import multipart_parts, read_limited
 
 router = APIRouter(prefix="/api/v1/sessions", tags=["sessions"])
+
+
+@router.get(
+    "",
+    response_model=SessionPage,
+    responses=errors(401),
+    summary="Sessions of any campaigns, filtered and paged: {items, total, limit, offset}, oldest first",
+)
+def list_sessions(
+    platform: PlatformDep,
+    _token: ReadToken,
+    page: PageDep,
+    campaign: CampaignFilter = None,
+    label: LabelFilter = None,
+    status: SessionStatusFilter = None,
+    role: RoleFilter = None,
+) -> SessionPage:
+    with platform.database.transaction(read_only=True) as db:
+        return results.find_sessions(
+            db, page, campaign_id=campaign, label=label, statuses=status or (), role=role
+        )
 
 
 @router.get("/{session_id}", response_model=SessionOut, responses=errors(401, 404), summary="One session")
@@ -122,15 +159,24 @@ def reprocess_session(session_id: SessionId, platform: PlatformDep, _token: Writ
 @router.get(
     "/{session_id}/frames",
     response_model=list[FrameOut],
-    responses=errors(401, 404),
-    summary="The session's frames: status, error, points found, checksums",
+    responses={**listed("the frames, in revolution and azimuth order"), **errors(401, 404)},
+    summary="The session's frames: status, error, points found, checksums (every one, or a page with ?limit=)",
 )
-def list_frames(session_id: SessionId, platform: PlatformDep, _token: ReadToken) -> list[FrameOut]:
-    from backend import repository as repo
-
+def list_frames(
+    session_id: SessionId,
+    platform: PlatformDep,
+    _token: ReadToken,
+    response: Response,
+    page: WholeOrPageDep,
+    status: Annotated[
+        list[FrameStatus] | None,
+        Query(description="only the frames of this status; repeat it for any of several"),
+    ] = None,
+) -> list[FrameOut]:
     with platform.database.transaction(read_only=True) as db:
-        session = results.get_session(db, session_id)
-        return [FrameOut.model_validate(f, from_attributes=True) for f in repo.list_frames(db, session.id)]
+        frames, total = results.frames(db, session_id, page, statuses=status or ())
+    total_header(response, total)
+    return frames
 
 
 @router.get(

@@ -18,6 +18,7 @@ from sqlalchemy.orm import Session as DB
 from backend import repository as repo
 from backend.errors import Conflict, InvalidContent, NotFound
 from backend.models import Campaign, Job, Session
+from backend.repository import PageRequest
 from backend.schemas import (
     CalibrationOut,
     CampaignOut,
@@ -26,10 +27,13 @@ from backend.schemas import (
     CompareSession,
     FlapRow,
     FrameCounts,
+    FrameOut,
     JobOut,
+    JobPage,
     SessionOut,
+    SessionPage,
 )
-from backend.states import Role, SessionStatus
+from backend.states import FrameStatus, JobKind, JobStatus, ReasonCode, Role, SessionStatus, Stage
 from flapscope.formats import parse_campaign
 
 FIT_KINDS = ("modes", "laws", "leadlag", "summary")
@@ -40,29 +44,43 @@ def job_out(job: Job) -> JobOut:
     return JobOut.model_validate(job, from_attributes=True)
 
 
-def session_out(db: DB, session: Session, job: Job | None = None) -> SessionOut:
-    counts = repo.frame_counts(db, session.id)
-    revolutions = len({f.revolution for f in repo.list_frames(db, session.id)})
-    job = job if job is not None else repo.latest_job(db, session.id)
-    result = repo.get_fit(db, session.id, "result")
-    return SessionOut(
-        id=session.id,
-        campaign_id=session.campaign_id,
-        label=session.label,
-        role=session.role,
-        status=session.status,
-        rotor_speed_rpm=session.rotor_speed_rpm,
-        collective_deg=session.collective_deg,
-        collective_approach=session.collective_approach,  # type: ignore[arg-type]
-        cyclic_deg=session.cyclic_deg,
-        azimuths_per_rev=session.azimuths_per_rev,
-        streaming=session.streaming,
-        open=session.open,
-        provisional=bool(result is not None and result.provisional),
-        frames=FrameCounts(total=sum(counts.values()), revolutions=revolutions, **counts),
-        job=job_out(job) if job is not None else None,
-        created_at=session.created_at,
-    )
+def sessions_out(db: DB, sessions: Sequence[Session]) -> list[SessionOut]:
+    """Each session with its frame counts, latest job and whether its results are provisional
+    (a few queries for all of them, not a few per session)."""
+    ids = [s.id for s in sessions]
+    stats = repo.frame_stats(db, ids)
+    jobs = repo.latest_jobs(db, ids)
+    results = repo.fits_of_kind(db, ids, "result")
+    out = []
+    for session in sessions:
+        counts, revolutions = stats[session.id]
+        job = jobs.get(session.id)
+        result = results.get(session.id)
+        out.append(
+            SessionOut(
+                id=session.id,
+                campaign_id=session.campaign_id,
+                label=session.label,
+                role=session.role,
+                status=session.status,
+                rotor_speed_rpm=session.rotor_speed_rpm,
+                collective_deg=session.collective_deg,
+                collective_approach=session.collective_approach,  # type: ignore[arg-type]
+                cyclic_deg=session.cyclic_deg,
+                azimuths_per_rev=session.azimuths_per_rev,
+                streaming=session.streaming,
+                open=session.open,
+                provisional=bool(result is not None and result.provisional),
+                frames=FrameCounts(total=sum(counts.values()), revolutions=revolutions, **counts),
+                job=job_out(job) if job is not None else None,
+                created_at=session.created_at,
+            )
+        )
+    return out
+
+
+def session_out(db: DB, session: Session) -> SessionOut:
+    return sessions_out(db, [session])[0]
 
 
 def get_session(db: DB, session_id: str) -> Session:
@@ -86,11 +104,76 @@ def get_job(db: DB, job_id: str) -> JobOut:
     return job_out(job)
 
 
-def list_campaigns(db: DB) -> list[CampaignSummary]:
-    return [
-        CampaignSummary(id=c.id, name=c.name, session_count=n, created_at=c.created_at)
-        for c, n in repo.list_campaigns(db)
+def list_campaigns(
+    db: DB, *, name: str | None = None, page: PageRequest = repo.EVERY
+) -> tuple[list[CampaignSummary], int]:
+    rows, total = repo.list_campaigns(db, name=name, page=page)
+    summaries = [
+        CampaignSummary(id=c.id, name=c.name, session_count=n, created_at=c.created_at) for c, n in rows
     ]
+    return summaries, total
+
+
+def find_sessions(
+    db: DB,
+    page: PageRequest,
+    *,
+    campaign_id: str | None = None,
+    label: str | None = None,
+    statuses: Sequence[SessionStatus] = (),
+    role: Role | None = None,
+) -> SessionPage:
+    rows, total = repo.find_sessions(
+        db, campaign_id=campaign_id, label=label, statuses=statuses, role=role, page=page
+    )
+    return SessionPage(items=sessions_out(db, rows), total=total, limit=page.limit or 0, offset=page.offset)
+
+
+def campaign_sessions(
+    db: DB,
+    campaign_id: str,
+    page: PageRequest,
+    *,
+    label: str | None = None,
+    statuses: Sequence[SessionStatus] = (),
+    role: Role | None = None,
+) -> SessionPage:
+    """A campaign's sessions, filtered and paged; 404 for no such campaign."""
+    campaign = get_campaign(db, campaign_id)
+    return find_sessions(db, page, campaign_id=campaign.id, label=label, statuses=statuses, role=role)
+
+
+def find_jobs(
+    db: DB,
+    page: PageRequest,
+    *,
+    campaign_id: str | None = None,
+    session_id: str | None = None,
+    kinds: Sequence[JobKind] = (),
+    statuses: Sequence[JobStatus] = (),
+    stages: Sequence[Stage] = (),
+    reason_codes: Sequence[ReasonCode] = (),
+) -> JobPage:
+    rows, total = repo.find_jobs(
+        db,
+        campaign_id=campaign_id,
+        session_id=session_id,
+        kinds=kinds,
+        statuses=statuses,
+        stages=stages,
+        reason_codes=reason_codes,
+        page=page,
+    )
+    return JobPage(items=[job_out(j) for j in rows], total=total, limit=page.limit or 0, offset=page.offset)
+
+
+def frames(
+    db: DB, session_id: str, page: PageRequest, *, statuses: Sequence[FrameStatus] = ()
+) -> tuple[list[FrameOut], int]:
+    """A session's frames (of ``statuses``), paged; 404 for no such session."""
+    session = get_session(db, session_id)
+    rows, total = repo.find_frames(db, session.id, statuses=statuses, page=page)
+    return [FrameOut.model_validate(f, from_attributes=True) for f in rows], total
 
 
 def campaign_out(db: DB, campaign_id: str) -> CampaignOut:
@@ -101,7 +184,6 @@ def campaign_out(db: DB, campaign_id: str) -> CampaignOut:
     cal_job = repo.calibration_job(db, campaign.id)
     rms = (cal.solved or {}).get("rms_px")
     sessions = repo.list_sessions(db, campaign.id)
-    jobs = repo.latest_jobs(db, [s.id for s in sessions])
     return CampaignOut(
         id=campaign.id,
         name=campaign.name,
@@ -118,7 +200,7 @@ def campaign_out(db: DB, campaign_id: str) -> CampaignOut:
             scene=cal.scene,
             doctor=cal.doctor,
         ),
-        sessions=[session_out(db, s, jobs.get(s.id)) for s in sessions],
+        sessions=sessions_out(db, sessions),
     )
 
 
@@ -191,7 +273,7 @@ def compare(db: DB, ids: Sequence[str]) -> CompareOut:
     if missing:
         raise NotFound(f"no session {', '.join(repr(m) for m in missing)}")
     out = []
-    names = {c.id: c.name for c, _n in repo.list_campaigns(db)}
+    names = repo.campaign_names(db, [s.campaign_id for s in found])
     for s in found:
         fits = {k: repo.get_fit(db, s.id, k) for k in ("modes", "laws", "summary")}
         out.append(

@@ -3,6 +3,7 @@ tokens and settings."""
 
 from __future__ import annotations
 
+import re
 from pathlib import Path
 from typing import Any
 
@@ -107,8 +108,34 @@ def test_the_openapi_schema_documents_every_route_of_api_md_with_its_errors(api:
         "/api/v1/sessions/{session_id}/reprocess",
         "/api/v1/jobs/{job_id}/retry",
         "/api/v1/compare",
+        "/api/v1/sessions",
+        "/api/v1/jobs",
     ):
         assert extra in schema["paths"]
+    assert set(schema["paths"]["/api/v1/campaigns/{campaign_id}/sessions"]) == {"get", "post"}
+    # The job's stage is one of the codes, its label beside it.
+    job = schema["components"]["schemas"]["JobOut"]["properties"]
+    assert job["stage"]["$ref"].endswith("/Stage") and job["stage_label"]["type"] == "string"
+    assert "waiting_reference" in schema["components"]["schemas"]["Stage"]["enum"]
+
+
+def test_the_interactive_docs_load_nothing_from_another_host(api: Api) -> None:
+    """/docs and /redoc name only this server's own files (the e2e tests render them in Chromium
+    with every other host blocked)."""
+    for page, assets in (
+        ("/docs", {"swagger-ui-bundle.js", "swagger-ui.css", "favicon.png"}),
+        ("/redoc", {"redoc.standalone.js", "favicon.png"}),
+    ):
+        r = api.client.get(page)
+        assert r.status_code == 200 and r.headers["content-type"].startswith("text/html")
+        urls = set(re.findall(r"""(?:src|href)=["']([^"']+)["']""", r.text))
+        assert urls == {f"/vendor/docs/{a}" for a in assets}, urls
+        assert "http://" not in r.text and "https://" not in r.text
+        for url in urls:
+            asset = api.client.get(url)
+            assert asset.status_code == 200 and len(asset.content) > 1000, url
+    # No validator badge, which would send the schema to validator.swagger.io.
+    assert '"validatorUrl": null' in api.client.get("/docs").text
 
 
 def test_the_campaign_can_be_uploaded_as_multipart(api: Api, tmp_path: Path) -> None:
