@@ -27,6 +27,7 @@ from backend import tokens
 from backend.db import Database
 from backend.migrate import upgrade
 from backend.settings import Settings
+from backend.states import CalibrationStatus, JobStatus, SessionStatus
 
 
 def say(message: str) -> None:
@@ -133,15 +134,16 @@ def follow(client: httpx.Client, children: Children, campaign_id: str) -> dict[s
         if last.get("calibration") != line:
             say(line + (f" ({cal['error']})" if cal.get("error") else ""))
             last["calibration"] = line
-        busy = cal["status"] == "pending"
+        busy = cal["status"] == CalibrationStatus.PENDING
         for s in campaign["sessions"]:
             job = s["job"] or {}
             status = job.get("status", "?")
-            busy = busy or status in ("queued", "running")
-            line = f"{s['label']:<28} {status:<9} {job.get('stage', ''):<30} {100 * job.get('progress', 0.0):5.1f} %"
+            busy = busy or status in (JobStatus.QUEUED, JobStatus.RUNNING)
+            stage = job.get("stage_label", job.get("stage", ""))
+            line = f"{s['label']:<28} {status:<9} {stage:<30} {100 * job.get('progress', 0.0):5.1f} %"
             if last.get(s["id"]) != line:
                 # A running job's error says what it waits for (a reference session not uploaded).
-                note = "error" if status == "failed" else "waiting"
+                note = "error" if status == JobStatus.FAILED else "waiting"
                 say(line + (f"  {note}: {job['error']}" if job.get("error") else ""))
                 last[s["id"]] = line
         if not busy:
@@ -226,7 +228,7 @@ def main(argv: list[str] | None = None) -> int:
             say(f"campaign {created['name']!r} is {created['id']} with {len(created['sessions'])} sessions")
             t0 = time.monotonic()
             campaign = follow(client, children, created["id"])
-            failed = [s["label"] for s in campaign["sessions"] if s["status"] != "succeeded"]
+            failed = [s["label"] for s in campaign["sessions"] if s["status"] != SessionStatus.SUCCEEDED]
             say(
                 f"processing finished in {time.monotonic() - t0:.0f} s"
                 + (f"; failed: {failed}" if failed else "")
