@@ -74,9 +74,6 @@ WriteToken = Annotated[str, Depends(require_write)]
 ReadToken = Annotated[str | None, Depends(require_read)]
 
 
-_DECLARED: dict[int, tuple[str, ...]] = {}
-
-
 def _query_names(dependant: Any) -> set[str]:
     """The query parameters a route declares, its dependencies' included (by their alias)."""
     names = {field.alias for field in dependant.query_params}
@@ -86,11 +83,9 @@ def _query_names(dependant: Any) -> set[str]:
 
 
 def declared_query(route: APIRoute) -> tuple[str, ...]:
-    """The query parameters ``route`` takes, sorted (worked out once per route)."""
-    key = id(route)
-    if key not in _DECLARED:
-        _DECLARED[key] = tuple(sorted(_query_names(route.dependant)))
-    return _DECLARED[key]
+    """The query parameters ``route`` takes, sorted (a walk of a few dependencies: no cache,
+    which could outlive its route)."""
+    return tuple(sorted(_query_names(route.dependant)))
 
 
 def reject_unknown_query(request: Request) -> None:
