@@ -10,9 +10,10 @@ read after them cannot race another worker's.
 from __future__ import annotations
 
 from collections.abc import Iterable, Sequence
+from dataclasses import dataclass
 from typing import Any, TypeVar
 
-from sqlalchemy import delete, func, insert, select, update
+from sqlalchemy import Select, delete, distinct, func, insert, select, update
 from sqlalchemy.orm import Session as DB
 
 from backend.models import (
@@ -28,6 +29,7 @@ from backend.models import (
     Session,
     utcnow,
 )
+from backend.states import FrameStatus, JobKind, JobStatus, ReasonCode, Role, SessionStatus, Stage
 
 T = TypeVar("T")
 
@@ -45,6 +47,26 @@ FLAP_FIELDS = (
 POINT_FIELDS = ("revolution", "azimuth_index", "marker_id", "x_mm", "y_mm", "z_mm", "residual_px")
 
 
+@dataclass(frozen=True)
+class PageRequest:
+    """Which part of a list to read: ``limit`` rows (``None``: all) from ``offset`` on."""
+
+    limit: int | None
+    offset: int = 0
+
+
+EVERY = PageRequest(None)
+
+
+def _page(db: DB, stmt: Select[*tuple[Any, ...]], page: PageRequest) -> tuple[list[Any], int]:
+    """The rows of ``stmt`` (ordered) on ``page``, and how many rows it has in all."""
+    total = int(db.scalar(select(func.count()).select_from(stmt.order_by(None).subquery())) or 0)
+    paged = stmt.offset(page.offset) if page.offset else stmt
+    if page.limit is not None:
+        paged = paged.limit(page.limit)
+    return list(db.execute(paged).all()), total
+
+
 def add(db: DB, *rows: object) -> None:
     """Insert rows in the order given (parents first: the models declare no relationships)."""
     for row in rows:
@@ -59,14 +81,26 @@ def get_campaign(db: DB, campaign_id: str) -> Campaign | None:
     return db.get(Campaign, campaign_id)
 
 
-def list_campaigns(db: DB) -> list[tuple[Campaign, int]]:
+def list_campaigns(
+    db: DB, *, name: str | None = None, page: PageRequest = EVERY
+) -> tuple[list[tuple[Campaign, int]], int]:
+    """Campaigns (named ``name``, if given), oldest first, each with its session count; and how
+    many there are in all."""
     counts = select(Session.campaign_id, func.count().label("n")).group_by(Session.campaign_id).subquery()
     stmt = (
         select(Campaign, func.coalesce(counts.c.n, 0))
         .outerjoin(counts, counts.c.campaign_id == Campaign.id)
         .order_by(Campaign.created_at, Campaign.id)
     )
-    return [(c, int(n)) for c, n in db.execute(stmt).all()]
+    if name is not None:
+        stmt = stmt.where(Campaign.name == name)
+    rows, total = _page(db, stmt, page)
+    return [(c, int(n)) for c, n in rows], total
+
+
+def campaign_names(db: DB, campaign_ids: Iterable[str]) -> dict[str, str]:
+    stmt = select(Campaign.id, Campaign.name).where(Campaign.id.in_(list(set(campaign_ids))))
+    return {i: n for i, n in db.execute(stmt).all()}
 
 
 def delete_campaign(db: DB, campaign_id: str) -> None:
@@ -94,6 +128,29 @@ def list_sessions(db: DB, campaign_id: str) -> list[Session]:
     return list(db.scalars(stmt))
 
 
+def find_sessions(
+    db: DB,
+    *,
+    campaign_id: str | None = None,
+    label: str | None = None,
+    statuses: Sequence[SessionStatus] = (),
+    role: Role | None = None,
+    page: PageRequest = EVERY,
+) -> tuple[list[Session], int]:
+    """Sessions that match every filter given, oldest first; and how many match in all."""
+    stmt = select(Session).order_by(Session.created_at, Session.label, Session.id)
+    if campaign_id is not None:
+        stmt = stmt.where(Session.campaign_id == campaign_id)
+    if label is not None:
+        stmt = stmt.where(Session.label == label)
+    if statuses:
+        stmt = stmt.where(Session.status.in_(list(statuses)))
+    if role is not None:
+        stmt = stmt.where(Session.role == role)
+    rows, total = _page(db, stmt, page)
+    return [r[0] for r in rows], total
+
+
 def sessions_by_ids(db: DB, ids: Sequence[str]) -> list[Session]:
     found = {s.id: s for s in db.scalars(select(Session).where(Session.id.in_(list(ids))))}
     return [found[i] for i in ids if i in found]
@@ -105,7 +162,7 @@ def session_by_label(db: DB, campaign_id: str, label: str) -> Session | None:
 
 
 def reference_session(db: DB, campaign_id: str) -> Session | None:
-    stmt = select(Session).where(Session.campaign_id == campaign_id, Session.role == "reference")
+    stmt = select(Session).where(Session.campaign_id == campaign_id, Session.role == Role.REFERENCE)
     return db.scalars(stmt).first()
 
 
@@ -135,7 +192,7 @@ def list_frames(db: DB, session_id: str) -> list[Frame]:
     return list(db.scalars(stmt))
 
 
-def frame_ids(db: DB, session_id: str, statuses: Iterable[str]) -> list[str]:
+def frame_ids(db: DB, session_id: str, statuses: Iterable[FrameStatus]) -> list[str]:
     stmt = (
         select(Frame.id)
         .where(Frame.session_id == session_id, Frame.status.in_(list(statuses)))
@@ -144,10 +201,46 @@ def frame_ids(db: DB, session_id: str, statuses: Iterable[str]) -> list[str]:
     return list(db.scalars(stmt))
 
 
-def frame_counts(db: DB, session_id: str) -> dict[str, int]:
+def find_frames(
+    db: DB, session_id: str, *, statuses: Sequence[FrameStatus] = (), page: PageRequest = EVERY
+) -> tuple[list[Frame], int]:
+    """A session's frames (of ``statuses``, if given) in revolution and azimuth order; and how
+    many match in all."""
+    stmt = select(Frame).where(Frame.session_id == session_id).order_by(Frame.revolution, Frame.azimuth_index)
+    if statuses:
+        stmt = stmt.where(Frame.status.in_(list(statuses)))
+    rows, total = _page(db, stmt, page)
+    return [r[0] for r in rows], total
+
+
+def frame_stats(db: DB, session_ids: Sequence[str]) -> dict[str, tuple[dict[FrameStatus, int], int]]:
+    """For each session: its frames by status (all present, maybe 0) and how many revolutions
+    they span."""
+    ids = list(session_ids)
+    out: dict[str, tuple[dict[FrameStatus, int], int]] = {i: (dict.fromkeys(FrameStatus, 0), 0) for i in ids}
+    if not ids:
+        return out
+    by_status = (
+        select(Frame.session_id, Frame.status, func.count())
+        .where(Frame.session_id.in_(ids))
+        .group_by(Frame.session_id, Frame.status)
+    )
+    for sid, status, n in db.execute(by_status).all():
+        out[sid][0][status] = int(n)
+    revolutions = (
+        select(Frame.session_id, func.count(distinct(Frame.revolution)))
+        .where(Frame.session_id.in_(ids))
+        .group_by(Frame.session_id)
+    )
+    for sid, n in db.execute(revolutions).all():
+        out[sid] = (out[sid][0], int(n))
+    return out
+
+
+def frame_counts(db: DB, session_id: str) -> dict[FrameStatus, int]:
     """Frames of a session by status: pending, measured, failed (all present, maybe 0)."""
     stmt = select(Frame.status, func.count()).where(Frame.session_id == session_id).group_by(Frame.status)
-    counts = {"pending": 0, "measured": 0, "failed": 0}
+    counts = dict.fromkeys(FrameStatus, 0)
     counts.update({status: int(n) for status, n in db.execute(stmt).all()})
     return counts
 
@@ -155,19 +248,19 @@ def frame_counts(db: DB, session_id: str) -> dict[str, int]:
 def revolution_done(db: DB, session_id: str, revolution: int) -> int:
     """How many frames of one revolution are no longer pending."""
     stmt = select(func.count()).where(
-        Frame.session_id == session_id, Frame.revolution == revolution, Frame.status != "pending"
+        Frame.session_id == session_id, Frame.revolution == revolution, Frame.status != FrameStatus.PENDING
     )
     return int(db.scalar(stmt) or 0)
 
 
-def reset_frames(db: DB, session_id: str, statuses: Iterable[str]) -> None:
+def reset_frames(db: DB, session_id: str, statuses: Iterable[FrameStatus]) -> None:
     """Mark frames pending again and drop their stage-1 results."""
     ids = select(Frame.id).where(Frame.session_id == session_id, Frame.status.in_(list(statuses)))
     db.execute(delete(FramePoints).where(FramePoints.frame_id.in_(ids)))
     db.execute(
         update(Frame)
         .where(Frame.session_id == session_id, Frame.status.in_(list(statuses)))
-        .values(status="pending", error=None, n_points=None)
+        .values(status=FrameStatus.PENDING, error=None, n_points=None)
     )
 
 
@@ -180,7 +273,7 @@ def save_frame_result(
         db.execute(
             insert(FramePoints), [{"frame_id": frame.id, "session_id": frame.session_id, "data": data}]
         )
-    frame.status = "measured" if error is None else "failed"
+    frame.status = FrameStatus.MEASURED if error is None else FrameStatus.FAILED
     frame.error = error
     frame.n_points = n_points
 
@@ -190,7 +283,7 @@ def frame_points(db: DB, session_id: str) -> list[dict[str, Any]]:
     stmt = (
         select(FramePoints.data)
         .join(Frame, Frame.id == FramePoints.frame_id)
-        .where(FramePoints.session_id == session_id, Frame.status == "measured")
+        .where(FramePoints.session_id == session_id, Frame.status == FrameStatus.MEASURED)
         .order_by(Frame.revolution, Frame.azimuth_index)
     )
     return list(db.scalars(stmt))
@@ -282,35 +375,68 @@ def latest_job(db: DB, session_id: str) -> Job | None:
 
 
 def latest_jobs(db: DB, session_ids: Sequence[str]) -> dict[str, Job]:
-    stmt = select(Job).where(Job.session_id.in_(list(session_ids))).order_by(Job.created_at)
+    """Each session's latest job, as :func:`latest_job` chooses it (the last one wins here)."""
+    stmt = select(Job).where(Job.session_id.in_(list(session_ids))).order_by(Job.created_at, Job.id.desc())
     return {j.session_id: j for j in db.scalars(stmt) if j.session_id is not None}
+
+
+def find_jobs(
+    db: DB,
+    *,
+    campaign_id: str | None = None,
+    session_id: str | None = None,
+    kinds: Sequence[JobKind] = (),
+    statuses: Sequence[JobStatus] = (),
+    stages: Sequence[Stage] = (),
+    reason_codes: Sequence[ReasonCode] = (),
+    page: PageRequest = EVERY,
+) -> tuple[list[Job], int]:
+    """Jobs that match every filter given, oldest first; and how many match in all."""
+    stmt = select(Job).order_by(Job.created_at, Job.id)
+    if campaign_id is not None:
+        stmt = stmt.where(Job.campaign_id == campaign_id)
+    if session_id is not None:
+        stmt = stmt.where(Job.session_id == session_id)
+    for column, values in (
+        (Job.kind, kinds),
+        (Job.status, statuses),
+        (Job.stage, stages),
+        (Job.reason_code, reason_codes),
+    ):
+        if values:
+            stmt = stmt.where(column.in_(list(values)))
+    rows, total = _page(db, stmt, page)
+    return [r[0] for r in rows], total
 
 
 def calibration_job(db: DB, campaign_id: str) -> Job | None:
     stmt = (
         select(Job)
-        .where(Job.campaign_id == campaign_id, Job.kind == "calibration")
+        .where(Job.campaign_id == campaign_id, Job.kind == JobKind.CALIBRATION)
         .order_by(Job.created_at.desc())
         .limit(1)
     )
     return db.scalars(stmt).first()
 
 
-def jobs_in_stage(db: DB, campaign_id: str, stage: str) -> list[Job]:
+def jobs_in_stage(db: DB, campaign_id: str, stage: Stage) -> list[Job]:
     stmt = select(Job).where(
-        Job.campaign_id == campaign_id, Job.kind == "session", Job.stage == stage, Job.status != "failed"
+        Job.campaign_id == campaign_id,
+        Job.kind == JobKind.SESSION,
+        Job.stage == stage,
+        Job.status != JobStatus.FAILED,
     )
     return list(db.scalars(stmt))
 
 
-def failed_jobs_with_reason(db: DB, campaign_id: str, reason_code: str) -> list[Job]:
+def failed_jobs_with_reason(db: DB, campaign_id: str, reason_code: ReasonCode) -> list[Job]:
     """The campaign's failed session jobs whose ``reason_code`` is ``reason_code``, oldest first."""
     stmt = (
         select(Job)
         .where(
             Job.campaign_id == campaign_id,
-            Job.kind == "session",
-            Job.status == "failed",
+            Job.kind == JobKind.SESSION,
+            Job.status == JobStatus.FAILED,
             Job.reason_code == reason_code,
         )
         .order_by(Job.created_at, Job.id)
