@@ -133,8 +133,14 @@ def _waiting(
     return out
 
 
-def scene_note(campaign_id: str, ref: Session | None) -> str:
-    """Why a measurement session's frames wait, and what to do."""
+def scene_note(campaign_id: str, ref: Session | None, *, uploaded: bool = False) -> str:
+    """Why a measurement session's frames wait, and what to do (``uploaded``: a reference is
+    being added in this transaction, so none is visible yet)."""
+    if uploaded:
+        return (
+            "waiting for the first frames of the campaign's reference session, which give the scene "
+            "(marker sizes, depths) that every frame is measured with"
+        )
     if ref is None:
         return (
             "waiting for a reference session: none uploaded yet; its first frames give the scene "
@@ -193,7 +199,7 @@ def restart_dependents(db: DB, campaign_id: str, ref_id: str | None) -> int:
         if waiting.reason_code == ReasonCode.NO_REFERENCE:
             waiting.reason_code = None
             waiting.error = (
-                None if waiting.stage == Stage.WAITING_REFERENCE else "waiting for reference frames"
+                None if waiting.stage == Stage.WAITING_REFERENCE else scene_note(campaign_id, None, uploaded=True)
             )
     n = 0
     for candidate in repo.failed_jobs_with_reason(db, campaign_id, ReasonCode.REFERENCE_FAILED):

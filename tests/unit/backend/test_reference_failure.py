@@ -134,7 +134,8 @@ def test_without_a_reference_a_measurement_waits_and_says_none_is_uploaded(
         "running",
         WAITING_SCENE,
         None,
-        "waiting for reference frames",
+        "waiting for the first frames of the campaign's reference session, which give the scene "
+        "(marker sizes, depths) that every frame is measured with",
     )
     drain(api)
     assert state(api, m1) == ("succeeded", "succeeded", "done", None)
