@@ -2,7 +2,9 @@
 
 Frames are measured by a process pool (every core by default); each worker opens the
 campaign once and reads its own frames, so memory stays at a few frames per process.
-Results are written as formats.md's Exports say, plus the tables README.md documents.
+Results are written as formats.md's Exports say, plus the tables docs/results.md documents:
+every CSV from its result's table (``rows()`` under its columns) through one writer,
+:func:`flapscope.formats.exports.csv_text`.
 """
 
 from __future__ import annotations
@@ -11,9 +13,8 @@ import multiprocessing
 import os
 import sys
 import time
-from collections.abc import Iterator, Sequence
+from collections.abc import Iterator
 from concurrent.futures import ProcessPoolExecutor
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -21,7 +22,7 @@ from tqdm import tqdm
 
 from flapscope.formats import Calibration, CalibrationImages, Campaign, FormatError, read_campaign, write_json
 from flapscope.formats.bundle import Bundle, open_bundle
-from flapscope.formats.exports import FLAP_COLUMNS, write_csv, write_flap_csv
+from flapscope.formats.exports import FLAP_COLUMNS, write_table
 from flapscope.formats.images import ImageError, read_image
 from flapscope.formats.io import CampaignBundle, SessionEntry
 from flapscope.pipeline import (
@@ -30,54 +31,26 @@ from flapscope.pipeline import (
     Measurer,
     ProcessingError,
     ReferenceResult,
+    RunSummary,
     ScenePrior,
     SessionResult,
-    cyclic_results,
+    SessionSummary,
+    SkippedFrame,
+    cyclic_deltas,
     measure_scene,
     probe_frames,
     reference_result,
     session_result,
+    session_summary,
     solve_calibration,
 )
+from flapscope.pipeline.kinds import TABLE_KINDS
 
-POINT_COLUMNS = (
-    "revolution",
-    "azimuth_index",
-    "marker_id",
-    "x_mm",
-    "y_mm",
-    "z_mm",
-    "x_rig_mm",
-    "y_rig_mm",
-    "z_rig_mm",
-    "sigma_z_mm",
-    "sigma_z_calib_mm",
-    "residual_px",
+#: What `flapscope process` writes in each session's folder (measurement sessions all of them).
+SESSION_FILES: tuple[str, ...] = (
+    *(k.file.split("/", 1)[1] for k in TABLE_KINDS if k.file is not None and k.file.startswith("<label>/")),
+    "laws.json",
 )
-LEADLAG_COLUMNS = ("azimuth_index", "azimuth_deg", "lag_deg", "lag_std_deg", "n_used", "n_rejected")
-CYCLIC_COLUMNS = (
-    "label",
-    "base_label",
-    "cyclic_deg",
-    "r_over_R",
-    "azimuth_index",
-    "azimuth_deg",
-    "delta_mm",
-    "fit_mm",
-    "amplitude_mm",
-    "phase_deg",
-    "offset_mm",
-    "rms_mm",
-)
-
-
-@dataclass(frozen=True)
-class SkippedFrame:
-    frame: str
-    reason: str
-
-    def to_dict(self) -> dict[str, str]:
-        return {"frame": self.frame, "reason": self.reason}
 
 
 # ---- the process pool ---------------------------------------------------------------------
@@ -167,75 +140,17 @@ def _calibration(cb: Any, out_dir: Path) -> tuple[Calibration, dict[str, Any] | 
 
 def _clear_session(out: Path) -> None:
     """Remove a session's exports of an earlier run, so that none survives a failure now."""
-    for name in ("flap.csv", "points.csv", "modes.csv", "laws.json", "leadlag.csv"):
+    for name in SESSION_FILES:
         (out / name).unlink(missing_ok=True)
 
 
 def _write_session(out: Path, result: SessionResult | ReferenceResult) -> None:
+    """Every table of the session as ``<kind>.csv`` (and laws.json for a measurement session)."""
     out.mkdir(parents=True, exist_ok=True)
-    write_flap_csv(out / "flap.csv", result.flap_rows())
-    write_csv(out / "points.csv", POINT_COLUMNS, result.points_rows())
+    for kind, table in result.tables().items():
+        write_table(out / f"{kind}.csv", table)
     if isinstance(result, SessionResult):
-        write_modes_csv(out / "modes.csv", result)
-        write_json(out / "laws.json", {"laws": result.laws_rows()})
-        write_csv(out / "leadlag.csv", LEADLAG_COLUMNS, result.leadlag_rows())
-
-
-def write_modes_csv(path: Path, result: SessionResult) -> None:
-    order = max((f.order for f in result.modes.fits), default=4)
-    cols = [
-        "azimuth_index",
-        "azimuth_deg",
-        "order",
-        *[f"a{k}_mm" for k in range(order + 1)],
-        *[f"a{k}_std_mm" for k in range(order + 1)],
-        "hinge_r_over_R",
-        "rms_mm",
-        "n_markers",
-        "cond",
-    ]
-    rows: list[dict[str, Any]] = []
-    for f in result.modes.fits:
-        d = f.to_dict()
-        row: dict[str, Any] = {
-            "azimuth_index": d["azimuth_index"],
-            "azimuth_deg": d["azimuth_deg"],
-            "order": f.order,
-            "hinge_r_over_R": f.hinge_r_over_R,
-            "rms_mm": f.rms_mm,
-            "n_markers": int(f.r_over_R.size),
-            "cond": f.cond,
-        }
-        std = f.coef_boot_std if f.coef_boot_std is not None else None
-        for k in range(f.order + 1):
-            row[f"a{k}_mm"] = float(f.coefficients[k])
-            row[f"a{k}_std_mm"] = None if std is None else float(std[k])
-        rows.append(row)
-    write_csv(path, cols, rows)
-
-
-def cyclic_rows(cyclic: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
-    rows: list[dict[str, Any]] = []
-    for c in cyclic:
-        fit = c.get("fit") or {}
-        for d in c.get("deltas", []):
-            rows.append(
-                {
-                    "label": c["label"],
-                    "base_label": c["base_label"],
-                    "cyclic_deg": c["cyclic_deg"],
-                    "r_over_R": c.get("r_over_R"),
-                    "azimuth_index": d["azimuth_index"],
-                    "azimuth_deg": d["azimuth_deg"],
-                    "delta_mm": d["delta_mm"],
-                    "fit_mm": d.get("fit_mm"),
-                    "amplitude_mm": fit.get("amplitude_mm"),
-                    "phase_deg": fit.get("phase_deg"),
-                    "offset_mm": fit.get("offset_mm"),
-                    "rms_mm": fit.get("rms_mm"),
-                }
-            )
-    return rows
+        write_json(out / "laws.json", result.laws.to_dict())
 
 
 def process_campaign(
@@ -287,7 +202,7 @@ def process_campaign(
     if pool is None:
         _init_worker(str(campaign_dir), calibration.to_dict(), campaign.to_dict(), scene.to_dict())
     rig = Measurer(campaign, calibration, scene).rig
-    sessions_out: list[dict[str, Any]] = []
+    sessions_out: list[SessionSummary] = []
     measured: list[tuple[Any, SessionResult]] = []
     try:
         for entry in cb.sessions:
@@ -296,7 +211,10 @@ def process_campaign(
         reference = reference_result(campaign, ref_entry.session, frames, rig=rig)
         _write_session(out_dir / ref_entry.session.label, reference)
         write_json(out_dir / "hub_frame.json", reference.hub.to_dict())
-        sessions_out.append(_session_summary(ref_entry, reference.summary(), frames, skipped))
+        write_table(out_dir / "hub_residuals.csv", reference.hub)
+        sessions_out.append(
+            session_summary(ref_entry.session, reference, frames_used=len(frames), skipped=skipped)
+        )
         for entry in cb.sessions:
             if entry is ref_entry:
                 continue
@@ -305,33 +223,37 @@ def process_campaign(
                 result = session_result(campaign, entry.session, frames, reference, rig=rig, order=mode_order)
             except ProcessingError as exc:
                 sessions_out.append(
-                    {
-                        **_session_summary(entry, {"label": entry.session.label}, frames, skipped),
-                        "error": str(exc),
-                    }
+                    session_summary(
+                        entry.session, None, frames_used=len(frames), skipped=skipped, error=str(exc)
+                    )
                 )
                 continue
             _write_session(out_dir / entry.session.label, result)
             measured.append((entry.session, result))
-            sessions_out.append(_session_summary(entry, result.summary(), frames, skipped))
+            sessions_out.append(
+                session_summary(entry.session, result, frames_used=len(frames), skipped=skipped)
+            )
     finally:
         if pool is not None:
             pool.shutdown()
-    cyclic = cyclic_results(campaign, measured)
-    write_csv(out_dir / "cyclic.csv", CYCLIC_COLUMNS, cyclic_rows(cyclic))
-    write_json(out_dir / "cyclic.json", {"cyclic": cyclic})
-    summary: dict[str, Any] = {
-        "campaign": campaign.name,
-        "out": str(out_dir),
-        "calibration": {"solved_from_images": cal_report is not None, "report": cal_report},
-        "scene": scene.to_dict(),
-        "sessions": sessions_out,
-        "cyclic": [{k: v for k, v in c.items() if k != "deltas"} for c in cyclic],
-        "workers": n_workers,
-        "wall_s": round(time.perf_counter() - t0, 3),
-    }
-    write_json(out_dir / "summary.json", summary)
-    return summary
+    cyclic = cyclic_deltas(campaign, measured)
+    for table in (cyclic, cyclic.fits(), cyclic.marker_fits(), cyclic.marker_deltas()):
+        write_table(out_dir / f"{table.KIND}.csv", table)
+    write_json(out_dir / "cyclic.json", cyclic.to_dict())
+    summary = RunSummary(
+        campaign=campaign.name,
+        out=str(out_dir),
+        solved_from_images=cal_report is not None,
+        calibration_report=cal_report,
+        scene=scene.to_dict(),
+        sessions=tuple(sessions_out),
+        cyclic=cyclic,
+        workers=n_workers,
+        wall_s=round(time.perf_counter() - t0, 3),
+    )
+    write_table(out_dir / "sessions.csv", summary)
+    write_json(out_dir / "summary.json", summary.to_dict())
+    return summary.to_dict()
 
 
 def campaign_scene(cb: CampaignBundle, calibration: Calibration) -> ScenePrior:
@@ -356,22 +278,11 @@ def campaign_scene(cb: CampaignBundle, calibration: Calibration) -> ScenePrior:
     )
 
 
-def _session_summary(
-    entry: SessionEntry, result: dict[str, Any], frames: list[FramePoints], skipped: list[SkippedFrame]
-) -> dict[str, Any]:
-    s = entry.session
-    return {
-        **result,
-        "label": s.label,
-        "role": s.role,
-        "rotor_speed_rpm": s.rotor_speed_rpm,
-        "collective_deg": s.collective_deg,
-        "collective_approach": s.collective_approach,
-        "cyclic_deg": s.cyclic_deg,
-        "frames_total": len(s.frames),
-        "frames_used": len(frames),
-        "frames_skipped": [k.to_dict() for k in skipped],
-    }
-
-
-__all__ = ["FLAP_COLUMNS", "FormatError", "campaign_scene", "process_campaign"]
+__all__ = [
+    "FLAP_COLUMNS",
+    "SESSION_FILES",
+    "FormatError",
+    "SkippedFrame",
+    "campaign_scene",
+    "process_campaign",
+]

@@ -14,7 +14,7 @@ phase refers to rotor azimuth rather than to index 0).
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
@@ -149,6 +149,19 @@ class DeltaSeries:
             "delta_se_mm": float_list(self.delta_se_mm),
         }
 
+    @classmethod
+    def from_dict(cls, data: Mapping[str, Any]) -> DeltaSeries:
+        """The series :meth:`to_dict` wrote."""
+        mid, x = data.get("marker_id"), data.get("r_over_R")
+        return cls(
+            azimuth_index=np.array(data["azimuth_index"], dtype=np.int64),
+            azimuth_deg=np.array(data["azimuth_deg"], dtype=np.float64),
+            delta_mm=np.array(data["delta_mm"], dtype=np.float64),
+            delta_se_mm=np.array(data["delta_se_mm"], dtype=np.float64),
+            marker_id=None if mid is None else int(mid),
+            r_over_R=None if x is None else float(x),
+        )
+
 
 def _smooth(
     values: NDArray[np.float64], az: NDArray[np.int64], azimuths_per_rev: int | None
@@ -269,6 +282,22 @@ class SineFit:
 
     def to_dict(self) -> dict[str, Any]:
         return {"model": "delta = d0 sin(psi + d2) + d3, d1 = 1/rev", **self.__dict__}
+
+    @classmethod
+    def from_dict(cls, data: Mapping[str, Any]) -> SineFit:
+        """The fit :meth:`to_dict` wrote (``model`` is a description, not read)."""
+        return cls(
+            amplitude_mm=float(data["amplitude_mm"]),
+            phase_deg=float(data["phase_deg"]),
+            offset_mm=float(data["offset_mm"]),
+            amplitude_se_mm=float(data["amplitude_se_mm"]),
+            phase_se_deg=float(data["phase_se_deg"]),
+            offset_se_mm=float(data["offset_se_mm"]),
+            rms_mm=float(data["rms_mm"]),
+            n_points=int(data["n_points"]),
+            dof=int(data["dof"]),
+            weighted=bool(data["weighted"]),
+        )
 
 
 def fit_cyclic_sine(

@@ -16,7 +16,8 @@ and phase to first order.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+from collections.abc import Mapping
+from dataclasses import dataclass, fields, replace
 from typing import Any
 
 import numpy as np
@@ -47,6 +48,11 @@ class Harmonic:
 
     def to_dict(self) -> dict[str, Any]:
         return dict(self.__dict__)
+
+    @classmethod
+    def from_dict(cls, data: Mapping[str, Any]) -> Harmonic:
+        """The harmonic :meth:`to_dict` wrote."""
+        return cls(int(data["k"]), *(float(data[f.name]) for f in fields(cls)[1:]))
 
 
 def amplitude_phase(a: float, b: float, cov: NDArray[np.float64]) -> tuple[float, float, float, float]:
@@ -116,6 +122,22 @@ class HarmonicFit:
             "dof": self.dof,
             "cond": self.cond,
         }
+
+    @classmethod
+    def from_dict(cls, data: Mapping[str, Any]) -> HarmonicFit:
+        """The fit :meth:`to_dict` wrote (``model`` is a description, not read)."""
+        mid = data.get("marker_id")
+        return cls(
+            offset_mm=float(data["offset_mm"]),
+            offset_se_mm=float(data["offset_se_mm"]),
+            harmonics=tuple(Harmonic.from_dict(h) for h in data["harmonics"]),
+            rms_mm=float(data["rms_mm"]),
+            n_samples=int(data["n_samples"]),
+            dof=int(data["dof"]),
+            cond=float(data["cond"]),
+            marker_id=None if mid is None else int(mid),
+            n_rejected=int(data.get("n_rejected", 0)),
+        )
 
 
 def max_harmonic(azimuths_per_rev: int) -> int:
@@ -290,6 +312,17 @@ class Series:
             "dropped_revolutions": list(self.dropped_revolutions),
         }
 
+    @classmethod
+    def from_dict(cls, data: Mapping[str, Any]) -> Series:
+        """The series :meth:`to_dict` wrote."""
+        return cls(
+            flap_mm=np.array(data["flap_mm"], dtype=np.float64),
+            revolutions=np.array(data["revolutions"], dtype=np.int64),
+            azimuths_per_rev=int(data["azimuths_per_rev"]),
+            azimuth0_deg=float(data["azimuth0_deg"]),
+            dropped_revolutions=tuple(int(r) for r in data["dropped_revolutions"]),
+        )
+
 
 def marker_series(
     samples: FlapSamples, marker_id: int, *, azimuths_per_rev: int, azimuth0_deg: float = 0.0
@@ -347,6 +380,17 @@ class Spectrum:
             "n_samples": self.n_samples,
             "azimuths_per_rev": self.azimuths_per_rev,
         }
+
+    @classmethod
+    def from_dict(cls, data: Mapping[str, Any]) -> Spectrum:
+        """The spectrum :meth:`to_dict` wrote."""
+        return cls(
+            per_rev=np.array(data["per_rev"], dtype=np.float64),
+            omega_over_pi=np.array(data["omega_over_pi"], dtype=np.float64),
+            amplitude_mm=np.array(data["amplitude_mm"], dtype=np.float64),
+            n_samples=int(data["n_samples"]),
+            azimuths_per_rev=int(data["azimuths_per_rev"]),
+        )
 
 
 def amplitude_spectrum(series_mm: ArrayLike, *, azimuths_per_rev: int) -> Spectrum:

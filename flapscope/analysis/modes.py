@@ -21,11 +21,12 @@ from __future__ import annotations
 
 from collections.abc import Mapping
 from dataclasses import dataclass, field, replace
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from flapscope.formats.tables import Column, Row, expand_columns
 from flapscope.rotor._util import float_list
 from flapscope.rotor.errors import FitError
 from flapscope.rotor.flap import FlapSamples, FlapTable
@@ -87,7 +88,7 @@ class ModeFit:
             "order": self.order,
             "basis": "h(r) = sum_k a_k (r/R)^k, mm",
             "coefficients": float_list(self.coefficients),
-            "coef_se": float_list(np.sqrt(np.maximum(np.diag(self.coef_cov), 0.0))),
+            "coef_se": float_list(self.coef_se()),
             "coef_boot_std": None if self.coef_boot_std is None else float_list(self.coef_boot_std),
             "n_boot": self.n_boot,
             "hinge_r_over_R": self.hinge_r_over_R,
@@ -98,7 +99,37 @@ class ModeFit:
             "r_over_R": float_list(self.r_over_R),
             "flap_mm": float_list(self.flap_mm),
             "residuals_mm": float_list(self.residuals_mm),
+            "coef_cov": float_list(self.coef_cov),
         }
+
+    @classmethod
+    def from_dict(cls, data: Mapping[str, Any]) -> ModeFit:
+        """The fit :meth:`to_dict` wrote (``basis`` and ``coef_se`` are derived, not read)."""
+        boot = data.get("coef_boot_std")
+        az = data.get("azimuth_index")
+        deg = data.get("azimuth_deg")
+        order = int(data["order"])
+        return cls(
+            order=order,
+            coefficients=np.array(data["coefficients"], dtype=np.float64),
+            hinge_r_over_R=float(data["hinge_r_over_R"]),
+            r_over_R=np.array(data["r_over_R"], dtype=np.float64),
+            flap_mm=np.array(data["flap_mm"], dtype=np.float64),
+            residuals_mm=np.array(data["residuals_mm"], dtype=np.float64),
+            rms_mm=float(data["rms_mm"]),
+            dof=int(data["dof"]),
+            cond=float(data["cond"]),
+            coef_cov=np.array(data["coef_cov"], dtype=np.float64).reshape(order + 1, order + 1),
+            weighted=bool(data["weighted"]),
+            azimuth_index=None if az is None else int(az),
+            azimuth_deg=None if deg is None else float(deg),
+            coef_boot_std=None if boot is None else np.array(boot, dtype=np.float64),
+            n_boot=int(data.get("n_boot", 0)),
+        )
+
+    def coef_se(self) -> NDArray[np.float64]:
+        """(p+1,) mm: the coefficients' standard errors, the square roots of coef_cov's diagonal."""
+        return np.asarray(np.sqrt(np.maximum(np.diag(self.coef_cov), 0.0)), dtype=np.float64)
 
 
 def _solve_kkt(
@@ -300,12 +331,68 @@ def bootstrap_mode(
     return np.asarray(np.std(np.array(coefs), axis=0, ddof=1), dtype=np.float64), len(coefs)
 
 
+DEFAULT_ORDER = 4
+
+
 @dataclass(frozen=True)
 class ModeSet:
-    """Mode fits of every azimuth of a session; failures: azimuth index -> reason."""
+    """Mode fits of every azimuth of a session; failures: azimuth index -> reason.
+
+    order: the polynomial order asked for (every fit has it). Its table is modes.csv,
+    one row per fitted azimuth, one coefficient column per k = 0..order.
+    """
+
+    KIND: ClassVar[str] = "modes"
+    COLUMNS: ClassVar[tuple[Column, ...]] = (
+        Column("azimuth_index", "", "the azimuth trigger's index i"),
+        Column("azimuth_deg", "deg", "psi = azimuth0_deg + i * 360 / azimuths_per_rev"),
+        Column("order", "", "the polynomial's order P"),
+        Column("a{k}_mm", "mm", "coefficient a_k of flap(x) = sum_k a_k x^k, x = r/R; one column per k = 0..P"),
+        Column(
+            "a{k}_std_mm",
+            "mm",
+            "a_k's scatter over bootstrap resamples of the revolutions; empty without a bootstrap",
+        ),
+        Column("hinge_r_over_R", "1", "x_h = hinge offset / R, where flap(x_h) = 0 exactly"),
+        Column("rms_mm", "mm", "RMS residual of the fit (unweighted)"),
+        Column("n_markers", "", "markers (points) fitted"),
+        Column("cond", "1", "condition number of the scaled KKT system"),
+        Column("a{k}_se_mm", "mm", "a_k's standard error from the fit's covariance"),
+        Column("dof", "", "residual degrees of freedom, n_markers - P"),
+        Column("n_boot", "", "bootstrap resamples that fitted (0: none)"),
+    )
 
     fits: tuple[ModeFit, ...]
     failures: Mapping[int, str] = field(default_factory=dict)
+    order: int = DEFAULT_ORDER
+
+    def columns(self) -> tuple[Column, ...]:
+        return expand_columns(self.COLUMNS, range(self.order + 1))
+
+    def rows(self) -> list[Row]:
+        """modes.csv: one row per fitted azimuth."""
+        out: list[Row] = []
+        for f in self.fits:
+            row: Row = {
+                "azimuth_index": f.azimuth_index,
+                "azimuth_deg": f.azimuth_deg,
+                "order": f.order,
+                "hinge_r_over_R": f.hinge_r_over_R,
+                "rms_mm": f.rms_mm,
+                "n_markers": int(f.r_over_R.size),
+                "cond": f.cond,
+                "dof": f.dof,
+                "n_boot": f.n_boot,
+            }
+            se = f.coef_se()
+            for k in range(self.order + 1):
+                have = k <= f.order
+                row[f"a{k}_mm"] = float(f.coefficients[k]) if have else None
+                boot = f.coef_boot_std
+                row[f"a{k}_std_mm"] = float(boot[k]) if have and boot is not None else None
+                row[f"a{k}_se_mm"] = float(se[k]) if have else None
+            out.append(row)
+        return out
 
     def at(self, azimuth_index: int) -> ModeFit:
         """The fit of one azimuth index (KeyError if it has none)."""
@@ -320,7 +407,19 @@ class ModeSet:
         return {
             "fits": [f.to_dict() for f in self.fits],
             "failures": [{"azimuth_index": int(a), "reason": r} for a, r in sorted(self.failures.items())],
+            "order": self.order,
         }
+
+    @classmethod
+    def from_dict(cls, data: Mapping[str, Any]) -> ModeSet:
+        """The set :meth:`to_dict` wrote (without ``order``: the fits', or 4)."""
+        fits = tuple(ModeFit.from_dict(f) for f in data["fits"])
+        order = data.get("order")
+        return cls(
+            fits=fits,
+            failures={int(f["azimuth_index"]): str(f["reason"]) for f in data.get("failures", [])},
+            order=int(order) if order is not None else max((f.order for f in fits), default=DEFAULT_ORDER),
+        )
 
 
 def fit_modes(
@@ -383,4 +482,4 @@ def fit_modes(
                 n_boot=n_ok,
             )
         )
-    return ModeSet(fits=tuple(fits), failures=failures)
+    return ModeSet(fits=tuple(fits), failures=failures, order=order)

@@ -18,6 +18,7 @@ with a series that starts at azimuth index 0, w_k n = k (psi - azimuth0) for a k
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any, Literal
 
@@ -68,6 +69,16 @@ class SineTerm:
     def to_dict(self) -> dict[str, Any]:
         return dict(self.__dict__)
 
+    @classmethod
+    def from_dict(cls, data: Mapping[str, Any]) -> SineTerm:
+        """The term :meth:`to_dict` wrote."""
+        return cls(
+            float(data["amplitude_mm"]),
+            float(data["omega_rad_per_sample"]),
+            float(data["phase_deg"]),
+            float(data["per_rev"]),
+        )
+
 
 @dataclass(frozen=True)
 class FreeSineFit:
@@ -102,6 +113,18 @@ class FreeSineFit:
             "nfev": self.nfev,
             "initial_per_rev": list(self.initial_per_rev),
         }
+
+    @classmethod
+    def from_dict(cls, data: Mapping[str, Any]) -> FreeSineFit:
+        """The fit :meth:`to_dict` wrote (``model`` is a description, not read)."""
+        return cls(
+            terms=tuple(SineTerm.from_dict(t) for t in data["terms"]),
+            mean_mm=float(data["mean_mm"]),
+            rms_mm=float(data["rms_mm"]),
+            n_samples=int(data["n_samples"]),
+            nfev=int(data["nfev"]),
+            initial_per_rev=tuple(float(v) for v in data["initial_per_rev"]),
+        )
 
 
 def _peaks(amp: NDArray[np.float64]) -> NDArray[np.intp]:

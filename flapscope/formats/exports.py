@@ -1,7 +1,15 @@
-"""Write the exports of `flapscope process` (formats.md, Exports; the README documents each).
+"""Write the exports of `flapscope process` (formats.md, Exports; docs/results.md documents each).
 
-``flap.csv`` has exactly the spec's columns; the other tables are Flapscope's own and
-are described in README.md ("Exports").
+One CSV writer for every result table (:func:`csv_text`), so that a CSV has the same
+bytes wherever it is made: by `flapscope process` from a live result, or by the platform
+from the result's stored ``to_dict()`` rebuilt with ``from_dict``. ``flap.csv`` has
+exactly the spec's columns; the other tables are Flapscope's own.
+
+The format, byte for byte: UTF-8, ``\\n`` line ends, a header line of the column names,
+then one line a row; RFC 4180 quoting only where a text needs it (a comma, a quote, a
+line break); a float is Python's ``repr`` of the double (the shortest text that reads
+back to the same double: ``0.1``, ``1e-05``, ``2100.0``), an int its decimal digits, a
+flag ``true``/``false``; a missing value, NaN or an infinity is an empty cell.
 """
 
 from __future__ import annotations
@@ -15,6 +23,9 @@ from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
+from flapscope.formats.tables import Table, check_row, column_names
+
+#: The columns of flap.csv, exactly as formats.md (Exports) gives them, in order.
 FLAP_COLUMNS: tuple[str, ...] = (
     "azimuth_index",
     "azimuth_deg",
@@ -28,27 +39,41 @@ FLAP_COLUMNS: tuple[str, ...] = (
 )
 
 
-def _cell(value: Any) -> str:
+def format_cell(value: Any) -> str:
+    """A cell's CSV text under the one rule (module docstring)."""
     if value is None:
         return ""
     if isinstance(value, bool):
         return "true" if value else "false"
     if isinstance(value, float):
-        if not math.isfinite(value):
-            return ""
-        # Enough digits to round-trip a double, without trailing noise for short values.
-        return repr(value)
+        v = float(value)  # a numpy float64 is a float: its own repr would name the type
+        return repr(v) if math.isfinite(v) else ""
+    if isinstance(value, int):
+        return str(int(value))
     return str(value)
 
 
-def csv_text(columns: Sequence[str], rows: Iterable[Mapping[str, Any]]) -> str:
-    """CSV text with a header of ``columns`` and one line a row (missing keys are empty)."""
+def rows_csv_text(columns: Sequence[str], rows: Iterable[Mapping[str, Any]]) -> str:
+    """CSV text with a header of ``columns`` and one line a row (a missing key is empty)."""
     buf = io.StringIO()
     writer = csv.writer(buf, lineterminator="\n")
     writer.writerow(columns)
     for row in rows:
-        writer.writerow([_cell(row.get(c)) for c in columns])
+        writer.writerow([format_cell(row.get(c)) for c in columns])
     return buf.getvalue()
+
+
+def csv_text(table: Table) -> str:
+    """The CSV text of a result table: its columns, then its rows, under the one rule.
+
+    Raises ValueError (TypeError) when a row's keys are not exactly the table's columns
+    (a cell is not a scalar): a table and its documentation cannot drift apart silently.
+    """
+    names = column_names(table.columns())
+    rows = table.rows()
+    for row in rows:
+        check_row(row, names, f"{type(table).__name__} ({table.KIND}.csv)")
+    return rows_csv_text(names, rows)
 
 
 def write_text(path: Path | str, text: str) -> None:
@@ -65,13 +90,9 @@ def write_text(path: Path | str, text: str) -> None:
         raise
 
 
-def write_csv(path: Path | str, columns: Sequence[str], rows: Iterable[Mapping[str, Any]]) -> None:
-    write_text(path, csv_text(columns, rows))
-
-
-def write_flap_csv(path: Path | str, rows: Iterable[Mapping[str, Any]]) -> None:
-    """``flap.csv`` with exactly formats.md's columns, one row per azimuth and marker."""
-    write_csv(path, FLAP_COLUMNS, rows)
+def write_table(path: Path | str, table: Table) -> None:
+    """Write a result table's CSV (:func:`csv_text`) atomically."""
+    write_text(path, csv_text(table))
 
 
 def read_csv(path: Path | str) -> list[dict[str, str]]:

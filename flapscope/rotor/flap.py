@@ -10,12 +10,13 @@ from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 from numpy.typing import NDArray
 
 from flapscope.formats.exports import FLAP_COLUMNS
+from flapscope.formats.tables import Column, FixedColumns, Row
 from flapscope.rotor._util import float_list, int_list
 from flapscope.rotor.errors import FitError
 from flapscope.rotor.hub import HubFrame
@@ -24,6 +25,29 @@ from flapscope.rotor.stats import sigma_clip
 
 #: The columns of flap.csv, exactly as formats.md (Exports) gives them (one definition).
 FLAP_CSV_COLUMNS = FLAP_COLUMNS
+
+#: flap.csv's columns with their units and meaning, in formats.md's order.
+FLAP_TABLE_COLUMNS: tuple[Column, ...] = (
+    Column("azimuth_index", "", "the azimuth trigger's index i, 0 .. azimuths_per_rev - 1"),
+    Column("azimuth_deg", "deg", "psi = azimuth0_deg + i * 360 / azimuths_per_rev, in the direction of rotation"),
+    Column("marker_id", "", "the marker's id (campaign.json markers[].id)"),
+    Column("r_mm", "mm", "the marker's mean distance from the shaft axis over the kept revolutions"),
+    Column("r_over_R", "1", "r_mm over the tip radius R"),
+    Column(
+        "flap_mm",
+        "mm",
+        "mean flap (hub Z minus the reference's at the same azimuth and marker, up positive) of the kept "
+        "revolutions; 0 in the reference session's own table",
+    ),
+    Column(
+        "flap_std_mm",
+        "mm",
+        "standard deviation (ddof 1) of the kept revolutions' flap (in the reference's table: of its "
+        "heights); 0 for one revolution",
+    ),
+    Column("n_used", "", "revolutions kept by the 2-sigma rejection"),
+    Column("n_rejected", "", "revolutions rejected by it"),
+)
 
 
 def _groups(points: PointTable) -> tuple[NDArray[np.int64], NDArray[np.int64], list[NDArray[np.intp]]]:
@@ -81,6 +105,43 @@ class ReferenceHeights:
             "n_rejected": int_list(self.n_rejected),
         }
 
+    @classmethod
+    def from_dict(cls, data: Mapping[str, Any]) -> ReferenceHeights:
+        """The heights :meth:`to_dict` wrote."""
+        prop = data.get("z_se_prop_mm")
+        return cls(
+            azimuth_index=np.array(data["azimuth_index"], dtype=np.int64),
+            marker_id=np.array(data["marker_id"], dtype=np.int64),
+            z_mm=np.array(data["z_mm"], dtype=np.float64),
+            z_std_mm=np.array(data["z_std_mm"], dtype=np.float64),
+            z_se_mm=np.array(data["z_se_mm"], dtype=np.float64),
+            z_se_prop_mm=None if prop is None else np.array(prop, dtype=np.float64),
+            r_mm=np.array(data["r_mm"], dtype=np.float64),
+            n_used=np.array(data["n_used"], dtype=np.int64),
+            n_rejected=np.array(data["n_rejected"], dtype=np.int64),
+        )
+
+    def flap_table(self, *, tip_radius_mm: float, azimuths_per_rev: int, azimuth0_deg: float = 0.0) -> FlapTable:
+        """The reference session's own flap table: flap 0 by definition, with the heights' scatter.
+
+        flap_std_mm is the heights' z_std_mm, flap_se_mm (flap_se_prop_mm) their standard
+        error z_se_mm (z_se_prop_mm): how well the zero of flap is known.
+        """
+        return FlapTable(
+            azimuth_index=self.azimuth_index.copy(),
+            azimuth_deg=(azimuth0_deg + self.azimuth_index * (360.0 / azimuths_per_rev)).astype(np.float64),
+            marker_id=self.marker_id.copy(),
+            r_mm=self.r_mm.copy(),
+            r_over_R=self.r_mm / tip_radius_mm,
+            flap_mm=np.zeros(self.azimuth_index.size),
+            flap_std_mm=self.z_std_mm.copy(),
+            n_used=self.n_used.copy(),
+            n_rejected=self.n_rejected.copy(),
+            flap_se_mm=self.z_se_mm.copy(),
+            flap_se_prop_mm=None if self.z_se_prop_mm is None else self.z_se_prop_mm.copy(),
+            tip_radius_mm=float(tip_radius_mm),
+        )
+
 
 def reference_heights(
     reference_hub: PointTable, *, k_sigma: float = 2.0, max_iter: int | None = 1
@@ -117,7 +178,7 @@ def reference_heights(
 
 
 @dataclass(frozen=True)
-class FlapTable:
+class FlapTable(FixedColumns):
     """Flap per (azimuth_index, marker_id), sorted by azimuth index then marker id: (n,) arrays.
 
     The columns of flap.csv (:data:`FLAP_CSV_COLUMNS`): azimuth_deg = azimuth0_deg +
@@ -129,7 +190,12 @@ class FlapTable:
     pass on many revolutions; std / sqrt(n_used) would understate it) and se_ref the
     reference's; flap_se_prop_mm, the same propagated from the points' covariances along
     hub Z, inflated by the same factor for the rejection (None without covariances).
+    Its table (:meth:`rows`) is flap.csv, exactly formats.md's nine columns; the
+    standard errors are in :meth:`full` (flap_full.csv) and in :meth:`to_dict`.
     """
+
+    KIND: ClassVar[str] = "flap"
+    COLUMNS: ClassVar[tuple[Column, ...]] = FLAP_TABLE_COLUMNS
 
     azimuth_index: NDArray[np.int64]
     azimuth_deg: NDArray[np.float64]
@@ -147,8 +213,8 @@ class FlapTable:
     def __len__(self) -> int:
         return int(self.azimuth_index.size)
 
-    def to_rows(self) -> list[dict[str, Any]]:
-        """One dict a row with exactly the keys of :data:`FLAP_CSV_COLUMNS`, in that order."""
+    def rows(self) -> list[Row]:
+        """flap.csv: one dict a row with exactly the keys of :data:`FLAP_CSV_COLUMNS`, in that order."""
         return [
             {
                 "azimuth_index": int(self.azimuth_index[i]),
@@ -199,6 +265,10 @@ class FlapTable:
             flap_se_prop_mm=None if prop is None else np.array(prop, dtype=np.float64),
             tip_radius_mm=float(data["tip_radius_mm"]),
         )
+
+    def full(self) -> FlapTableFull:
+        """The same table with its standard errors: flap_full.csv."""
+        return FlapTableFull(self)
 
     @classmethod
     def from_rows(cls, rows: Sequence[Mapping[str, Any]], *, tip_radius_mm: float) -> FlapTable:
@@ -251,6 +321,51 @@ class FlapTable:
 
 
 @dataclass(frozen=True)
+class FlapTableFull(FixedColumns):
+    """flap.csv's table with the flap's standard errors after its nine columns (flap_full.csv).
+
+    Its JSON is the flap table's (:meth:`FlapTable.to_dict`).
+    """
+
+    KIND: ClassVar[str] = "flap_full"
+    COLUMNS: ClassVar[tuple[Column, ...]] = (
+        *FLAP_TABLE_COLUMNS,
+        Column(
+            "flap_se_mm",
+            "mm",
+            "the mean flap's standard error from the scatter, the rejection and the reference's (in the "
+            "reference's table: its heights')",
+        ),
+        Column(
+            "flap_se_prop_mm",
+            "mm",
+            "the same propagated from the points' covariances along hub Z; empty without covariances",
+        ),
+    )
+
+    table: FlapTable
+
+    def rows(self) -> list[Row]:
+        t = self.table
+        prop = t.flap_se_prop_mm
+        return [
+            {
+                **row,
+                "flap_se_mm": float(t.flap_se_mm[i]),
+                "flap_se_prop_mm": None if prop is None else float(prop[i]),
+            }
+            for i, row in enumerate(t.rows())
+        ]
+
+    def to_dict(self) -> dict[str, Any]:
+        return self.table.to_dict()
+
+    @classmethod
+    def from_dict(cls, data: Mapping[str, Any]) -> FlapTableFull:
+        return cls(FlapTable.from_dict(data))
+
+
+@dataclass(frozen=True)
 class FlapSamples:
     """Every revolution's flap sample, for the time-law and bootstrap fits: (K,) arrays.
 
@@ -289,6 +404,18 @@ class FlapSamples:
             "used": [bool(u) for u in self.used],
         }
 
+    @classmethod
+    def from_dict(cls, data: Mapping[str, Any]) -> FlapSamples:
+        """The samples :meth:`to_dict` wrote."""
+        return cls(
+            revolution=np.array(data["revolution"], dtype=np.int64),
+            azimuth_index=np.array(data["azimuth_index"], dtype=np.int64),
+            marker_id=np.array(data["marker_id"], dtype=np.int64),
+            r_mm=np.array(data["r_mm"], dtype=np.float64),
+            flap_mm=np.array(data["flap_mm"], dtype=np.float64),
+            used=np.array(data["used"], dtype=np.bool_),
+        )
+
 
 @dataclass(frozen=True)
 class FlapResult:
@@ -308,6 +435,15 @@ class FlapResult:
             "samples": self.samples.to_dict(),
             "missing_reference": [list(k) for k in self.missing_reference],
         }
+
+    @classmethod
+    def from_dict(cls, data: Mapping[str, Any]) -> FlapResult:
+        """The result :meth:`to_dict` wrote."""
+        return cls(
+            table=FlapTable.from_dict(data["table"]),
+            samples=FlapSamples.from_dict(data["samples"]),
+            missing_reference=tuple((int(a), int(m)) for a, m in data["missing_reference"]),
+        )
 
 
 def compute_flap(

@@ -16,11 +16,12 @@ from __future__ import annotations
 import itertools
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
-from typing import Any, Literal
+from typing import Any, ClassVar, Literal
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from flapscope.formats.tables import Column, FixedColumns, Row
 from flapscope.rotor._util import float_list, unit, wrap_deg
 from flapscope.rotor.axis import (
     AxisEstimate,
@@ -75,7 +76,7 @@ def frame_from_axis(axis: ArrayLike, x_hint: ArrayLike) -> NDArray[np.float64]:
 
 
 @dataclass(frozen=True)
-class HubFrame:
+class HubFrame(FixedColumns):
     """The hub frame in the rig frame, and how well the reference session defined it.
 
     R_hub_from_rig (3, 3): rows are the hub X, Y, Z axes in rig coordinates (det +1).
@@ -88,8 +89,22 @@ class HubFrame:
     the blade's observed polar angle minus its nominal one (psi for ccw, -psi for cw),
     wrapped to [-180, 180). warnings: what a person should look at (e.g. a rotation
     mismatch). axis_kmeans_rig and axis_kmeans_angle_deg: the paper's K-means axis and
-    its angle to the chosen axis, for comparison.
+    its angle to the chosen axis, for comparison. Its JSON is hub_frame.json; its table
+    (hub_residuals.csv) one row per reference marker: its residual, or why it was left out.
     """
+
+    KIND: ClassVar[str] = "hub_residuals"
+    COLUMNS: ClassVar[tuple[Column, ...]] = (
+        Column("marker_id", "", "a marker of the reference session"),
+        Column(
+            "rms_mm",
+            "mm",
+            "RMS 3D distance of its reference positions from its circle about the fitted axis; empty when "
+            "it was left out of the fit",
+        ),
+        Column("used", "", "true when the marker is in the axis fit"),
+        Column("reason", "", "why it was left out of the fit; empty when used"),
+    )
 
     R_hub_from_rig: NDArray[np.float64]
     origin_rig_mm: NDArray[np.float64]
@@ -201,6 +216,19 @@ class HubFrame:
             )
         except (KeyError, TypeError) as exc:
             raise ValueError(f"HubFrame.from_dict: missing or malformed field: {exc}") from exc
+
+    def rows(self) -> list[Row]:
+        """hub_residuals.csv: one row per marker of the fit or left out of it, by marker id."""
+        ids = sorted({int(m) for m in self.residuals} | {int(m) for m in self.rejected})
+        return [
+            {
+                "marker_id": m,
+                "rms_mm": float(self.residuals[m]) if m in self.residuals else None,
+                "used": m in self.residuals,
+                "reason": self.rejected.get(m),
+            }
+            for m in ids
+        ]
 
 
 def origin_height(

@@ -9,13 +9,14 @@ lead-lag angle is positive in the direction of rotation (the blade leads).
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 from numpy.typing import NDArray
 
+from flapscope.formats.tables import Column, FixedColumns, Row
 from flapscope.rotor._util import float_list, int_list, wrap_deg
 from flapscope.rotor.errors import FitError
 from flapscope.rotor.hub import rotation_sign
@@ -24,15 +25,30 @@ from flapscope.rotor.stats import sigma_clip
 
 
 @dataclass(frozen=True)
-class LeadLagTable:
+class LeadLagTable(FixedColumns):
     """Lead-lag per azimuth index, and per frame.
 
     azimuth_index, azimuth_deg, lag_deg (mean after k-sigma rejection over revolutions),
     lag_std_deg (scatter of the kept, 0 for one), n_used, n_rejected: (A,) arrays.
     sample_revolution, sample_azimuth_index, sample_lag_deg, sample_used: (F,) arrays,
     one per frame with enough markers. relative_to_reference: True when a reference
-    session's per-azimuth mean was subtracted.
+    session's per-azimuth mean was subtracted. Its table is leadlag.csv, one row per azimuth.
     """
+
+    KIND: ClassVar[str] = "leadlag"
+    COLUMNS: ClassVar[tuple[Column, ...]] = (
+        Column("azimuth_index", "", "the azimuth trigger's index i"),
+        Column("azimuth_deg", "deg", "psi = azimuth0_deg + i * 360 / azimuths_per_rev"),
+        Column(
+            "lag_deg",
+            "deg",
+            "mean in-plane angle of the blade line against psi, positive in the direction of rotation "
+            "(the blade leads), relative to the reference session's at the same azimuth",
+        ),
+        Column("lag_std_deg", "deg", "standard deviation (ddof 1) of the kept revolutions' angle; 0 for one"),
+        Column("n_used", "", "revolutions kept by the 2-sigma rejection"),
+        Column("n_rejected", "", "revolutions rejected by it"),
+    )
 
     azimuth_index: NDArray[np.int64]
     azimuth_deg: NDArray[np.float64]
@@ -62,6 +78,45 @@ class LeadLagTable:
             },
             "relative_to_reference": self.relative_to_reference,
         }
+
+    @classmethod
+    def from_dict(cls, data: Mapping[str, Any]) -> LeadLagTable:
+        """The table :meth:`to_dict` wrote."""
+        s = data["samples"]
+        return cls(
+            azimuth_index=np.array(data["azimuth_index"], dtype=np.int64),
+            azimuth_deg=np.array(data["azimuth_deg"], dtype=np.float64),
+            lag_deg=np.array(data["lag_deg"], dtype=np.float64),
+            lag_std_deg=np.array(data["lag_std_deg"], dtype=np.float64),
+            n_used=np.array(data["n_used"], dtype=np.int64),
+            n_rejected=np.array(data["n_rejected"], dtype=np.int64),
+            sample_revolution=np.array(s["revolution"], dtype=np.int64),
+            sample_azimuth_index=np.array(s["azimuth_index"], dtype=np.int64),
+            sample_lag_deg=np.array(s["lag_deg"], dtype=np.float64),
+            sample_used=np.array(s["used"], dtype=np.bool_),
+            relative_to_reference=bool(data["relative_to_reference"]),
+        )
+
+    @classmethod
+    def empty(cls, *, relative_to_reference: bool = True) -> LeadLagTable:
+        """A table with no azimuth (a session whose frames give no blade line)."""
+        i, f = np.zeros(0, dtype=np.int64), np.zeros(0)
+        return cls(i, f, f.copy(), f.copy(), i.copy(), i.copy(), i.copy(), i.copy(), f.copy(),
+                   np.zeros(0, dtype=np.bool_), relative_to_reference)  # fmt: skip
+
+    def rows(self) -> list[Row]:
+        """leadlag.csv: one row per azimuth."""
+        return [
+            {
+                "azimuth_index": int(self.azimuth_index[i]),
+                "azimuth_deg": float(self.azimuth_deg[i]),
+                "lag_deg": float(self.lag_deg[i]),
+                "lag_std_deg": float(self.lag_std_deg[i]),
+                "n_used": int(self.n_used[i]),
+                "n_rejected": int(self.n_rejected[i]),
+            }
+            for i in range(self.azimuth_index.size)
+        ]
 
 
 def blade_line_angle_deg(xy_mm: NDArray[np.float64]) -> float:

@@ -1,0 +1,39 @@
+"""Across a campaign's sessions: cyclic-pitch deltas of each cyclic session against its 0-cyclic base."""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from typing import Any
+
+from flapscope.analysis.cyclic import SessionDescriptor
+from flapscope.analysis.cyclic_results import DEFAULT_R_OVER_R, CyclicResults, cyclic_campaign
+from flapscope.formats import Campaign, Session
+from flapscope.pipeline.session import SessionResult, flap_table_of
+from flapscope.rotor.flap import FlapTable
+
+Results = Sequence[tuple[Session, SessionResult | FlapTable | Mapping[str, Any]]]
+
+
+def cyclic_deltas(
+    campaign: Campaign, results: Results, *, r_over_R: float = DEFAULT_R_OVER_R
+) -> CyclicResults:
+    """Per cyclic session: its 0-cyclic base, the deltas at ``r_over_R`` and the 1/rev sine fit.
+
+    results: each measurement session with its result, flap table or stored
+    ``SessionResult.to_dict()``. Deltas per azimuth at r/R (through each session's mode
+    fits, as the paper at 0.7 R) with their sine fit d0 sin(psi + d2) + d3, and the same
+    fit per marker. A cyclic session without a unique base is listed with the reason.
+    """
+    return cyclic_campaign(
+        {s.label: flap_table_of(r) for s, r in results},
+        [SessionDescriptor.from_session(s) for s, _ in results],
+        hinge_offset_mm=campaign.rotor.hinge_offset_mm,
+        r_over_R=r_over_R,
+    )
+
+
+def cyclic_results(
+    campaign: Campaign, results: Results, *, r_over_R: float = DEFAULT_R_OVER_R
+) -> list[dict[str, Any]]:
+    """cyclic.json's entries (``cyclic_deltas(...).to_dict()["cyclic"]``), as the platform serves them."""
+    return list(cyclic_deltas(campaign, results, r_over_R=r_over_R).to_dict()["cyclic"])

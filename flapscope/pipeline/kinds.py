@@ -1,0 +1,300 @@
+"""Every result table Flapscope exports, by kind: its class, its file, its JSON; and docs/results.md.
+
+A kind's class rebuilds it from its stored JSON (``from_dict``) and
+:func:`flapscope.formats.exports.csv_text` gives its CSV bytes, the same as `flapscope
+process` writes; :func:`table_from_dict` does both steps' first for a kind's name.
+docs/results.md is :func:`results_markdown` (a test checks they agree; regenerate it
+with ``python -m flapscope.pipeline.kinds > docs/results.md``).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import Any
+
+from flapscope.analysis.cyclic_results import CyclicFits, CyclicMarkerDeltas, CyclicMarkerFits, CyclicResults
+from flapscope.analysis.laws import LawSeries, LawSpectra, PaperFits, TimeLaws
+from flapscope.analysis.modes import ModeSet
+from flapscope.formats.tables import Table
+from flapscope.pipeline.summary import RunSummary, SessionSummary
+from flapscope.rotor.flap import FlapTable, FlapTableFull
+from flapscope.rotor.hub import HubFrame
+from flapscope.rotor.leadlag import LeadLagTable
+from flapscope.rotor.measured import MeasuredPoints
+
+
+@dataclass(frozen=True)
+class TableKind:
+    """One kind of result table.
+
+    cls: its class; file: where `flapscope process` writes its CSV under OUT_DIR
+    (``<label>/`` for each session), None when it writes none; json: the kind whose
+    ``to_dict()`` it shares (its own name for most: a view of another kind's data has
+    that kind's), json_file: the file `flapscope process` writes that JSON to, if any;
+    sessions: ``all`` or ``measurement`` (which sessions have it), ``campaign`` for one
+    per campaign; about: what a row is, and anything a reader must know.
+    """
+
+    kind: str
+    cls: type[Table]
+    file: str | None
+    json: str
+    json_file: str | None
+    sessions: str
+    about: str
+
+
+TABLE_KINDS: tuple[TableKind, ...] = (
+    TableKind(
+        "flap",
+        FlapTable,
+        "<label>/flap.csv",
+        "flap",
+        None,
+        "all",
+        "One row per azimuth and marker: exactly formats.md's columns, in its order. The reference "
+        "session's table has flap 0 by definition and its heights' scatter.",
+    ),
+    TableKind(
+        "flap_full",
+        FlapTableFull,
+        "<label>/flap_full.csv",
+        "flap",
+        None,
+        "all",
+        "flap.csv's rows and columns, then the mean flap's standard errors.",
+    ),
+    TableKind(
+        "points",
+        MeasuredPoints,
+        "<label>/points.csv",
+        "points",
+        None,
+        "all",
+        "One row per labelled 3D point: each marker seen in each frame.",
+    ),
+    TableKind(
+        "modes",
+        ModeSet,
+        "<label>/modes.csv",
+        "modes",
+        None,
+        "measurement",
+        "One row per azimuth with a mode fit: flap(x) = sum_k a_k x^k, x = r/R, constrained to "
+        "flap(hinge_r_over_R) = 0 exactly. The coefficient columns follow the fit's order P (`--order`, "
+        "default 4): a0_mm .. aP_mm, then a0_std_mm .. aP_std_mm, ... An azimuth without a fit has no "
+        "row (summary.json's mode_failures says why).",
+    ),
+    TableKind(
+        "laws",
+        TimeLaws,
+        "<label>/laws.csv",
+        "laws",
+        "<label>/laws.json",
+        "measurement",
+        "One row per marker and harmonic k of its time law h = a0 + sum_k A_k sin(k psi + phi_k), fitted "
+        "by linear least squares to the raw samples of all revolutions. A marker without a fit has no row "
+        "(laws.json's harmonic_failure says why).",
+    ),
+    TableKind(
+        "spectrum",
+        LawSpectra,
+        "<label>/spectrum.csv",
+        "laws",
+        "<label>/laws.json",
+        "measurement",
+        "One row per marker and FFT bin of the one-sided amplitude spectrum of its mean-removed series "
+        "of whole revolutions (the paper's Fig. 13).",
+    ),
+    TableKind(
+        "paper_fit",
+        PaperFits,
+        "<label>/paper_fit.csv",
+        "laws",
+        "<label>/laws.json",
+        "measurement",
+        "One row per marker and term of the paper's variant: 3-point moving average of the series, then "
+        "a sum of sines with free frequencies by nonlinear least squares (laws.json also has the FFT "
+        "peaks it started from, initial_per_rev).",
+    ),
+    TableKind(
+        "series",
+        LawSeries,
+        "<label>/series.csv",
+        "laws",
+        "<label>/laws.json",
+        "measurement",
+        "One row per marker and sample of the evenly spaced series the spectrum and the paper's fit are "
+        "made from: the marker's whole revolutions, one after the other.",
+    ),
+    TableKind(
+        "leadlag",
+        LeadLagTable,
+        "<label>/leadlag.csv",
+        "leadlag",
+        None,
+        "measurement",
+        "One row per azimuth: the blade line's in-plane angle against the nominal azimuth, relative to the "
+        "reference session.",
+    ),
+    TableKind(
+        "hub_residuals",
+        HubFrame,
+        "hub_residuals.csv",
+        "hub_residuals",
+        "hub_frame.json",
+        "campaign",
+        "One row per marker of the reference session: how far its positions are from its circle about the "
+        "fitted shaft axis, or why it was left out of the fit.",
+    ),
+    TableKind(
+        "cyclic",
+        CyclicResults,
+        "cyclic.csv",
+        "cyclic",
+        "cyclic.json",
+        "campaign",
+        "One row per cyclic session and azimuth: the session's flap at r/R (through each azimuth's mode "
+        "fit) minus that of the 0-cyclic session of the same rotor speed, collective and approach, and "
+        "the fit delta = d0 sin(psi + d2) + d3 (its figures repeated on every row of the session).",
+    ),
+    TableKind(
+        "cyclic_fits",
+        CyclicFits,
+        "cyclic_fits.csv",
+        "cyclic",
+        "cyclic.json",
+        "campaign",
+        "One row per cyclic session: its fit at r/R with the standard errors, or why it has none.",
+    ),
+    TableKind(
+        "cyclic_marker_fits",
+        CyclicMarkerFits,
+        "cyclic_marker_fits.csv",
+        "cyclic",
+        "cyclic.json",
+        "campaign",
+        "One row per cyclic session and marker: the same fit to the marker's own deltas (flap minus "
+        "the base's flap at the same azimuth and marker); empty figures when it cannot be fitted.",
+    ),
+    TableKind(
+        "cyclic_marker_deltas",
+        CyclicMarkerDeltas,
+        "cyclic_marker_deltas.csv",
+        "cyclic",
+        "cyclic.json",
+        "campaign",
+        "One row per cyclic session, marker and azimuth: the marker's delta and its fit there.",
+    ),
+    TableKind(
+        "sessions",
+        RunSummary,
+        "sessions.csv",
+        "sessions",
+        "summary.json",
+        "campaign",
+        "One row per session of the run: its state, its frames and what they gave; the lists of "
+        "summary.json (frames skipped, rejections by reason, warnings) are counts here.",
+    ),
+    TableKind(
+        "summary",
+        SessionSummary,
+        None,
+        "summary",
+        None,
+        "all",
+        "One session's row of sessions.csv, for one session alone (its JSON is its entry of summary.json's "
+        "sessions).",
+    ),
+)
+
+_BY_KIND = {k.kind: k for k in TABLE_KINDS}
+
+
+def table_kind(kind: str) -> TableKind:
+    """The kind named ``kind``; KeyError names the known ones."""
+    try:
+        return _BY_KIND[kind]
+    except KeyError:
+        raise KeyError(f"no result table {kind!r}; the kinds are {', '.join(_BY_KIND)}") from None
+
+
+def table_from_dict(kind: str, data: Mapping[str, Any]) -> Table:
+    """The table of kind ``kind`` rebuilt from its JSON (the ``to_dict()`` of kind ``table_kind(kind).json``)."""
+    return table_kind(kind).cls.from_dict(data)
+
+
+_INTRO = """\
+# Result tables, column by column
+
+<!-- Generated from the column lists in the code by `python -m flapscope.pipeline.kinds`;
+tests/unit/pipeline/test_results.py fails when this file and the code disagree. -->
+
+`flapscope process` writes every result as a CSV table (and the JSON files the README lists);
+the platform serves the same tables. Each is one kind of typed result in `flapscope`: a frozen
+object with `to_dict()` (its JSON) and `from_dict()` side by side, and one table form,
+`rows()` under a class-level column list (`COLUMNS`, each a `Column(name, unit,
+description)`). A cell is never a list, an object or a repr of one.
+
+**One CSV format.** Every CSV comes from `flapscope.formats.exports.csv_text(table)`, so a table
+has the same bytes wherever it is made: UTF-8, `\\n` line ends, a header line of the column
+names, one line a row, RFC 4180 quoting only where a text needs it; a float is Python's `repr`
+of the double (the shortest text that reads back to the same double: `0.1`, `1e-05`,
+`2100.0`), an int its decimal digits, a flag `true`/`false`; a missing value, NaN or an infinity
+is an empty cell.
+
+**From stored JSON.** `flapscope.pipeline.kinds.table_from_dict(kind, data)` rebuilds a table
+from the `to_dict()` of its JSON kind (below), and `csv_text` of it is byte for byte the CSV
+`flapscope process` writes.
+
+Units: `mm`, `deg`, `rad`, `px`, `r/min`; `1` is a dimensionless number; `-` an identifier, a
+count, a flag or a text. All lengths are mm, angles deg; azimuth psi = azimuth0_deg + i * 360 /
+azimuths_per_rev in the direction of rotation; r/R the distance from the shaft axis over the tip
+radius; the hub and rig frames are formats.md's.
+"""
+
+
+def _where(k: TableKind) -> str:
+    if k.file is None:
+        return "not written by `flapscope process` (the platform's)"
+    scope = {
+        "all": "every session",
+        "measurement": "each measurement session",
+        "campaign": "one per campaign",
+    }[k.sessions]
+    return f"`OUT_DIR/{k.file}`, {scope}"
+
+
+def _kind_markdown(k: TableKind) -> str:
+    cls = k.cls
+    json = (
+        "its own `to_dict()`"
+        if k.json == k.kind
+        else f"the `{k.json}` kind's (`{table_kind(k.json).cls.__name__}.to_dict()`)"
+    )
+    if k.json_file is not None:
+        json += f", written to `{k.json_file}`"
+    lines = [
+        f"## {k.kind}" + ("" if k.file is None else f": `{k.file.split('/')[-1]}`"),
+        "",
+        k.about,
+        "",
+        f"- File: {_where(k)}.",
+        f"- Class: `{cls.__module__}.{cls.__name__}`; JSON: {json}.",
+        "",
+        "| column | unit | meaning |",
+        "|---|---|---|",
+    ]
+    for c in cls.COLUMNS:
+        lines.append(f"| `{c.name}` | {c.unit or '-'} | {c.description} |")
+    return "\n".join(lines) + "\n"
+
+
+def results_markdown() -> str:
+    """docs/results.md: every table kind, its file, its JSON and its columns, from the code."""
+    return _INTRO + "".join("\n" + _kind_markdown(k) for k in TABLE_KINDS)
+
+
+if __name__ == "__main__":
+    print(results_markdown(), end="")

@@ -1,0 +1,130 @@
+"""Stage 2, first step: stage-1 frames labelled with marker ids by radius from the shaft axis.
+
+Labelling needs a shaft axis (first from the blade lines, then the hub frame's); the
+centres' perspective bias is corrected against the same axis before labelling.
+"""
+
+from __future__ import annotations
+
+from collections import Counter
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from flapscope.formats import Campaign
+from flapscope.pipeline.errors import ProcessingError
+from flapscope.pipeline.frames import FramePoints
+from flapscope.rotor.points import PointTable
+from flapscope.vision.ids import assign_ids
+from flapscope.vision.measure import StereoRig, refine_with_bias
+
+Array = np.ndarray[Any, np.dtype[np.float64]]
+
+
+@dataclass(frozen=True)
+class Labelled:
+    """Stage-1 frames turned into a labelled point table, and what could not be labelled."""
+
+    points: PointTable
+    residual_px: Array
+    unproven: dict[str, int]
+    frames_without_ids: int
+    # (K, 3, 3) mm^2, rig frame: each point's covariance from the calibration's (systematic),
+    # None when the calibration has no covariance or a frame was measured without it.
+    cov_calib_mm2: Array | None = None
+
+
+def blade_markers(campaign: Campaign) -> tuple[int, list[int], float]:
+    """The measured blade (the lowest-numbered marked one), its marker ids and marker diameter."""
+    blade = min(m.blade for m in campaign.markers)
+    specs = [m for m in campaign.markers if m.blade == blade]
+    return blade, [m.id for m in specs], float(np.mean([m.diameter_mm for m in specs]))
+
+
+def label_frames(
+    frames: Sequence[FramePoints],
+    campaign: Campaign,
+    axis_point: Array,
+    axis_dir: Array,
+    *,
+    bias: bool,
+    rig: StereoRig | None,
+) -> Labelled:
+    """The frames' points labelled against the axis (point, direction in the rig frame).
+
+    ``bias`` (with ``rig``): correct the centres' perspective bias first. Raises
+    ProcessingError when no frame has a marker whose radius matches the layout.
+    """
+    blade, ids_of_blade, diameter = blade_markers(campaign)
+    valid_ids = set(ids_of_blade)
+    rev: list[int] = []
+    az: list[int] = []
+    mid: list[int] = []
+    xyz: list[Array] = []
+    cov: list[Array] = []
+    res: list[Array] = []
+    cal: list[Array | None] = []
+    unproven: Counter[str] = Counter()
+    empty = 0
+    for fp in frames:
+        m = fp.measurement
+        if bias and rig is not None and len(m):
+            m = refine_with_bias(m, axis_dir, diameter, rig)
+        try:
+            a = assign_ids(m.xyz_rig_mm, axis_point, axis_dir, campaign.markers, blade=blade)
+        except ValueError:
+            unproven["too_many_points"] += len(m)
+            empty += 1
+            continue
+        for k, v in a.unproven.items():
+            unproven[k] += v
+        keep = a.proven_mask & np.array([int(i) in valid_ids for i in a.ids], dtype=bool)
+        if not keep.any():
+            empty += 1
+            continue
+        n = int(keep.sum())
+        rev.extend([fp.revolution] * n)
+        az.extend([fp.azimuth_index] * n)
+        mid.extend(int(i) for i in a.ids[keep])
+        xyz.append(m.xyz_rig_mm[keep])
+        cov.append(m.cov_mm2[keep])
+        res.append(m.residual_px[keep])
+        cal.append(None if m.cov_calib_mm2 is None else m.cov_calib_mm2[keep])
+    if not xyz:
+        raise ProcessingError(
+            "no frame has a marker whose radius matches the campaign's layout: check campaign.json "
+            "markers[].radius_mm and the calibration"
+        )
+    table = PointTable(
+        revolution=np.array(rev),
+        azimuth_index=np.array(az),
+        marker_id=np.array(mid),
+        xyz_mm=np.concatenate(xyz),
+        cov_mm2=np.concatenate(cov),
+    )
+    cov_calib = None if any(c is None for c in cal) else np.concatenate([c for c in cal if c is not None])
+    return Labelled(table, np.concatenate(res), dict(unproven), empty, cov_calib)
+
+
+def sigma_along(axis: Array, cov: Array | None) -> Array | None:
+    """(K,) standard deviations along ``axis`` (3,) of (K, 3, 3) covariances, or None."""
+    return None if cov is None else np.sqrt(np.maximum(np.einsum("i,kij,j->k", axis, cov, axis), 0.0))
+
+
+def frame_counts(frames: Sequence[FramePoints], labelled: Labelled) -> dict[str, Any]:
+    """What the frames gave: frames measured and without ids, points, revolutions, rejections by reason."""
+    rejected: Counter[str] = Counter()
+    for fp in frames:
+        for k, v in fp.measurement.rejected.items():
+            rejected[k] += v
+    for k, v in labelled.unproven.items():
+        rejected[f"ids:{k}"] += v
+    return {
+        "frames_measured": len(frames),
+        "frames_without_ids": labelled.frames_without_ids,
+        "points": len(labelled.points),
+        "revolutions": len(set(int(r) for r in labelled.points.revolution)),
+        "rejected": dict(sorted(rejected.items())),
+    }

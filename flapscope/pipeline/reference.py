@@ -1,0 +1,184 @@
+"""Stage 2 for the reference session: the hub frame, the zero of flap and the reference lead-lag."""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from flapscope.formats import Campaign, Session
+from flapscope.formats.tables import Table
+from flapscope.pipeline.errors import ProcessingError
+from flapscope.pipeline.frames import FramePoints
+from flapscope.pipeline.labelling import Labelled, blade_markers, frame_counts, label_frames, sigma_along
+from flapscope.rotor.errors import FitError
+from flapscope.rotor.flap import FlapTable, ReferenceHeights, reference_heights
+from flapscope.rotor.hub import HubFrame, build_hub_frame
+from flapscope.rotor.leadlag import LeadLagTable, lead_lag
+from flapscope.rotor.measured import MeasuredPoints
+from flapscope.rotor.points import PointTable
+from flapscope.rotor.shaft import axis_from_blade_lines
+from flapscope.vision.measure import StereoRig
+
+MIN_REFERENCE_FRAMES = 3
+
+
+@dataclass(frozen=True)
+class ReferenceResult:
+    """The reference session: the hub frame, the reference heights and lead-lag, its points.
+
+    Its tables: :attr:`flap_table` (flap.csv: flap 0 by definition, with the heights'
+    scatter), :attr:`points` (points.csv) and the hub frame's residuals
+    (hub_residuals.csv); :meth:`tables` gives them by kind.
+    """
+
+    label: str
+    hub: HubFrame
+    heights: ReferenceHeights
+    leadlag: LeadLagTable | None
+    points_rig: PointTable
+    residual_px: np.ndarray[Any, np.dtype[np.float64]]
+    counts: dict[str, Any] = field(default_factory=dict)
+    # (K,) mm: each point's standard deviation along the shaft from the calibration's
+    # covariance (systematic), None without one.
+    sigma_z_calib_mm: np.ndarray[Any, np.dtype[np.float64]] | None = None
+
+    @property
+    def flap_table(self) -> FlapTable:
+        """The reference's own flap table: zero by definition, with the heights' scatter."""
+        return self.heights.flap_table(
+            tip_radius_mm=self.hub.tip_radius_mm,
+            azimuths_per_rev=self.hub.azimuths_per_rev,
+            azimuth0_deg=self.hub.azimuth0_deg,
+        )
+
+    @property
+    def points(self) -> MeasuredPoints:
+        """The session's points in the hub and rig frames (points.csv)."""
+        return MeasuredPoints.of(self.points_rig, self.hub, self.residual_px, self.sigma_z_calib_mm)
+
+    def tables(self) -> dict[str, Table]:
+        """The session's tables by kind (each kind's CSV is ``<kind>.csv``)."""
+        flap = self.flap_table
+        return {"flap": flap, "flap_full": flap.full(), "points": self.points}
+
+    # -- kept for the platform (backend/services/processing.py) until it uses the tables --
+
+    def flap_rows(self) -> list[dict[str, Any]]:
+        """``flap_table.rows()``: flap.csv's rows."""
+        return list(self.flap_table.rows())
+
+    def points_rows(self) -> list[dict[str, Any]]:
+        """``points.rows()``: points.csv's rows."""
+        return list(self.points.rows())
+
+    def summary(self) -> dict[str, Any]:
+        """The session's part of summary.json that the pipeline knows (no frames skipped, no state)."""
+        return {
+            "label": self.label,
+            "role": "reference",
+            "hub_frame": self.hub.to_dict(),
+            **self.counts,
+        }
+
+    def to_dict(self) -> dict[str, Any]:
+        """Everything a measurement session needs of the reference, JSON-safe (:meth:`from_dict`)."""
+        return {
+            "label": self.label,
+            "hub": self.hub.to_dict(),
+            "heights": self.heights.to_dict(),
+            "leadlag": None if self.leadlag is None else self.leadlag.to_dict(),
+            "points": self.points_rig.to_rows(),
+            "residual_px": [float(x) for x in self.residual_px],
+            "counts": self.counts,
+            "sigma_z_calib_mm": None
+            if self.sigma_z_calib_mm is None
+            else [float(x) for x in self.sigma_z_calib_mm],
+        }
+
+    @classmethod
+    def from_dict(cls, data: Mapping[str, Any]) -> ReferenceResult:
+        return cls(
+            label=str(data["label"]),
+            hub=HubFrame.from_dict(data["hub"]),
+            heights=ReferenceHeights.from_dict(data["heights"]),
+            leadlag=None if data["leadlag"] is None else LeadLagTable.from_dict(data["leadlag"]),
+            points_rig=PointTable.from_rows(data["points"]),
+            residual_px=np.array(data["residual_px"], dtype=np.float64),
+            counts=dict(data["counts"]),
+            sigma_z_calib_mm=None
+            if data.get("sigma_z_calib_mm") is None
+            else np.array(data["sigma_z_calib_mm"], dtype=np.float64),
+        )
+
+
+def reference_result(
+    campaign: Campaign,
+    session: Session,
+    frames: Sequence[FramePoints],
+    *,
+    rig: StereoRig | None = None,
+    bias: bool = True,
+) -> ReferenceResult:
+    """The hub frame and reference heights from the reference session's stage-1 frames.
+
+    The shaft axis is first estimated from the blade lines (to label markers), then fitted
+    exactly by :func:`flapscope.rotor.hub.build_hub_frame`; markers are labelled again
+    against the fitted axis and the hub frame rebuilt. ``rig``: the stereo rig, needed for
+    the perspective-bias correction (``bias``).
+    """
+    if len(frames) < MIN_REFERENCE_FRAMES:
+        raise ProcessingError(
+            f"reference session {session.label!r}: {len(frames)} usable frame(s); the hub frame needs "
+            f"at least {MIN_REFERENCE_FRAMES} azimuths of one revolution (ideally every azimuth)"
+        )
+    try:
+        point, direction = axis_from_blade_lines([f.measurement.xyz_rig_mm for f in frames])
+    except FitError as exc:
+        raise ProcessingError(f"reference session {session.label!r}: {exc}") from exc
+    _blade, ids_of_blade, _ = blade_markers(campaign)
+    rotor = campaign.rotor
+    hub: HubFrame | None = None
+    labelled: Labelled | None = None
+    for _ in range(2):
+        labelled = label_frames(frames, campaign, point, direction, bias=bias, rig=rig)
+        try:
+            hub = build_hub_frame(
+                labelled.points,
+                tip_radius_mm=rotor.tip_radius_mm,
+                hinge_offset_mm=rotor.hinge_offset_mm,
+                azimuths_per_rev=campaign.azimuths_per_rev,
+                azimuth0_deg=campaign.azimuth0_deg,
+                rotation=rotor.rotation,
+                blade_marker_ids=ids_of_blade,
+            )
+        except FitError as exc:
+            raise ProcessingError(
+                f"reference session {session.label!r}: the hub frame cannot be built: {exc}"
+            ) from exc
+        point, direction = hub.origin_rig_mm, hub.axis_rig
+    assert hub is not None and labelled is not None
+    hub_points = hub.points_to_hub(labelled.points)
+    heights = reference_heights(hub_points)
+    try:
+        ll: LeadLagTable | None = lead_lag(
+            hub_points,
+            azimuths_per_rev=campaign.azimuths_per_rev,
+            azimuth0_deg=campaign.azimuth0_deg,
+            rotation=rotor.rotation,
+            marker_ids=ids_of_blade,
+        )
+    except FitError:
+        ll = None
+    return ReferenceResult(
+        session.label,
+        hub,
+        heights,
+        ll,
+        labelled.points,
+        labelled.residual_px,
+        frame_counts(frames, labelled),
+        sigma_along(hub.axis_rig, labelled.cov_calib_mm2),
+    )

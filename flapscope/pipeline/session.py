@@ -1,0 +1,223 @@
+"""Stage 2 for a measurement session: flap, mode fits, time laws and lead-lag against the reference."""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from flapscope.analysis.laws import TimeLaws, time_laws
+from flapscope.analysis.modes import ModeSet, fit_modes
+from flapscope.formats import Campaign, Session
+from flapscope.formats.tables import Table
+from flapscope.pipeline.errors import ProcessingError
+from flapscope.pipeline.frames import FramePoints
+from flapscope.pipeline.labelling import blade_markers, frame_counts, label_frames, sigma_along
+from flapscope.pipeline.reference import ReferenceResult
+from flapscope.rotor.errors import FitError
+from flapscope.rotor.flap import FlapResult, FlapTable, compute_flap
+from flapscope.rotor.hub import HubFrame
+from flapscope.rotor.leadlag import LeadLagTable, lead_lag
+from flapscope.rotor.measured import MeasuredPoints
+from flapscope.rotor.points import PointTable
+from flapscope.vision.measure import StereoRig
+
+
+@dataclass(frozen=True)
+class SessionResult:
+    """A measurement session's results: flap, mode fits, time laws, lead-lag, points.
+
+    Each is a typed result with its JSON (``to_dict``/``from_dict``) and its table
+    (``rows()``): :attr:`flap_table` (flap.csv, and ``flap_table.full()``: flap_full.csv),
+    :attr:`modes` (modes.csv), :attr:`laws` (laws.json; laws.csv, and its spectra,
+    paper_fits and series tables), :attr:`leadlag` (leadlag.csv), :attr:`points`
+    (points.csv); :meth:`tables` gives them by kind.
+    """
+
+    label: str
+    flap: FlapResult
+    modes: ModeSet
+    laws: TimeLaws
+    leadlag: LeadLagTable | None
+    points_rig: PointTable
+    residual_px: np.ndarray[Any, np.dtype[np.float64]]
+    hub: HubFrame
+    counts: dict[str, Any] = field(default_factory=dict)
+    sigma_z_calib_mm: np.ndarray[Any, np.dtype[np.float64]] | None = None  # as ReferenceResult's
+
+    @property
+    def flap_table(self) -> FlapTable:
+        return self.flap.table
+
+    @property
+    def points(self) -> MeasuredPoints:
+        """The session's points in the hub and rig frames (points.csv)."""
+        return MeasuredPoints.of(self.points_rig, self.hub, self.residual_px, self.sigma_z_calib_mm)
+
+    def tables(self) -> dict[str, Table]:
+        """The session's tables by kind (each kind's CSV is ``<kind>.csv``); lead-lag empty without one."""
+        return {
+            "flap": self.flap.table,
+            "flap_full": self.flap.table.full(),
+            "points": self.points,
+            "modes": self.modes,
+            "laws": self.laws,
+            "spectrum": self.laws.spectra(),
+            "paper_fit": self.laws.paper_fits(),
+            "series": self.laws.series(),
+            "leadlag": LeadLagTable.empty() if self.leadlag is None else self.leadlag,
+        }
+
+    # -- kept for the platform (backend/services/processing.py) until it uses the typed results --
+
+    def flap_rows(self) -> list[dict[str, Any]]:
+        """``flap_table.rows()``: one dict per azimuth and marker with exactly FLAP_COLUMNS keys."""
+        return list(self.flap.table.rows())
+
+    def modes_rows(self) -> list[dict[str, Any]]:
+        """Each fit's ``ModeFit.to_dict()`` without its covariance (the JSON the platform serves)."""
+        return [{k: v for k, v in f.to_dict().items() if k != "coef_cov"} for f in self.modes.fits]
+
+    def laws_rows(self) -> list[dict[str, Any]]:
+        """``laws.to_dict()["laws"]``: laws.json's entries."""
+        return list(self.laws.to_dict()["laws"])
+
+    def leadlag_rows(self) -> list[dict[str, Any]]:
+        """``leadlag.rows()`` (leadlag.csv's rows), or none."""
+        return [] if self.leadlag is None else list(self.leadlag.rows())
+
+    def points_rows(self) -> list[dict[str, Any]]:
+        """``points.rows()``: points.csv's rows."""
+        return list(self.points.rows())
+
+    def summary(self) -> dict[str, Any]:
+        """The session's part of summary.json that the pipeline knows (no frames skipped, no state)."""
+        t = self.flap.table
+        rms = [f.rms_mm for f in self.modes.fits]
+        return {
+            "label": self.label,
+            "role": "measurement",
+            "mode_fit_rms_mm": {"min": min(rms), "max": max(rms)} if rms else None,
+            "mode_failures": {str(k): v for k, v in self.modes.failures.items()},
+            "flap_mm": {"min": float(t.flap_mm.min()), "max": float(t.flap_mm.max())},
+            **self.counts,
+        }
+
+    def to_dict(self) -> dict[str, Any]:
+        """The results the platform stores: the flap table (``flap_table``, :func:`flap_table_of`
+        reads it back), the modes, laws and lead-lag JSON, the flap rows and the summary."""
+        return {
+            "label": self.label,
+            "flap": self.flap_rows(),
+            "modes": self.modes.to_dict(),
+            "laws": self.laws_rows(),
+            "leadlag": None if self.leadlag is None else self.leadlag.to_dict(),
+            "flap_table": self.flap.table.to_dict(),
+            "summary": self.summary(),
+        }
+
+
+def flap_table_of(result: SessionResult | FlapTable | Mapping[str, Any]) -> FlapTable:
+    """The flap table of a live result, a table, or a stored ``SessionResult.to_dict()``."""
+    if isinstance(result, FlapTable):
+        return result
+    if isinstance(result, Mapping):
+        return FlapTable.from_dict(result["flap_table"])
+    return result.flap.table
+
+
+def session_result(
+    campaign: Campaign,
+    session: Session,
+    frames: Sequence[FramePoints],
+    reference: ReferenceResult,
+    *,
+    rig: StereoRig | None = None,
+    bias: bool = True,
+    order: int = 4,
+    n_boot: int = 100,
+) -> SessionResult:
+    """Flap, mode fits, time laws and lead-lag of a measurement session against the reference."""
+    if not frames:
+        raise ProcessingError(f"session {session.label!r}: no usable frame")
+    hub = reference.hub
+    labelled = label_frames(frames, campaign, hub.origin_rig_mm, hub.axis_rig, bias=bias, rig=rig)
+    hub_points = hub.points_to_hub(labelled.points)
+    try:
+        flap = compute_flap(
+            hub_points,
+            reference.heights,
+            tip_radius_mm=campaign.rotor.tip_radius_mm,
+            azimuths_per_rev=campaign.azimuths_per_rev,
+            azimuth0_deg=campaign.azimuth0_deg,
+        )
+    except FitError as exc:
+        raise ProcessingError(f"session {session.label!r}: {exc}") from exc
+    modes = fit_modes(
+        flap.table,
+        hinge_offset_mm=campaign.rotor.hinge_offset_mm,
+        order=order,
+        samples=flap.samples,
+        n_boot=n_boot,
+    )
+    _, ids_of_blade, _ = blade_markers(campaign)
+    try:
+        ll: LeadLagTable | None = lead_lag(
+            hub_points,
+            azimuths_per_rev=campaign.azimuths_per_rev,
+            azimuth0_deg=campaign.azimuth0_deg,
+            rotation=campaign.rotor.rotation,
+            marker_ids=ids_of_blade,
+            reference=reference.leadlag,
+        )
+    except FitError:
+        ll = None
+    counts = frame_counts(frames, labelled)
+    counts["missing_reference"] = [list(k) for k in flap.missing_reference]
+    coning = coning_warning(
+        flap.table, collective_deg=session.collective_deg, rotation=campaign.rotor.rotation
+    )
+    counts["warnings"] = [coning] if coning else []
+    laws = time_laws(
+        flap, ids_of_blade, azimuths_per_rev=campaign.azimuths_per_rev, azimuth0_deg=campaign.azimuth0_deg
+    )
+    return SessionResult(
+        session.label,
+        flap,
+        modes,
+        laws,
+        ll,
+        labelled.points,
+        labelled.residual_px,
+        hub,
+        counts,
+        sigma_along(hub.axis_rig, labelled.cov_calib_mm2),
+    )
+
+
+def coning_warning(table: FlapTable, *, collective_deg: float, rotation: str) -> str | None:
+    """A warning when flap under positive collective is clearly negative, else None.
+
+    Thrust cones the blades up, and the hub frame's up is fixed by the campaign's rotation
+    (seen from +Z): a blade that droops under positive collective most likely means the
+    rotation in campaign.json is the wrong way round, which turns the frame upside down.
+    Judged on the outer half of the blade (r/R > 0.5), all azimuths: the mean flap must be
+    below zero by more than three of its standard errors.
+    """
+    if collective_deg <= 0.0:
+        return None
+    outer = table.r_over_R > 0.5
+    if int(outer.sum()) < 2:
+        return None
+    flap = table.flap_mm[outer]
+    mean = float(flap.mean())
+    se = float(np.sqrt(np.sum(table.flap_se_mm[outer] ** 2))) / flap.size
+    if mean < 0.0 and abs(mean) > 3.0 * max(se, 1e-9):
+        return (
+            f"the blade flaps down (mean {mean:.1f} mm over its outer half) under positive collective "
+            f"{collective_deg:g} deg: campaign.json's rotation ({rotation!r}, seen from above the rotor) "
+            "may be the wrong way round, which turns the hub frame upside down"
+        )
+    return None
