@@ -370,10 +370,11 @@ class ModeSet:
         return expand_columns(self.COLUMNS, range(self.order + 1))
 
     def rows(self) -> list[Row]:
-        """modes.csv: one row per fitted azimuth."""
+        """modes.csv: one row per fitted azimuth, keys in the columns' order."""
+        names = [c.name for c in self.columns()]
         out: list[Row] = []
         for f in self.fits:
-            row: Row = {
+            cells: Row = {
                 "azimuth_index": f.azimuth_index,
                 "azimuth_deg": f.azimuth_deg,
                 "order": f.order,
@@ -384,14 +385,13 @@ class ModeSet:
                 "dof": f.dof,
                 "n_boot": f.n_boot,
             }
-            se = f.coef_se()
+            se, boot = f.coef_se(), f.coef_boot_std
             for k in range(self.order + 1):
                 have = k <= f.order
-                row[f"a{k}_mm"] = float(f.coefficients[k]) if have else None
-                boot = f.coef_boot_std
-                row[f"a{k}_std_mm"] = float(boot[k]) if have and boot is not None else None
-                row[f"a{k}_se_mm"] = float(se[k]) if have else None
-            out.append(row)
+                cells[f"a{k}_mm"] = float(f.coefficients[k]) if have else None
+                cells[f"a{k}_std_mm"] = float(boot[k]) if have and boot is not None else None
+                cells[f"a{k}_se_mm"] = float(se[k]) if have else None
+            out.append({n: cells[n] for n in names})
         return out
 
     def at(self, azimuth_index: int) -> ModeFit:

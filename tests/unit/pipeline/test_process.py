@@ -25,26 +25,18 @@ import pytest
 
 from flapscope.cli import main
 from flapscope.formats import read_campaign
-from flapscope.formats.exports import FLAP_COLUMNS, read_csv
+from flapscope.formats.exports import FLAP_COLUMNS, csv_text, read_csv
 from flapscope.pipeline import ProcessingError, ReferenceResult, cyclic_results, session_result
+from flapscope.pipeline.kinds import TABLE_KINDS, table_from_dict
 from flapscope.process import process_campaign
-from flapscope.synth.campaign import write_campaign
 
 FLAP_RMS_BOUND_MM = 0.5
 
 
 @pytest.fixture(scope="module")
-def campaign(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    out = tmp_path_factory.mktemp("small") / "campaign"
-    write_campaign(out, preset="small", revolutions=2, seed=3, workers=2)
-    # A bad frame: a PNG that starts right but is cut short. Validation (which checks the
-    # files' signatures) lets it through; decoding fails, so processing must skip it.
-    session = json.loads((out / "sessions/750rpm-col8/session.json").read_text())
-    victim = out / "sessions/750rpm-col8" / session["frames"][5]["left"]
-    victim.write_bytes(victim.read_bytes()[:200])
-    # And a missing image: `validate` refuses the campaign, `process` skips that frame.
-    (out / "sessions/750rpm-col8" / session["frames"][9]["right"]).unlink()
-    return out
+def campaign(small_campaign: Path) -> Path:
+    """The `small` campaign of conftest.py, with its bad and its missing image."""
+    return small_campaign
 
 
 @pytest.fixture(scope="module")
@@ -95,12 +87,30 @@ def test_flap_csv_has_exactly_the_spec_columns(processed: tuple[Path, dict[str, 
 
 def test_every_export_is_written(processed: tuple[Path, dict[str, Any]]) -> None:
     out, summary = processed
-    for name in ("summary.json", "hub_frame.json", "cyclic.csv", "cyclic.json", "calibration.json"):
+    for name in (
+        "summary.json",
+        "hub_frame.json",
+        "cyclic.csv",
+        "cyclic.json",
+        "calibration.json",
+        "calibration-report.json",
+        "scene.json",
+    ):
         assert (out / name).is_file(), name
+    for k in TABLE_KINDS:
+        if k.file is not None and k.sessions == "campaign":
+            assert (out / k.file).is_file(), k.file
     for s in summary["sessions"]:
         files = {"flap.csv", "points.csv"} | (
             {"modes.csv", "laws.json", "leadlag.csv"} if s["role"] == "measurement" else set()
         )
+        files |= {
+            k.file.split("/")[1]
+            for k in TABLE_KINDS
+            if k.file is not None
+            and k.file.startswith("<label>/")
+            and (k.sessions == "all" or s["role"] == "measurement")
+        }
         for f in files:
             assert (out / s["label"] / f).is_file(), f"{s['label']}/{f}"
     modes = read_csv(out / "750rpm-col4-down" / "modes.csv")
@@ -223,3 +233,22 @@ def test_process_command_exits_1_with_the_reason(
     shutil.copytree(campaign, copy, ignore=shutil.ignore_patterns("50rpm-col0"))
     assert main(["process", str(copy), "--out", str(tmp_path / "o"), "--quiet"]) == 1
     assert "has no reference session" in capsys.readouterr().err
+
+
+def test_every_csv_with_a_json_file_is_its_table_rebuilt_from_that_json(
+    processed: tuple[Path, dict[str, Any]],
+) -> None:
+    """The platform's contract: a table rebuilt from its stored JSON (``from_dict``) gives, through
+    ``csv_text``, the very bytes `flapscope process` wrote."""
+    out, summary = processed
+    measured = [s["label"] for s in summary["sessions"] if s["role"] == "measurement" and "error" not in s]
+    checked = 0
+    for k in TABLE_KINDS:
+        if k.file is None or k.json_file is None:
+            continue
+        for label in measured if "<label>" in k.file else [""]:
+            data = json.loads((out / k.json_file.replace("<label>", label)).read_text())
+            written = (out / k.file.replace("<label>", label)).read_bytes()
+            assert csv_text(table_from_dict(k.kind, data)).encode("utf-8") == written, k.file.replace("<label>", label)
+            checked += 1
+    assert checked == 4 * len(measured) + 6

@@ -80,8 +80,9 @@ def test_flap_matches_truth_within_its_uncertainty(
 def test_rows_are_exactly_the_spec_columns(sessions: tuple[HubFrame, PointTable, PointTable]) -> None:
     hub, ref, meas = sessions
     t = flap_from_rig(hub, ref, meas).table
-    rows = t.to_rows()
+    rows = t.rows()
     assert all(tuple(r) == FLAP_CSV_COLUMNS for r in rows)
+    assert tuple(c.name for c in t.columns()) == FLAP_CSV_COLUMNS
     assert FLAP_CSV_COLUMNS == (
         "azimuth_index", "azimuth_deg", "marker_id", "r_mm", "r_over_R",
         "flap_mm", "flap_std_mm", "n_used", "n_rejected",
