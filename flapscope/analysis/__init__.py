@@ -28,6 +28,15 @@ from flapscope.analysis.cyclic import (
     flap_at_radius,
     pair_cyclic_sessions,
 )
+from flapscope.analysis.cyclic_results import (
+    CyclicFits,
+    CyclicMarkerDeltas,
+    CyclicMarkerFits,
+    CyclicResult,
+    CyclicResults,
+    MarkerCyclic,
+    cyclic_campaign,
+)
 from flapscope.analysis.harmonics import (
     Harmonic,
     HarmonicFit,
@@ -39,6 +48,7 @@ from flapscope.analysis.harmonics import (
     marker_series,
     max_harmonic,
 )
+from flapscope.analysis.laws import LawSeries, LawSpectra, MarkerLaw, PaperFits, TimeLaws, time_laws
 from flapscope.analysis.modes import ModeFit, ModeFitFailure, ModeSet, bootstrap_mode, fit_mode, fit_modes
 from flapscope.analysis.paper_law import (
     FreeSineFit,
@@ -51,23 +61,35 @@ from flapscope.analysis.paper_law import (
 __all__ = [
     "PAPER_TABLE3",
     "AccuracyReport",
+    "CyclicFits",
+    "CyclicMarkerDeltas",
+    "CyclicMarkerFits",
     "CyclicPair",
     "CyclicPairing",
+    "CyclicResult",
+    "CyclicResults",
     "DeltaSeries",
     "ErrorSummary",
     "FreeSineFit",
     "Harmonic",
     "HarmonicFit",
+    "LawSeries",
+    "LawSpectra",
+    "MarkerCyclic",
+    "MarkerLaw",
     "ModeFit",
     "ModeFitFailure",
     "ModeSet",
+    "PaperFits",
     "Series",
     "SessionDescriptor",
     "SineFit",
     "SineTerm",
     "Spectrum",
+    "TimeLaws",
     "amplitude_spectrum",
     "bootstrap_mode",
+    "cyclic_campaign",
     "cyclic_delta_at",
     "cyclic_delta_per_marker",
     "fit_cyclic_sine",
@@ -87,4 +109,5 @@ __all__ = [
     "smoothing_gain",
     "summarise_errors",
     "table3_report",
+    "time_laws",
 ]

@@ -13,6 +13,7 @@ from flapscope.rotor.flap import (
     FlapResult,
     FlapSamples,
     FlapTable,
+    FlapTableFull,
     ReferenceHeights,
     compute_flap,
     flap_from_rig,
@@ -20,6 +21,7 @@ from flapscope.rotor.flap import (
 )
 from flapscope.rotor.hub import HubFrame, build_hub_frame, frame_from_axis, origin_height
 from flapscope.rotor.leadlag import LeadLagTable, blade_line_angle_deg, lead_lag
+from flapscope.rotor.measured import MeasuredPoints
 from flapscope.rotor.paper import paper_rotation, paper_to_hub
 from flapscope.rotor.points import PointTable
 from flapscope.rotor.stats import ClippedMean, sigma_clip
@@ -32,10 +34,12 @@ __all__ = [
     "FlapResult",
     "FlapSamples",
     "FlapTable",
+    "FlapTableFull",
     "HubFrame",
     "JointAxisFit",
     "LeadLagTable",
     "MarkerAxis",
+    "MeasuredPoints",
     "PointTable",
     "ReferenceHeights",
     "blade_line_angle_deg",
