@@ -8,22 +8,32 @@ says how many revolutions were used and rejected, and how uncertain its mean is.
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
+from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
-from flapscope.formats.exports import FLAP_COLUMNS
 from flapscope.rotor._util import float_list, int_list
 from flapscope.rotor.errors import FitError
+from flapscope.rotor.flap_table import FLAP_CSV_COLUMNS, FLAP_TABLE_COLUMNS, FlapTable, FlapTableFull
 from flapscope.rotor.hub import HubFrame
 from flapscope.rotor.points import PointTable
 from flapscope.rotor.stats import sigma_clip
 
-#: The columns of flap.csv, exactly as formats.md (Exports) gives them (one definition).
-FLAP_CSV_COLUMNS = FLAP_COLUMNS
+__all__ = [
+    "FLAP_CSV_COLUMNS",
+    "FLAP_TABLE_COLUMNS",
+    "FlapResult",
+    "FlapSamples",
+    "FlapTable",
+    "FlapTableFull",
+    "ReferenceHeights",
+    "compute_flap",
+    "flap_from_rig",
+    "reference_heights",
+]
 
 
 def _groups(points: PointTable) -> tuple[NDArray[np.int64], NDArray[np.int64], list[NDArray[np.intp]]]:
@@ -81,6 +91,43 @@ class ReferenceHeights:
             "n_rejected": int_list(self.n_rejected),
         }
 
+    @classmethod
+    def from_dict(cls, data: Mapping[str, Any]) -> ReferenceHeights:
+        """The heights :meth:`to_dict` wrote."""
+        prop = data.get("z_se_prop_mm")
+        return cls(
+            azimuth_index=np.array(data["azimuth_index"], dtype=np.int64),
+            marker_id=np.array(data["marker_id"], dtype=np.int64),
+            z_mm=np.array(data["z_mm"], dtype=np.float64),
+            z_std_mm=np.array(data["z_std_mm"], dtype=np.float64),
+            z_se_mm=np.array(data["z_se_mm"], dtype=np.float64),
+            z_se_prop_mm=None if prop is None else np.array(prop, dtype=np.float64),
+            r_mm=np.array(data["r_mm"], dtype=np.float64),
+            n_used=np.array(data["n_used"], dtype=np.int64),
+            n_rejected=np.array(data["n_rejected"], dtype=np.int64),
+        )
+
+    def flap_table(self, *, tip_radius_mm: float, azimuths_per_rev: int, azimuth0_deg: float = 0.0) -> FlapTable:
+        """The reference session's own flap table: flap 0 by definition, with the heights' scatter.
+
+        flap_std_mm is the heights' z_std_mm, flap_se_mm (flap_se_prop_mm) their standard
+        error z_se_mm (z_se_prop_mm): how well the zero of flap is known.
+        """
+        return FlapTable(
+            azimuth_index=self.azimuth_index.copy(),
+            azimuth_deg=(azimuth0_deg + self.azimuth_index * (360.0 / azimuths_per_rev)).astype(np.float64),
+            marker_id=self.marker_id.copy(),
+            r_mm=self.r_mm.copy(),
+            r_over_R=self.r_mm / tip_radius_mm,
+            flap_mm=np.zeros(self.azimuth_index.size),
+            flap_std_mm=self.z_std_mm.copy(),
+            n_used=self.n_used.copy(),
+            n_rejected=self.n_rejected.copy(),
+            flap_se_mm=self.z_se_mm.copy(),
+            flap_se_prop_mm=None if self.z_se_prop_mm is None else self.z_se_prop_mm.copy(),
+            tip_radius_mm=float(tip_radius_mm),
+        )
+
 
 def reference_heights(
     reference_hub: PointTable, *, k_sigma: float = 2.0, max_iter: int | None = 1
@@ -114,140 +161,6 @@ def reference_heights(
             inflation = c.se * np.sqrt(c.n_used) / c.std if c.std > 0.0 else 1.0
             se_prop[g] = float(np.sqrt(reference_hub.cov_mm2[kept, 2, 2].sum())) / c.n_used * inflation
     return ReferenceHeights(az, mid, z, std, se, se_prop, r, used_n, rej_n)
-
-
-@dataclass(frozen=True)
-class FlapTable:
-    """Flap per (azimuth_index, marker_id), sorted by azimuth index then marker id: (n,) arrays.
-
-    The columns of flap.csv (:data:`FLAP_CSV_COLUMNS`): azimuth_deg = azimuth0_deg +
-    i * 360 / azimuths_per_rev; r_mm the mean distance from the axis of the kept samples;
-    flap_mm the mean flap, flap_std_mm the scatter (ddof 1) of the kept samples (0.0 when
-    one revolution is kept). Beyond the CSV: flap_se_mm, the mean's standard error from
-    the scatter, sqrt(se^2 + se_ref^2) with se the skipped mean's standard error of
-    :mod:`flapscope.rotor.stats` (about 1.16 std / sqrt(n_used) for a 2-sigma single
-    pass on many revolutions; std / sqrt(n_used) would understate it) and se_ref the
-    reference's; flap_se_prop_mm, the same propagated from the points' covariances along
-    hub Z, inflated by the same factor for the rejection (None without covariances).
-    """
-
-    azimuth_index: NDArray[np.int64]
-    azimuth_deg: NDArray[np.float64]
-    marker_id: NDArray[np.int64]
-    r_mm: NDArray[np.float64]
-    r_over_R: NDArray[np.float64]
-    flap_mm: NDArray[np.float64]
-    flap_std_mm: NDArray[np.float64]
-    n_used: NDArray[np.int64]
-    n_rejected: NDArray[np.int64]
-    flap_se_mm: NDArray[np.float64]
-    flap_se_prop_mm: NDArray[np.float64] | None
-    tip_radius_mm: float
-
-    def __len__(self) -> int:
-        return int(self.azimuth_index.size)
-
-    def to_rows(self) -> list[dict[str, Any]]:
-        """One dict a row with exactly the keys of :data:`FLAP_CSV_COLUMNS`, in that order."""
-        return [
-            {
-                "azimuth_index": int(self.azimuth_index[i]),
-                "azimuth_deg": float(self.azimuth_deg[i]),
-                "marker_id": int(self.marker_id[i]),
-                "r_mm": float(self.r_mm[i]),
-                "r_over_R": float(self.r_over_R[i]),
-                "flap_mm": float(self.flap_mm[i]),
-                "flap_std_mm": float(self.flap_std_mm[i]),
-                "n_used": int(self.n_used[i]),
-                "n_rejected": int(self.n_rejected[i]),
-            }
-            for i in range(len(self))
-        ]
-
-    def to_dict(self) -> dict[str, Any]:
-        """Every column as a list, plus the tip radius: JSON-safe."""
-        return {
-            "tip_radius_mm": self.tip_radius_mm,
-            "azimuth_index": int_list(self.azimuth_index),
-            "azimuth_deg": float_list(self.azimuth_deg),
-            "marker_id": int_list(self.marker_id),
-            "r_mm": float_list(self.r_mm),
-            "r_over_R": float_list(self.r_over_R),
-            "flap_mm": float_list(self.flap_mm),
-            "flap_std_mm": float_list(self.flap_std_mm),
-            "n_used": int_list(self.n_used),
-            "n_rejected": int_list(self.n_rejected),
-            "flap_se_mm": float_list(self.flap_se_mm),
-            "flap_se_prop_mm": None if self.flap_se_prop_mm is None else float_list(self.flap_se_prop_mm),
-        }
-
-    @classmethod
-    def from_dict(cls, data: Mapping[str, Any]) -> FlapTable:
-        """The table :meth:`to_dict` wrote, standard errors included."""
-        prop = data.get("flap_se_prop_mm")
-        return cls(
-            azimuth_index=np.array(data["azimuth_index"], dtype=np.int64),
-            azimuth_deg=np.array(data["azimuth_deg"], dtype=np.float64),
-            marker_id=np.array(data["marker_id"], dtype=np.int64),
-            r_mm=np.array(data["r_mm"], dtype=np.float64),
-            r_over_R=np.array(data["r_over_R"], dtype=np.float64),
-            flap_mm=np.array(data["flap_mm"], dtype=np.float64),
-            flap_std_mm=np.array(data["flap_std_mm"], dtype=np.float64),
-            n_used=np.array(data["n_used"], dtype=np.int64),
-            n_rejected=np.array(data["n_rejected"], dtype=np.int64),
-            flap_se_mm=np.array(data["flap_se_mm"], dtype=np.float64),
-            flap_se_prop_mm=None if prop is None else np.array(prop, dtype=np.float64),
-            tip_radius_mm=float(data["tip_radius_mm"]),
-        )
-
-    @classmethod
-    def from_rows(cls, rows: Sequence[Mapping[str, Any]], *, tip_radius_mm: float) -> FlapTable:
-        """A table from flap.csv rows (the standard errors become flap_std_mm / sqrt(n_used))."""
-        try:
-            cols = {k: [r[k] for r in rows] for k in FLAP_CSV_COLUMNS}
-        except KeyError as exc:
-            raise ValueError(f"FlapTable.from_rows: a row lacks {exc.args[0]!r}") from exc
-        n_used = np.array(cols["n_used"], dtype=np.int64)
-        std = np.array(cols["flap_std_mm"], dtype=np.float64)
-        return cls(
-            azimuth_index=np.array(cols["azimuth_index"], dtype=np.int64),
-            azimuth_deg=np.array(cols["azimuth_deg"], dtype=np.float64),
-            marker_id=np.array(cols["marker_id"], dtype=np.int64),
-            r_mm=np.array(cols["r_mm"], dtype=np.float64),
-            r_over_R=np.array(cols["r_over_R"], dtype=np.float64),
-            flap_mm=np.array(cols["flap_mm"], dtype=np.float64),
-            flap_std_mm=std,
-            n_used=n_used,
-            n_rejected=np.array(cols["n_rejected"], dtype=np.int64),
-            flap_se_mm=std / np.sqrt(np.maximum(n_used, 1)),
-            flap_se_prop_mm=None,
-            tip_radius_mm=float(tip_radius_mm),
-        )
-
-    def at_azimuth(self, azimuth_index: int) -> FlapTable:
-        """The rows of one azimuth index."""
-        return self.select(self.azimuth_index == azimuth_index)
-
-    def at_marker(self, marker_id: int) -> FlapTable:
-        """The rows of one marker."""
-        return self.select(self.marker_id == marker_id)
-
-    def select(self, mask: NDArray[np.bool_]) -> FlapTable:
-        """The rows where the (n,) bool ``mask`` is true."""
-        return FlapTable(
-            self.azimuth_index[mask],
-            self.azimuth_deg[mask],
-            self.marker_id[mask],
-            self.r_mm[mask],
-            self.r_over_R[mask],
-            self.flap_mm[mask],
-            self.flap_std_mm[mask],
-            self.n_used[mask],
-            self.n_rejected[mask],
-            self.flap_se_mm[mask],
-            None if self.flap_se_prop_mm is None else self.flap_se_prop_mm[mask],
-            self.tip_radius_mm,
-        )
 
 
 @dataclass(frozen=True)
@@ -289,6 +202,18 @@ class FlapSamples:
             "used": [bool(u) for u in self.used],
         }
 
+    @classmethod
+    def from_dict(cls, data: Mapping[str, Any]) -> FlapSamples:
+        """The samples :meth:`to_dict` wrote."""
+        return cls(
+            revolution=np.array(data["revolution"], dtype=np.int64),
+            azimuth_index=np.array(data["azimuth_index"], dtype=np.int64),
+            marker_id=np.array(data["marker_id"], dtype=np.int64),
+            r_mm=np.array(data["r_mm"], dtype=np.float64),
+            flap_mm=np.array(data["flap_mm"], dtype=np.float64),
+            used=np.array(data["used"], dtype=np.bool_),
+        )
+
 
 @dataclass(frozen=True)
 class FlapResult:
@@ -308,6 +233,15 @@ class FlapResult:
             "samples": self.samples.to_dict(),
             "missing_reference": [list(k) for k in self.missing_reference],
         }
+
+    @classmethod
+    def from_dict(cls, data: Mapping[str, Any]) -> FlapResult:
+        """The result :meth:`to_dict` wrote."""
+        return cls(
+            table=FlapTable.from_dict(data["table"]),
+            samples=FlapSamples.from_dict(data["samples"]),
+            missing_reference=tuple((int(a), int(m)) for a, m in data["missing_reference"]),
+        )
 
 
 def compute_flap(
