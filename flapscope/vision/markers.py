@@ -20,92 +20,23 @@
 from __future__ import annotations
 
 from collections import Counter
-from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field, replace
-from typing import Any
+from collections.abc import Sequence
+from dataclasses import dataclass, replace
 
 import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-from flapscope.vision.centres import (
-    CentreEstimates,
-    Method,
-    estimate_centres,
-    extract_windows,
-)
+from flapscope.vision.centres import CentreEstimates, estimate_centres, extract_windows
+from flapscope.vision.detections import Detections
 from flapscope.vision.edges import N_RAYS
+from flapscope.vision.options import DetectOptions
 from flapscope.vision.touching import split_touching
 
 FloatArray = NDArray[np.float64]
 Image = NDArray[np.uint8] | NDArray[np.uint16]
 
-Part = tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray, FloatArray]
 WINDOW_SIZES = (20, 24, 28, 32, 36, 40, 48, 56, 64, 80, 96, 128)
-
-
-@dataclass(frozen=True)
-class DetectOptions:
-    """Settings of :func:`detect_markers`; the defaults suit the paper's rig (20 px markers)."""
-
-    stride: int = 4
-    min_contrast_dn: float = 25.0  # candidate: top-hat above this, DN
-    min_diameter_px: float = 12.0
-    max_diameter_px: float = 32.0
-    min_axis_ratio: float = 0.55  # minor / major; 0.55 allows 57 deg of tilt
-    max_edge_dev_px: float = 0.15  # largest edge-point distance from the ellipse, floor
-    max_edge_dev_sigmas: float = 6.0  # ... or this many edge-noise sigmas, whichever is larger
-    min_snr: float = 8.0  # contrast / noise
-    blur_hint_px: float = 0.7
-    method: Method = "soft_moments"
-    split_touching: bool = True
-
-    @classmethod
-    def for_marker_size(cls, diameter_px: float, **changes: Any) -> DetectOptions:
-        """Options for markers about ``diameter_px`` across (stride, size bounds follow)."""
-        stride = int(np.clip(np.floor(diameter_px / 5.0), 1, 4))
-        base = cls(stride=stride, min_diameter_px=0.6 * diameter_px, max_diameter_px=2.0 * diameter_px)
-        return replace(base, **changes)
-
-
-@dataclass(frozen=True)
-class Detections:
-    """Marker centres of one image and their quality; arrays of length N.
-
-    centres (N, 2) px (x, y); axes (N, 2) px, full major and minor axes; angle_deg (N,),
-    major axis from +x towards +y; contrast (N,) DN; residual (N,) px RMS of edge points
-    about the fitted ellipse; sigma_px (N,) px, standard error of each coordinate of the
-    centre. ``rejected`` counts refused candidates by reason.
-    """
-
-    centres: FloatArray
-    axes: FloatArray
-    angle_deg: FloatArray
-    contrast: FloatArray
-    residual: FloatArray
-    sigma_px: FloatArray
-    rejected: Mapping[str, int] = field(default_factory=dict)
-
-    def __len__(self) -> int:
-        return int(self.centres.shape[0])
-
-    @classmethod
-    def empty(cls, rejected: Mapping[str, int] | None = None) -> Detections:
-        z2 = np.zeros((0, 2))
-        z1 = np.zeros(0)
-        return cls(z2, z2.copy(), z1, z1.copy(), z1.copy(), z1.copy(), dict(rejected or {}))
-
-    def take(self, index: NDArray[np.intp] | NDArray[np.bool_]) -> Detections:
-        """The detections at ``index`` (same rejected counts)."""
-        return Detections(
-            self.centres[index],
-            self.axes[index],
-            self.angle_deg[index],
-            self.contrast[index],
-            self.residual[index],
-            self.sigma_px[index],
-            self.rejected,
-        )
 
 
 @dataclass(frozen=True)
@@ -224,8 +155,8 @@ def detect_markers_many(images: Sequence[Image], options: DetectOptions | None =
     tag = np.concatenate(tags)
     cen_all = np.concatenate(centres).reshape(-1, 2)
     size_all = np.concatenate(sizes_px)
-    parts: list[list[Part]] = [[] for _ in images]
-    failed: list[tuple[int, NDArray[np.float32], NDArray[np.intp], float, float, float, FloatArray, str]] = []
+    parts: list[list[Detections]] = [[] for _ in images]
+    failed: list[_FailedBlob] = []
     if tag.size:
         buckets = _buckets(np.array([_window_size(float(s), opts) for s in size_all], dtype=np.intp))
         for size in np.unique(buckets):
@@ -247,7 +178,7 @@ def detect_markers_many(images: Sequence[Image], options: DetectOptions | None =
             for k in range(len(images)):
                 sel = good & (tag[idx] == k)
                 parts[k].append(
-                    (
+                    Detections(
                         est.centres[sel],
                         est.axes[sel],
                         est.angle_deg[sel],
@@ -259,24 +190,58 @@ def detect_markers_many(images: Sequence[Image], options: DetectOptions | None =
             for i in np.flatnonzero(~good):
                 k, r = int(tag[idx[i]]), str(reason[i])
                 if opts.split_touching and inside[i] and r in ("not_elliptical", "elongated", "fit_failed"):
-                    # With the batch's typical noise, not a ring's inflated one.
-                    noise_i = min(float(est.noise[i]), 1.5 * typical_noise)
                     failed.append(
-                        (
-                            k,
-                            win[i],
-                            origins[i],
-                            float(est.background[i]),
-                            float(est.contrast[i]),
-                            noise_i,
-                            est.axes[i],
-                            r,
+                        _FailedBlob(
+                            image=k,
+                            window=win[i],
+                            origin=origins[i],
+                            ground_dn=float(est.background[i]),
+                            contrast_dn=float(est.contrast[i]),
+                            # With the batch's typical noise, not a ring's inflated one.
+                            noise_dn=min(float(est.noise[i]), 1.5 * typical_noise),
+                            axes_px=est.axes[i],
+                            reason=r,
                         )
                     )
                 else:
                     rejected[k][r] += 1
     _split_failed(failed, parts, rejected, opts)
     return [_assemble(p, r) for p, r in zip(parts, rejected, strict=True)]
+
+
+@dataclass(frozen=True)
+class _FailedBlob:
+    """A candidate that failed as one disk and may get a second look (:func:`_split_failed`)."""
+
+    image: int  # index of its image in the batch
+    window: NDArray[np.float32]  # (S, S) DN
+    origin: NDArray[np.intp]  # (2,) px (x, y) of window[0, 0]
+    ground_dn: float  # the background plane at the window's middle
+    contrast_dn: float
+    noise_dn: float
+    axes_px: FloatArray  # (2,) px, full major and minor axes of its moment ellipse
+    reason: str  # why it failed as one disk
+
+
+@dataclass(frozen=True)
+class _SingleMarkers:
+    """What the failed blobs of one image are compared with: the median minor and major axes
+    (px) and the contrast bounds (DN) of its single markers; ``known`` False when it has none
+    and the bounds are the options' sizes."""
+
+    minor_px: float
+    major_px: float
+    contrast_lo_dn: float
+    contrast_hi_dn: float
+    known: bool
+
+    @classmethod
+    def of(cls, parts: list[Detections], opts: DetectOptions) -> _SingleMarkers:
+        ref = np.concatenate([p.axes for p in parts]) if parts else np.zeros((0, 2))
+        if not ref.shape[0]:
+            return cls(opts.min_diameter_px / 0.7, opts.max_diameter_px / 1.4, 0.0, np.inf, False)
+        ref_c = float(np.median(np.concatenate([p.contrast for p in parts])))
+        return cls(float(np.median(ref[:, 1])), float(np.median(ref[:, 0])), 0.6 * ref_c, 1.5 * ref_c, True)
 
 
 def _hot_spot(window: NDArray[np.float32], ground: float, contrast: float, noise: float) -> bool:
@@ -290,53 +255,46 @@ def _hot_spot(window: NDArray[np.float32], ground: float, contrast: float, noise
 
 
 def _split_failed(
-    failed: list[tuple[int, NDArray[np.float32], NDArray[np.intp], float, float, float, FloatArray, str]],
-    parts: list[list[Part]],
+    failed: list[_FailedBlob],
+    parts: list[list[Detections]],
     rejected: list[Counter[str]],
     opts: DetectOptions,
 ) -> None:
     """A second look at failed blobs as wide and as bright as the image's single markers, up to
     three long, and without a glint on them (a spot well above the plateau bends the edge)."""
-    refs: dict[int, tuple[float, float, float, float, bool]] = {}
-    for k, win_i, origin_i, ground_i, contrast_i, noise_i, axes_i, r in failed:
-        if k not in refs:
-            ref = np.concatenate([p[1] for p in parts[k]]) if parts[k] else np.zeros((0, 2))
-            if ref.shape[0]:
-                ref_c = float(np.median(np.concatenate([p[3] for p in parts[k]])))
-                refs[k] = (
-                    float(np.median(ref[:, 1])),
-                    float(np.median(ref[:, 0])),
-                    0.6 * ref_c,
-                    1.5 * ref_c,
-                    True,
-                )
-            else:  # no single marker to compare with: the size bounds of the options
-                refs[k] = (opts.min_diameter_px / 0.7, opts.max_diameter_px / 1.4, 0.0, np.inf, False)
-        minor, major, c_lo, c_hi, known = refs[k]
+    refs: dict[int, _SingleMarkers] = {}
+    for blob in failed:
+        k, r = blob.image, blob.reason
+        if k not in refs:  # before any split of image k joins its parts: single markers only
+            refs[k] = _SingleMarkers.of(parts[k], opts)
+        ref = refs[k]
+        major, minor = ref.major_px, ref.minor_px
         split = None
-        sized = 0.7 * minor <= axes_i[1] <= 1.4 * major and axes_i[0] <= 3.3 * major
-        if sized and c_lo <= contrast_i <= c_hi and contrast_i >= opts.min_snr * noise_i:
-            if _hot_spot(win_i, ground_i, contrast_i, noise_i):
+        sized = 0.7 * minor <= blob.axes_px[1] <= 1.4 * major and blob.axes_px[0] <= 3.3 * major
+        bright = ref.contrast_lo_dn <= blob.contrast_dn <= ref.contrast_hi_dn
+        if sized and bright and blob.contrast_dn >= opts.min_snr * blob.noise_dn:
+            if _hot_spot(blob.window, blob.ground_dn, blob.contrast_dn, blob.noise_dn):
                 r = "hot_spot"
             else:
-                expect = (major, minor) if known else None
-                split = split_touching(win_i, origin_i, contrast_i, noise_i, opts, expected_axes=expect)
+                split = split_touching(
+                    blob.window,
+                    blob.origin,
+                    blob.contrast_dn,
+                    blob.noise_dn,
+                    opts,
+                    expected_axes=(major, minor) if ref.known else None,
+                )
         if split is None:
             rejected[k][r] += 1
         else:
             parts[k].append(split)
 
 
-def _assemble(parts: list[Part], rejected: Counter[str]) -> Detections:
-    if not parts:
-        return Detections.empty({k: v for k, v in rejected.items() if v})
-    cols = [np.concatenate([p[k] for p in parts], axis=0) for k in range(6)]
-    det = Detections(cols[0], cols[1], cols[2], cols[3], cols[4], cols[5], {})
-    det, dup = _drop_duplicates(det)
+def _assemble(parts: list[Detections], rejected: Counter[str]) -> Detections:
+    det, dup = _drop_duplicates(Detections.concatenate(parts))
     if dup:
         rejected["duplicate"] += dup
-    counts = {k: v for k, v in rejected.items() if v}
-    return Detections(det.centres, det.axes, det.angle_deg, det.contrast, det.residual, det.sigma_px, counts)
+    return replace(det, rejected={k: v for k, v in rejected.items() if v})
 
 
 def _drop_duplicates(det: Detections) -> tuple[Detections, int]:
@@ -356,3 +314,15 @@ def _drop_duplicates(det: Detections) -> tuple[Detections, int]:
             others = others[others > i]
             keep[others] = False
     return det.take(np.flatnonzero(keep)), int(n - keep.sum())
+
+
+__all__ = [
+    "WINDOW_SIZES",
+    "Candidates",
+    "DetectOptions",
+    "Detections",
+    "Image",
+    "detect_markers",
+    "detect_markers_many",
+    "find_candidates",
+]

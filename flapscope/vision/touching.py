@@ -11,20 +11,16 @@ fit on its inliers, once more from the fitted centre so that the rays are symmet
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
-
 import cv2
 import numpy as np
 from numpy.typing import NDArray
 
+from flapscope.vision.detections import Detections
 from flapscope.vision.edges import edge_points, fit_conics, ransac_edges
+from flapscope.vision.options import DetectOptions
 from flapscope.vision.windows import ring_planes
 
-if TYPE_CHECKING:
-    from flapscope.vision.markers import DetectOptions
-
 FloatArray = NDArray[np.float64]
-SplitResult = tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray, FloatArray]
 
 N_RAYS_SPLIT = 48
 
@@ -128,8 +124,8 @@ def split_touching(
     options: DetectOptions,
     *,
     expected_axes: tuple[float, float] | None = None,
-) -> SplitResult | None:
-    """Centres, axes, angles, contrasts, residuals and sigmas of the disks of one failed blob, or None.
+) -> Detections | None:
+    """The disks of one failed blob (centres, axes, angles, contrasts, residuals, sigmas), or None.
 
     ``window`` (S, S) float32 DN, ``origin`` its pixel (x, y). Two or three touching disks
     are split and each measured from its own edge; a part cut by the window's edge is left
@@ -209,4 +205,7 @@ def split_touching(
     if not out:
         return None
     arr = np.array(out, dtype=np.float64)
-    return arr[:, 0:2], arr[:, 2:4], arr[:, 4], arr[:, 5], arr[:, 6], arr[:, 7]
+    return Detections(arr[:, 0:2], arr[:, 2:4], arr[:, 4], arr[:, 5], arr[:, 6], arr[:, 7])
+
+
+__all__ = ["N_RAYS_SPLIT", "split_touching"]
