@@ -10,6 +10,7 @@ from __future__ import annotations
 
 from functools import lru_cache
 
+import cv2
 import numpy as np
 import pytest
 
@@ -113,8 +114,6 @@ def _scene(
             (yy >= occluder_rows[0]) & (yy < occluder_rows[1])
         )
         img = img * (1 - cover) + 28.0 * cover
-    import cv2
-
     img = cv2.GaussianBlur(img, (0, 0), 0.6)
     return finish(img, noise_dn=2.0, rng=np.random.default_rng(seed))
 
@@ -154,12 +153,48 @@ def test_partly_occluded_marker_found_or_refused_never_mislocated(depth_px: floa
         assert len(det) == 3, f"cut {depth_px} px: refused {det.rejected}"
 
 
+def _ellipse(
+    img: np.ndarray, x: float, y: float, axes: tuple[float, float], angle_deg: float, dn: float
+) -> None:
+    """Paint a uniform ellipse of full ``axes`` (px) centred at (x, y) px onto ``img`` (pixel k
+    covers k - 0.5 to k + 0.5), at ``dn`` over the ground, by 8 x 8 supersampling."""
+    r = int(np.ceil(max(axes) / 2 + 2))
+    x0, y0 = int(np.floor(x)) - r, int(np.floor(y)) - r
+    n, ss = 2 * r + 1, 8
+    g = (np.arange(n * ss) + 0.5) / ss - 0.5
+    gx, gy = np.meshgrid(x0 + g, y0 + g)
+    t = np.radians(angle_deg)
+    u = (gx - x) * np.cos(t) + (gy - y) * np.sin(t)
+    v = (gy - y) * np.cos(t) - (gx - x) * np.sin(t)
+    cover = ((2 * u / axes[0]) ** 2 + (2 * v / axes[1]) ** 2 <= 1.0).reshape(n, ss, n, ss).mean(axis=(1, 3))
+    ys, xs = max(y0, 0), max(x0, 0)  # clipped to the image (a blob cut by its edge)
+    img[ys : y0 + n, xs : x0 + n] += (
+        dn * cover[ys - y0 :, xs - x0 :][: img.shape[0] - ys, : img.shape[1] - xs]
+    )
+
+
 def test_refusals_are_counted_by_reason() -> None:
-    """A frame of noise only: no marker, and every candidate (if any) refused with a reason."""
-    img = finish(np.full((2048, 2048), 28.0), noise_dn=2.0, rng=np.random.default_rng(1))
-    det = detect_markers(img)
-    assert len(det) == 0
-    assert all(isinstance(k, str) and v > 0 for k, v in det.rejected.items())
+    """A frame built with three markers (20 px, 13 px near the size floor, a dim 32 DN one) and
+    one blob for each of four refusals: exactly the markers found, each refusal counted once.
+    A frame of noise only has no candidate at all (the top-hat threshold is 12 noise sigmas)."""
+    img = np.full((2048, 2048), 28.0)
+    markers = np.array([[500.3, 500.6], [1000.5, 1500.5], [1300.5, 1500.5]])
+    for (x, y), d, dn in zip(markers, (20.0, 13.0, 20.0), (190.0, 190.0, 32.0), strict=True):
+        _ellipse(img, x, y, (d, d), 0.0, dn)
+    _ellipse(img, 1100.5, 500.5, (46.0, 46.0), 0.0, 190.0)  # too_large: beyond max_diameter_px 32
+    _ellipse(img, 1400.4, 500.2, (26.0, 10.0), 30.0, 190.0)  # elongated: axis ratio 0.38 < 0.55
+    _ellipse(img, 3.0, 1000.3, (20.0, 20.0), 0.0, 190.0)  # image_edge: cut by the frame's edge
+    img[1691:1709, 691:709] += 190.0  # not_elliptical: an 18 px square
+    det = detect_markers(
+        finish(cv2.GaussianBlur(img, (0, 0), 0.6), noise_dn=2.0, rng=np.random.default_rng(1))
+    )
+    assert len(det) == len(markers), f"{len(det)} found: {det.centres} (refused {det.rejected})"
+    err = _nearest(markers, det.centres)
+    assert np.all(err < MISLOCATED_PX), f"centres off by {err} px"
+    assert dict(det.rejected) == {"too_large": 1, "elongated": 1, "image_edge": 1, "not_elliptical": 1}
+
+    noise = detect_markers(finish(np.full((2048, 2048), 28.0), noise_dn=2.0, rng=np.random.default_rng(1)))
+    assert len(noise) == 0 and dict(noise.rejected) == {}
 
 
 def test_options_for_small_markers() -> None:
