@@ -13,8 +13,9 @@
    by a marker-controlled watershed (the paper's way) and each is measured from its own edge
    points, RANSAC dropping those near the contact; a marker partly hidden by a dark edge is
    measured from the arc that remains when at least 70 % of it lies on one ellipse of the
-   frame's marker size. Anything else stays refused: a centre is either within a few
-   hundredths of a pixel or not reported.
+   frame's marker size and nothing bright bends that arc outwards (a glint on the rim).
+   Anything else stays refused: a centre is either within a few hundredths of a pixel or
+   not reported.
 """
 
 from __future__ import annotations

@@ -43,6 +43,19 @@ def _seeds(mask: NDArray[np.uint8]) -> tuple[FloatArray, float]:
     return np.array(seeds, dtype=np.float64).reshape(-1, 2), r
 
 
+def _outward_px(
+    points: FloatArray, valid: NDArray[np.bool_], centre: FloatArray, axes: FloatArray, angle_deg: float
+) -> float:
+    """The largest distance (px) by which a ``valid`` point of ``points`` (K, 2) lies outside the
+    ellipse (``centre`` (2,), full ``axes`` (2,), ``angle_deg``), along its ray; 0 if none does."""
+    rel = points - centre
+    theta = np.arctan2(rel[:, 1], rel[:, 0]) - np.radians(angle_deg)
+    a, b = axes[0] / 2.0, axes[1] / 2.0
+    r_ell = a * b / np.sqrt((b * np.cos(theta)) ** 2 + (a * np.sin(theta)) ** 2)
+    out = (np.hypot(rel[:, 0], rel[:, 1]) - r_ell)[valid]
+    return max(float(out.max()), 0.0) if out.size else 0.0
+
+
 def _measure_part(
     v: FloatArray,
     labels: NDArray[np.int32],
@@ -53,7 +66,7 @@ def _measure_part(
     options: DetectOptions,
     rng: np.random.Generator,
     *,
-    noise: float = 1.0,
+    noise: float,
     min_inliers: float = 0.5,
     hidden_only: bool = False,
 ) -> tuple[FloatArray, FloatArray, float, float, float] | None:
@@ -61,8 +74,11 @@ def _measure_part(
 
     None unless at least ``min_inliers`` of the rays give edge points on one ellipse; with
     ``hidden_only`` also None if any edge point (away from the other parts) lies outside that
-    ellipse by more than the edge noise allows: light was added there (a glint), which would
-    pull the fit; only a dark cover, hiding part of the disk, is measured round.
+    ellipse by more than the single-disk shape check allows (``max_edge_dev_px``, or
+    ``max_edge_dev_sigmas`` edge-noise sigmas from ``noise`` DN): light was added there (a
+    glint), which pulls the fit even when RANSAC drops the points it moved most; only a dark
+    cover, which can only move edge points inwards, is measured round. The test also refuses
+    arcs whose fit drifted off the true edge, which leaves points outside on the far side.
     """
     s = v.shape[0]
     mid = (s - 1) / 2.0
@@ -94,20 +110,16 @@ def _measure_part(
             return None
         centre = cen[0]
         res = (cen[0], axes[0], float(ang[0]), float(resid[0]), int(inl.sum()))
-        if hidden_only:
-            rel = pts[0] - cen[0]
-            theta = np.arctan2(rel[:, 1], rel[:, 0]) - np.radians(ang[0])
-            a, b = axes[0, 0] / 2.0, axes[0, 1] / 2.0
-            r_ell = a * b / np.sqrt((b * np.cos(theta)) ** 2 + (a * np.sin(theta)) ** 2)
-            # Any edge point beyond the ellipse by more than 4 edge-noise sigmas: light was added.
-            slope = contrast / (options.blur_hint_px * np.sqrt(2.0 * np.pi))
-            tol_out = max(0.06, 4.0 * noise / slope)
-            outward = valid[0] & (np.hypot(rel[:, 0], rel[:, 1]) - r_ell > tol_out)
-            if outward.any():
-                return None
     if res is None:
         return None
     c, ax, ang_deg, resid_px, n_in = res
+    if hidden_only:
+        # On the last rays, cast from the fitted centre; the edge noise as the single-disk
+        # judge takes it (an erf edge of the blur hint's sigma).
+        slope = contrast / (options.blur_hint_px * np.sqrt(2.0 * np.pi))
+        limit = max(options.max_edge_dev_px, options.max_edge_dev_sigmas * noise / max(slope, 1e-9))
+        if _outward_px(pts[0], valid[0], c, ax, ang_deg) > limit:
+            return None
     ratio = ax[1] / max(ax[0], 1e-9)
     if not (options.min_diameter_px <= ax[0] <= options.max_diameter_px) or ratio < options.min_axis_ratio:
         return None
@@ -127,12 +139,15 @@ def split_touching(
 ) -> Detections | None:
     """The disks of one failed blob (centres, axes, angles, contrasts, residuals, sigmas), or None.
 
-    ``window`` (S, S) float32 DN, ``origin`` its pixel (x, y). Two or three touching disks
-    are split and each measured from its own edge; a part cut by the window's edge is left
-    to its own candidate's window. A single disk partly hidden (a straight cut, a bump) is
-    measured from the arc that remains when at least 70 % of its rays lie on one ellipse
-    of the frame's marker size (``expected_axes``: full major and minor axes, px, +-15 %).
-    None when nothing can be measured that well.
+    ``window`` (S, S) float32 DN, ``origin`` its pixel (x, y); ``contrast`` and ``noise`` (DN,
+    the frame's typical noise rather than a ring's inflated one) as the single-disk estimator
+    measured them. Two or three touching disks are split and each measured from its own edge;
+    a part cut by the window's edge is left to its own candidate's window. A single disk
+    partly hidden (a straight cut, a bump) is measured from the arc that remains when at least
+    70 % of its rays lie on one ellipse of the frame's marker size (``expected_axes``: full
+    major and minor axes, px, +-15 %) and no edge point lies outside that ellipse by more than
+    the single-disk shape check allows (a glint on the rim). None when nothing can be measured
+    that well.
     """
     s = window.shape[0]
     # The ground: a plane through the window's dark pixels only (not the markers, not the
@@ -182,7 +197,17 @@ def split_touching(
     alone = n_measure == 1 and not np.any(labels == 2)
     for k in range(n_measure):
         part = _measure_part(
-            v, labels, seeds, k, contrast, r, options, rng, min_inliers=0.7 if alone else 0.5
+            v,
+            labels,
+            seeds,
+            k,
+            contrast,
+            r,
+            options,
+            rng,
+            min_inliers=0.7 if alone else 0.5,
+            hidden_only=alone,
+            noise=noise,
         )
         if part is not None and expected_axes is not None:
             ax = part[1]

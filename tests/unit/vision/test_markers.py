@@ -15,6 +15,7 @@ import numpy as np
 import pytest
 
 from flapscope.synth import SyntheticRig
+from flapscope.synth.raster import add_glint
 from flapscope.vision.bias import projected_disk_centroids
 from flapscope.vision.disks import Camera, finish, render_disks
 from flapscope.vision.markers import Detections, DetectOptions, detect_markers
@@ -97,11 +98,14 @@ def _scene(
     seed: int,
     occluder: tuple[float, float, float] | None = None,
     occluder_rows: tuple[float, float] = (0.0, 2048.0),
+    glint: tuple[float, float, float, float] | None = None,
 ) -> np.ndarray:
     """A 2048 x 2048 frame: 44 mm disks at ``centres`` (mm) on a 28 DN ground, blur 0.6 px, noise 2 DN.
 
     ``occluder`` (a, b, c): the half-plane a x + b y > c (pixels), within ``occluder_rows``, is
     painted over in ground grey before the blur, as an edge in front of the marker would hide it.
+    ``glint`` (x, y, sigma_px, peak_dn): a Gaussian speck added after that, as the synthetic
+    rig adds its glints (:func:`flapscope.synth.raster.add_glint`).
     """
     img = np.full((2048, 2048), 28.0)
     render_disks(
@@ -114,6 +118,8 @@ def _scene(
             (yy >= occluder_rows[0]) & (yy < occluder_rows[1])
         )
         img = img * (1 - cover) + 28.0 * cover
+    if glint is not None:
+        add_glint(img, *glint)
     img = cv2.GaussianBlur(img, (0, 0), 0.6)
     return finish(img, noise_dn=2.0, rng=np.random.default_rng(seed))
 
@@ -151,6 +157,49 @@ def test_partly_occluded_marker_found_or_refused_never_mislocated(depth_px: floa
     assert len(det) >= 2, f"cut {depth_px} px: the whole disks were lost ({det.rejected})"
     if depth_px <= 3.0:  # measured from the arc that remains (>= 70 % of its rays): found
         assert len(det) == 3, f"cut {depth_px} px: refused {det.rejected}"
+
+
+@pytest.mark.parametrize(
+    "glint",
+    [
+        (1.0, 4.0, 1.5, 30.0),
+        (1.05, 4.0, 1.5, 30.0),
+        (1.0, 2.0, 1.5, 20.0),
+        (1.1, 2.0, 1.0, 30.0),
+        (0.9, 2.0, 1.0, 30.0),
+    ],
+)
+def test_partly_occluded_marker_with_a_glint_on_its_arc_refused(
+    glint: tuple[float, float, float, float],
+) -> None:
+    """The 3 px cut of the test above, which is measured from its arc, with a faint glint on
+    what remains of the rim: ``glint`` (distance from the centre in radii, direction rad,
+    sigma px, peak DN). At 20-30 DN the glint is under the hot-spot test, and it bends the
+    edge outwards over a few rays by less than RANSAC's band, so the arc fit took it in:
+    measured so, the centre was 0.11-0.13 px off (more than MISLOCATED_PX). A dark cover
+    only moves edge points inwards, so an edge point outside the fitted ellipse by more than
+    the single-disk shape check allows (0.15 px here) refuses the marker; the two whole disks
+    are still found, within 0.05 px (measured: 0.008 px)."""
+    centres = np.array([[-400.0, 300.0, 5000.0], [600.0, -500.0, 5000.0], [900.0, 700.0, 5000.0]])
+    truth = projected_disk_centroids(CAM, centres, NORMAL, 44.0)
+    r_px = 44.0 * K[0, 0] / 5000.0 / 2.0
+    dist, direction, sigma, peak = glint
+    spot = (truth[0, 0] + dist * r_px * np.cos(direction), truth[0, 1] + dist * r_px * np.sin(direction))
+    img = _scene(
+        centres,
+        seed=7,
+        occluder=(1.0, 0.0, truth[0, 0] + r_px - 3.0),
+        occluder_rows=(truth[0, 1] - 30, truth[0, 1] + 30),
+        glint=(*spot, sigma, peak),
+    )
+    det = detect_markers(img)
+    err = _nearest(det.centres, truth)
+    assert np.all(err < MISLOCATED_PX), f"glint {glint}: centres off by {err} px (refused {det.rejected})"
+    assert _nearest(truth[:1], det.centres)[0] > 5.0, f"glint {glint}: the glinted arc was measured, {err} px"
+    assert len(det) == 2 and np.all(err < 0.05), (
+        f"glint {glint}: whole disks {err} px (refused {det.rejected})"
+    )
+    assert dict(det.rejected) == {"not_elliptical": 1}
 
 
 def _ellipse(
