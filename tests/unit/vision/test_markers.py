@@ -10,10 +10,12 @@ from __future__ import annotations
 
 from functools import lru_cache
 
+import cv2
 import numpy as np
 import pytest
 
 from flapscope.synth import SyntheticRig
+from flapscope.synth.raster import add_glint
 from flapscope.vision.bias import projected_disk_centroids
 from flapscope.vision.disks import Camera, finish, render_disks
 from flapscope.vision.markers import Detections, DetectOptions, detect_markers
@@ -96,11 +98,14 @@ def _scene(
     seed: int,
     occluder: tuple[float, float, float] | None = None,
     occluder_rows: tuple[float, float] = (0.0, 2048.0),
+    glint: tuple[float, float, float, float] | None = None,
 ) -> np.ndarray:
     """A 2048 x 2048 frame: 44 mm disks at ``centres`` (mm) on a 28 DN ground, blur 0.6 px, noise 2 DN.
 
     ``occluder`` (a, b, c): the half-plane a x + b y > c (pixels), within ``occluder_rows``, is
     painted over in ground grey before the blur, as an edge in front of the marker would hide it.
+    ``glint`` (x, y, sigma_px, peak_dn): a Gaussian speck added after that, as the synthetic
+    rig adds its glints (:func:`flapscope.synth.raster.add_glint`).
     """
     img = np.full((2048, 2048), 28.0)
     render_disks(
@@ -113,8 +118,8 @@ def _scene(
             (yy >= occluder_rows[0]) & (yy < occluder_rows[1])
         )
         img = img * (1 - cover) + 28.0 * cover
-    import cv2
-
+    if glint is not None:
+        add_glint(img, *glint)
     img = cv2.GaussianBlur(img, (0, 0), 0.6)
     return finish(img, noise_dn=2.0, rng=np.random.default_rng(seed))
 
@@ -154,12 +159,91 @@ def test_partly_occluded_marker_found_or_refused_never_mislocated(depth_px: floa
         assert len(det) == 3, f"cut {depth_px} px: refused {det.rejected}"
 
 
-def test_refusals_are_counted_by_reason() -> None:
-    """A frame of noise only: no marker, and every candidate (if any) refused with a reason."""
-    img = finish(np.full((2048, 2048), 28.0), noise_dn=2.0, rng=np.random.default_rng(1))
+@pytest.mark.parametrize(
+    "glint",
+    [
+        (1.0, 4.0, 1.5, 30.0),
+        (1.05, 4.0, 1.5, 30.0),
+        (1.0, 2.0, 1.5, 20.0),
+        (1.1, 2.0, 1.0, 30.0),
+        (0.9, 2.0, 1.0, 30.0),
+    ],
+)
+def test_partly_occluded_marker_with_a_glint_on_its_arc_refused(
+    glint: tuple[float, float, float, float],
+) -> None:
+    """The 3 px cut of the test above, which is measured from its arc, with a faint glint on
+    what remains of the rim: ``glint`` (distance from the centre in radii, direction rad,
+    sigma px, peak DN). At 20-30 DN the glint is under the hot-spot test, and it bends the
+    edge outwards over a few rays by less than RANSAC's band, so the arc fit took it in:
+    measured so, the centre was 0.11-0.13 px off (more than MISLOCATED_PX). A dark cover
+    only moves edge points inwards, so an edge point outside the fitted ellipse by more than
+    the single-disk shape check allows (0.15 px here) refuses the marker; the two whole disks
+    are still found, within 0.05 px (measured: 0.008 px)."""
+    centres = np.array([[-400.0, 300.0, 5000.0], [600.0, -500.0, 5000.0], [900.0, 700.0, 5000.0]])
+    truth = projected_disk_centroids(CAM, centres, NORMAL, 44.0)
+    r_px = 44.0 * K[0, 0] / 5000.0 / 2.0
+    dist, direction, sigma, peak = glint
+    spot = (truth[0, 0] + dist * r_px * np.cos(direction), truth[0, 1] + dist * r_px * np.sin(direction))
+    img = _scene(
+        centres,
+        seed=7,
+        occluder=(1.0, 0.0, truth[0, 0] + r_px - 3.0),
+        occluder_rows=(truth[0, 1] - 30, truth[0, 1] + 30),
+        glint=(*spot, sigma, peak),
+    )
     det = detect_markers(img)
-    assert len(det) == 0
-    assert all(isinstance(k, str) and v > 0 for k, v in det.rejected.items())
+    err = _nearest(det.centres, truth)
+    assert np.all(err < MISLOCATED_PX), f"glint {glint}: centres off by {err} px (refused {det.rejected})"
+    assert _nearest(truth[:1], det.centres)[0] > 5.0, f"glint {glint}: the glinted arc was measured, {err} px"
+    assert len(det) == 2 and np.all(err < 0.05), (
+        f"glint {glint}: whole disks {err} px (refused {det.rejected})"
+    )
+    assert dict(det.rejected) == {"not_elliptical": 1}
+
+
+def _ellipse(
+    img: np.ndarray, x: float, y: float, axes: tuple[float, float], angle_deg: float, dn: float
+) -> None:
+    """Paint a uniform ellipse of full ``axes`` (px) centred at (x, y) px onto ``img`` (pixel k
+    covers k - 0.5 to k + 0.5), at ``dn`` over the ground, by 8 x 8 supersampling."""
+    r = int(np.ceil(max(axes) / 2 + 2))
+    x0, y0 = int(np.floor(x)) - r, int(np.floor(y)) - r
+    n, ss = 2 * r + 1, 8
+    g = (np.arange(n * ss) + 0.5) / ss - 0.5
+    gx, gy = np.meshgrid(x0 + g, y0 + g)
+    t = np.radians(angle_deg)
+    u = (gx - x) * np.cos(t) + (gy - y) * np.sin(t)
+    v = (gy - y) * np.cos(t) - (gx - x) * np.sin(t)
+    cover = ((2 * u / axes[0]) ** 2 + (2 * v / axes[1]) ** 2 <= 1.0).reshape(n, ss, n, ss).mean(axis=(1, 3))
+    ys, xs = max(y0, 0), max(x0, 0)  # clipped to the image (a blob cut by its edge)
+    img[ys : y0 + n, xs : x0 + n] += (
+        dn * cover[ys - y0 :, xs - x0 :][: img.shape[0] - ys, : img.shape[1] - xs]
+    )
+
+
+def test_refusals_are_counted_by_reason() -> None:
+    """A frame built with three markers (20 px, 13 px near the size floor, a dim 32 DN one) and
+    one blob for each of four refusals: exactly the markers found, each refusal counted once.
+    A frame of noise only has no candidate at all (the top-hat threshold is 12 noise sigmas)."""
+    img = np.full((2048, 2048), 28.0)
+    markers = np.array([[500.3, 500.6], [1000.5, 1500.5], [1300.5, 1500.5]])
+    for (x, y), d, dn in zip(markers, (20.0, 13.0, 20.0), (190.0, 190.0, 32.0), strict=True):
+        _ellipse(img, x, y, (d, d), 0.0, dn)
+    _ellipse(img, 1100.5, 500.5, (46.0, 46.0), 0.0, 190.0)  # too_large: beyond max_diameter_px 32
+    _ellipse(img, 1400.4, 500.2, (26.0, 10.0), 30.0, 190.0)  # elongated: axis ratio 0.38 < 0.55
+    _ellipse(img, 3.0, 1000.3, (20.0, 20.0), 0.0, 190.0)  # image_edge: cut by the frame's edge
+    img[1691:1709, 691:709] += 190.0  # not_elliptical: an 18 px square
+    det = detect_markers(
+        finish(cv2.GaussianBlur(img, (0, 0), 0.6), noise_dn=2.0, rng=np.random.default_rng(1))
+    )
+    assert len(det) == len(markers), f"{len(det)} found: {det.centres} (refused {det.rejected})"
+    err = _nearest(markers, det.centres)
+    assert np.all(err < MISLOCATED_PX), f"centres off by {err} px"
+    assert dict(det.rejected) == {"too_large": 1, "elongated": 1, "image_edge": 1, "not_elliptical": 1}
+
+    noise = detect_markers(finish(np.full((2048, 2048), 28.0), noise_dn=2.0, rng=np.random.default_rng(1)))
+    assert len(noise) == 0 and dict(noise.rejected) == {}
 
 
 def test_options_for_small_markers() -> None:
