@@ -202,24 +202,11 @@ class FlapRow(Base):
     n_rejected: Mapped[int] = mapped_column(Integer)
 
 
-class Point(Base):
-    """A marker's 3D point in the hub frame, per revolution and azimuth (stage 2)."""
-
-    __tablename__ = "points"
-
-    id: Mapped[int] = mapped_column(Integer, primary_key=True, autoincrement=True)
-    session_id: Mapped[str] = mapped_column(ForeignKey("sessions.id", ondelete="CASCADE"), index=True)
-    revolution: Mapped[int] = mapped_column(Integer)
-    azimuth_index: Mapped[int] = mapped_column(Integer)
-    marker_id: Mapped[int] = mapped_column(Integer)
-    x_mm: Mapped[float] = mapped_column(Float)
-    y_mm: Mapped[float] = mapped_column(Float)
-    z_mm: Mapped[float] = mapped_column(Float)
-    residual_px: Mapped[float | None] = mapped_column(Float)
-
-
 class Fit(Base):
-    """A stage-2 result of a session as JSON: 'result', 'modes', 'laws', 'leadlag', 'summary'."""
+    """A stage-2 result of a session as JSON, one row per kind: the ``to_dict()`` of each result
+    kind it has (``flap``, ``points``, ``summary``; a measurement session's ``modes``, ``laws``,
+    ``leadlag``; the reference's ``hub_residuals``), and the reference's ``result``
+    (``ReferenceResult.to_dict()``, what measurement sessions are fitted against)."""
 
     __tablename__ = "fits"
     __table_args__ = (UniqueConstraint("session_id", "kind", name="uq_fits_session_id_kind"),)
@@ -228,6 +215,20 @@ class Fit(Base):
     session_id: Mapped[str] = mapped_column(ForeignKey("sessions.id", ondelete="CASCADE"), index=True)
     kind: Mapped[str] = mapped_column(String(20))
     provisional: Mapped[bool] = mapped_column(Boolean, default=False)
+    data: Mapped[Any] = mapped_column(JSON)
+    created_at: Mapped[datetime] = mapped_column(default=utcnow)
+
+
+class CampaignResult(Base):
+    """A result of a whole campaign as JSON, one row per kind: ``cyclic`` (``CyclicResults.to_dict()``),
+    stored whenever a session of the campaign is fitted, reprocessed or deleted."""
+
+    __tablename__ = "campaign_results"
+    __table_args__ = (UniqueConstraint("campaign_id", "kind", name="uq_campaign_results_campaign_id_kind"),)
+
+    id: Mapped[int] = mapped_column(Integer, primary_key=True, autoincrement=True)
+    campaign_id: Mapped[str] = mapped_column(ForeignKey("campaigns.id", ondelete="CASCADE"), index=True)
+    kind: Mapped[str] = mapped_column(String(40))
     data: Mapped[Any] = mapped_column(JSON)
     created_at: Mapped[datetime] = mapped_column(default=utcnow)
 

@@ -20,12 +20,12 @@ from backend.models import (
     ApiToken,
     Calibration,
     Campaign,
+    CampaignResult,
     Fit,
     FlapRow,
     Frame,
     FramePoints,
     Job,
-    Point,
     Session,
     utcnow,
 )
@@ -44,7 +44,6 @@ FLAP_FIELDS = (
     "n_used",
     "n_rejected",
 )
-POINT_FIELDS = ("revolution", "azimuth_index", "marker_id", "x_mm", "y_mm", "z_mm", "residual_px")
 
 
 @dataclass(frozen=True)
@@ -293,7 +292,7 @@ def frame_points(db: DB, session_id: str) -> list[dict[str, Any]]:
 
 
 def delete_results(db: DB, session_id: str) -> None:
-    for model in (FlapRow, Point, Fit):
+    for model in (FlapRow, Fit):
         db.execute(delete(model).where(model.session_id == session_id))  # type: ignore[attr-defined]
 
 
@@ -302,20 +301,14 @@ def replace_results(
     session_id: str,
     *,
     flap: Sequence[dict[str, Any]],
-    points: Sequence[dict[str, Any]],
     fits: dict[str, Any],
     provisional: bool,
 ) -> None:
-    """Replace a session's stage-2 results, rows in bulk."""
+    """Replace a session's stage-2 results: its flap rows in bulk, and each result kind's JSON."""
     delete_results(db, session_id)
     if flap:
         db.execute(
             insert(FlapRow), [{"session_id": session_id, **{k: r[k] for k in FLAP_FIELDS}} for r in flap]
-        )
-    if points:
-        db.execute(
-            insert(Point),
-            [{"session_id": session_id, **{k: r.get(k) for k in POINT_FIELDS}} for r in points],
         )
     if fits:
         db.execute(
@@ -343,16 +336,6 @@ def flap_rows(db: DB, session_id: str) -> list[dict[str, Any]]:
     return [dict(zip(FLAP_FIELDS, row, strict=True)) for row in db.execute(stmt).all()]
 
 
-def point_rows(db: DB, session_id: str) -> list[dict[str, Any]]:
-    cols = [getattr(Point, k) for k in POINT_FIELDS]
-    stmt = (
-        select(*cols)
-        .where(Point.session_id == session_id)
-        .order_by(Point.revolution, Point.azimuth_index, Point.marker_id)
-    )
-    return [dict(zip(POINT_FIELDS, row, strict=True)) for row in db.execute(stmt).all()]
-
-
 def get_fit(db: DB, session_id: str, kind: str) -> Fit | None:
     return db.scalars(select(Fit).where(Fit.session_id == session_id, Fit.kind == kind)).first()
 
@@ -360,6 +343,37 @@ def get_fit(db: DB, session_id: str, kind: str) -> Fit | None:
 def fits_of_kind(db: DB, session_ids: Sequence[str], kind: str) -> dict[str, Fit]:
     stmt = select(Fit).where(Fit.session_id.in_(list(session_ids)), Fit.kind == kind)
     return {f.session_id: f for f in db.scalars(stmt)}
+
+
+def fit_kinds(db: DB, session_ids: Sequence[str]) -> dict[str, dict[str, bool]]:
+    """For each session, the kinds of result it has stored, each with its provisional flag."""
+    stmt = select(Fit.session_id, Fit.kind, Fit.provisional).where(Fit.session_id.in_(list(session_ids)))
+    out: dict[str, dict[str, bool]] = {}
+    for session_id, kind, provisional in db.execute(stmt).all():
+        out.setdefault(session_id, {})[kind] = bool(provisional)
+    return out
+
+
+def get_campaign_result(db: DB, campaign_id: str, kind: str) -> CampaignResult | None:
+    stmt = select(CampaignResult).where(
+        CampaignResult.campaign_id == campaign_id, CampaignResult.kind == kind
+    )
+    return db.scalars(stmt).first()
+
+
+def set_campaign_result(db: DB, campaign_id: str, kind: str, data: Any) -> None:
+    """Replace a campaign's result of one kind (``None``: remove it)."""
+    db.execute(
+        delete(CampaignResult).where(CampaignResult.campaign_id == campaign_id, CampaignResult.kind == kind)
+    )
+    if data is not None:
+        db.add(CampaignResult(campaign_id=campaign_id, kind=kind, data=data, created_at=utcnow()))
+        db.flush()
+
+
+def lock_campaign(db: DB, campaign_id: str) -> Campaign | None:
+    """The campaign's row, write-locked: its stored results are rewritten one writer at a time."""
+    return db.get(Campaign, campaign_id, with_for_update=True, populate_existing=True)
 
 
 # Jobs ----------------------------------------------------------------------------------

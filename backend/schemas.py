@@ -7,6 +7,7 @@ from typing import Any, Generic, Literal, TypeVar
 
 from pydantic import BaseModel, Field, computed_field
 
+from backend.result_schemas import ModeSetOut, SessionSummaryOut, TimeLawsOut
 from backend.states import (
     CalibrationKind,
     CalibrationStatus,
@@ -173,18 +174,6 @@ class FlapRow(BaseModel):
     n_rejected: int
 
 
-class PointRow(BaseModel):
-    """A marker's 3D point in the hub frame (mm), per revolution and azimuth."""
-
-    revolution: int
-    azimuth_index: int
-    marker_id: int
-    x_mm: float
-    y_mm: float
-    z_mm: float
-    residual_px: float | None
-
-
 class FrameOut(BaseModel):
     revolution: int
     azimuth_index: int
@@ -208,9 +197,9 @@ class CompareSession(BaseModel):
     session: SessionOut
     campaign_name: str
     flap: list[FlapRow]
-    modes: list[dict[str, Any]]
-    laws: list[dict[str, Any]]
-    summary: dict[str, Any] | None
+    modes: ModeSetOut | None = Field(description="the session's modes (GET .../modes); null: none")
+    laws: TimeLawsOut | None = Field(description="its time laws (GET .../laws); null: none")
+    summary: SessionSummaryOut | None = Field(description="its summary (GET .../summary); null: none")
 
 
 class CompareOut(BaseModel):

@@ -4,12 +4,13 @@ from __future__ import annotations
 
 from typing import Annotated, Any
 
-from fastapi import APIRouter, Body, Query, Request, Response, status
+from fastapi import APIRouter, Body, Path, Query, Request, Response, status
 
 from backend.api.common import (
     CSV_RESPONSE,
     NO_NUL,
     ZIP_BODY,
+    ZIP_RESPONSE,
     CampaignId,
     LabelFilter,
     PageDep,
@@ -21,9 +22,19 @@ from backend.api.common import (
     in_transaction,
     listed,
     total_header,
+    zip_response,
     zip_upload,
 )
-from backend.deps import PlatformDep, ReadToken, WriteToken
+from backend.deps import Platform, PlatformDep, ReadToken, WriteToken
+from backend.result_schemas import (
+    CampaignKind,
+    CyclicFitRow,
+    CyclicMarkerDeltaRow,
+    CyclicMarkerFitRow,
+    CyclicResultsOut,
+    HubFrameOut,
+    RunSummaryOut,
+)
 from backend.schemas import (
     CampaignCreated,
     CampaignOut,
@@ -33,7 +44,7 @@ from backend.schemas import (
     SessionPage,
     StreamOpened,
 )
-from backend.services import ingest, manage, results, streaming
+from backend.services import ingest, kinds, manage, results, streaming
 
 router = APIRouter(prefix="/api/v1/campaigns", tags=["campaigns"])
 
@@ -185,24 +196,96 @@ def open_stream(
         return StreamOpened(id=session.id, label=session.label)
 
 
+def _json(platform: Platform, campaign_id: str, kind: str) -> Any:
+    with platform.database.transaction(read_only=True) as db:
+        return kinds.campaign_json(db, campaign_id, kind)
+
+
+_RESULT_ERRORS = errors(401, 404, 409)
+
+
 @router.get(
     "/{campaign_id}/cyclic",
-    response_model=list[dict[str, Any]],
-    responses=errors(401, 404),
-    summary="Cyclic-pitch deltas: per cyclic session, flap minus its 0-cyclic base, and the sine fit",
+    response_model=CyclicResultsOut,
+    responses=_RESULT_ERRORS,
+    summary="cyclic: per cyclic session, its flap minus its 0-cyclic base's, and the sine fit (cyclic.json)",
 )
-def get_cyclic(campaign_id: CampaignId, platform: PlatformDep, _token: ReadToken) -> list[dict[str, Any]]:
-    with platform.database.transaction(read_only=True) as db:
-        return results.cyclic(db, campaign_id)
+def get_cyclic(campaign_id: CampaignId, platform: PlatformDep, _token: ReadToken) -> Any:
+    return _json(platform, campaign_id, "cyclic")
 
 
 @router.get(
-    "/{campaign_id}/cyclic.csv",
-    response_class=Response,
-    responses={**CSV_RESPONSE, **errors(401, 404)},
-    summary="Cyclic-pitch deltas as CSV (one row per cyclic session and azimuth)",
+    "/{campaign_id}/cyclic_fits",
+    response_model=list[CyclicFitRow],
+    responses=_RESULT_ERRORS,
+    summary="cyclic_fits: one row per cyclic session, its fit at r/R or why it has none",
 )
-def get_cyclic_csv(campaign_id: CampaignId, platform: PlatformDep, _token: ReadToken) -> Response:
+def get_cyclic_fits(campaign_id: CampaignId, platform: PlatformDep, _token: ReadToken) -> Any:
+    return _json(platform, campaign_id, "cyclic_fits")
+
+
+@router.get(
+    "/{campaign_id}/cyclic_marker_fits",
+    response_model=list[CyclicMarkerFitRow],
+    responses=_RESULT_ERRORS,
+    summary="cyclic_marker_fits: one row per cyclic session and marker, the fit of its own deltas",
+)
+def get_cyclic_marker_fits(campaign_id: CampaignId, platform: PlatformDep, _token: ReadToken) -> Any:
+    return _json(platform, campaign_id, "cyclic_marker_fits")
+
+
+@router.get(
+    "/{campaign_id}/cyclic_marker_deltas",
+    response_model=list[CyclicMarkerDeltaRow],
+    responses=_RESULT_ERRORS,
+    summary="cyclic_marker_deltas: one row per cyclic session, marker and azimuth",
+)
+def get_cyclic_marker_deltas(campaign_id: CampaignId, platform: PlatformDep, _token: ReadToken) -> Any:
+    return _json(platform, campaign_id, "cyclic_marker_deltas")
+
+
+@router.get(
+    "/{campaign_id}/hub_residuals",
+    response_model=HubFrameOut,
+    responses=_RESULT_ERRORS,
+    summary="hub_residuals: the hub frame from the campaign's reference session (hub_frame.json)",
+)
+def get_hub_residuals(campaign_id: CampaignId, platform: PlatformDep, _token: ReadToken) -> Any:
+    return _json(platform, campaign_id, "hub_residuals")
+
+
+@router.get(
+    "/{campaign_id}/summary",
+    response_model=RunSummaryOut,
+    responses=_RESULT_ERRORS,
+    summary="sessions: summary.json of the campaign, one entry a session (as CSV: sessions.csv)",
+)
+def get_run_summary(campaign_id: CampaignId, platform: PlatformDep, _token: ReadToken) -> Any:
+    return _json(platform, campaign_id, "sessions")
+
+
+@router.get(
+    "/{campaign_id}/export.zip",
+    response_class=Response,
+    responses={**ZIP_RESPONSE, **_RESULT_ERRORS},
+    summary="Every CSV of the campaign in one zip, laid out as `flapscope process`'s OUT_DIR, with a README",
+)
+def export_campaign(campaign_id: CampaignId, platform: PlatformDep, _token: ReadToken) -> Response:
+    return zip_response(platform, lambda db, target: kinds.export_campaign(db, campaign_id, target))
+
+
+@router.get(
+    "/{campaign_id}/{kind}.csv",
+    response_class=Response,
+    responses={**CSV_RESPONSE, **_RESULT_ERRORS},
+    summary="A result kind of the campaign as CSV, the bytes `flapscope process` writes for it",
+)
+def get_kind_csv(
+    campaign_id: CampaignId,
+    kind: Annotated[CampaignKind, Path(description="the result kind (docs/results.md)")],
+    platform: PlatformDep,
+    _token: ReadToken,
+) -> Response:
     with platform.database.transaction(read_only=True) as db:
-        rows = results.cyclic(db, campaign_id)
-    return csv_response(results.to_csv(results.tabulate(rows, "deltas")), "cyclic.csv")
+        text, filename = kinds.campaign_csv(db, campaign_id, kind.value)
+    return csv_response(text, filename)

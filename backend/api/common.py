@@ -2,11 +2,12 @@
 
 from __future__ import annotations
 
-from collections.abc import Callable, Sequence
-from typing import Annotated, Any, TypeVar
+import tempfile
+from collections.abc import Callable, Iterator, Sequence
+from typing import IO, Annotated, Any, TypeVar
 
 from fastapi import Depends, Path, Query, Request
-from fastapi.responses import Response
+from fastapi.responses import Response, StreamingResponse
 from sqlalchemy.orm import Session as DB
 from starlette.concurrency import run_in_threadpool
 
@@ -204,17 +205,60 @@ async def in_transaction(platform: Platform, work: Callable[[DB], T], *, read_on
     return await run_in_threadpool(run)
 
 
+def _attachment(filename: str) -> dict[str, str]:
+    # The name is made of [A-Za-z0-9._-] only (backend.services.kinds.safe_name): no quoting needed.
+    return {"Content-Disposition": f'attachment; filename="{filename}"'}
+
+
 def csv_response(text: str, filename: str) -> Response:
-    return Response(
-        text,
-        media_type="text/csv; charset=utf-8",
-        headers={"Content-Disposition": f'attachment; filename="{filename}"'},
-    )
+    return Response(text, media_type="text/csv; charset=utf-8", headers=_attachment(filename))
 
 
-CSV_RESPONSE: dict[int | str, dict[str, Any]] = {
-    200: {"content": {"text/csv": {"schema": {"type": "string"}}}, "description": "CSV with a header row"}
+_DISPOSITION = {
+    "Content-Disposition": {
+        "description": 'attachment; filename="<campaign>_<session>_<kind>.csv" (a campaign\'s kind: '
+        "<campaign>_<kind>.csv; an export: <campaign>_<session>.zip or <campaign>.zip), "
+        "every character outside A-Z a-z 0-9 . _ - made _",
+        "schema": {"type": "string"},
+    }
 }
+CSV_RESPONSE: dict[int | str, dict[str, Any]] = {
+    200: {
+        "content": {"text/csv": {"schema": {"type": "string"}}},
+        "description": "CSV with a header row (docs/results.md: the columns of each kind)",
+        "headers": _DISPOSITION,
+    }
+}
+ZIP_RESPONSE: dict[int | str, dict[str, Any]] = {
+    200: {
+        "content": {"application/zip": {"schema": {"type": "string", "format": "binary"}}},
+        "description": "a zip of every CSV, and README.md with each file's columns",
+        "headers": _DISPOSITION,
+    }
+}
+SPOOL_IN_MEMORY_BYTES = 16 * 2**20
+
+
+def zip_response(platform: Platform, write: Callable[[DB, IO[bytes]], str]) -> StreamingResponse:
+    """A zip made by ``write(db, target)`` (which returns its file name), streamed from a spooled
+    file: in memory up to SPOOL_IN_MEMORY_BYTES, on disk beyond, each CSV built one at a time."""
+    spool = tempfile.SpooledTemporaryFile(max_size=SPOOL_IN_MEMORY_BYTES)  # noqa: SIM115
+    try:
+        with platform.database.transaction(read_only=True) as db:
+            filename = write(db, spool)
+        spool.seek(0)
+    except BaseException:
+        spool.close()
+        raise
+
+    def chunks() -> Iterator[bytes]:
+        try:
+            while block := spool.read(1 << 16):
+                yield block
+        finally:
+            spool.close()
+
+    return StreamingResponse(chunks(), media_type="application/zip", headers=_attachment(filename))
 
 
 def join_ids(values: Sequence[str]) -> list[str]:

@@ -9,6 +9,7 @@ from fastapi import APIRouter, Path, Query, Request, Response, status
 from backend.api.common import (
     CSV_RESPONSE,
     PAIR_BODY,
+    ZIP_RESPONSE,
     CampaignFilter,
     LabelFilter,
     PageDep,
@@ -21,12 +22,25 @@ from backend.api.common import (
     in_transaction,
     listed,
     total_header,
+    zip_response,
 )
-from backend.deps import PlatformDep, ReadToken, WriteToken
+from backend.deps import Platform, PlatformDep, ReadToken, WriteToken
 from backend.errors import BadUpload, UnsupportedMediaType
-from backend.repository import FLAP_FIELDS, POINT_FIELDS
-from backend.schemas import FlapRow, FrameAccepted, FrameOut, JobRef, PointRow, SessionOut, SessionPage
-from backend.services import manage, results, streaming
+from backend.result_schemas import (
+    FlapFullRow,
+    HubFrameOut,
+    LeadLagOut,
+    ModeSetOut,
+    PaperFitRow,
+    PointsOut,
+    SeriesRow,
+    SessionKind,
+    SessionSummaryOut,
+    SpectrumRow,
+    TimeLawsOut,
+)
+from backend.schemas import FlapRow, FrameAccepted, FrameOut, JobRef, SessionOut, SessionPage
+from backend.services import kinds, manage, results, streaming
 from backend.states import FrameStatus
 from backend.uploads import multipart_parts, read_limited
 
@@ -185,90 +199,166 @@ def list_frames(
     responses=errors(401, 404),
     summary="The flap table: rows as in formats.md flap.csv",
 )
-def get_flap(session_id: SessionId, platform: PlatformDep, _token: ReadToken) -> list[dict[str, Any]]:
+def get_flap(session_id: SessionId, platform: PlatformDep, _token: ReadToken) -> Any:
     with platform.database.transaction(read_only=True) as db:
-        return results.flap(db, session_id)
+        return kinds.session_json(db, session_id, "flap")
 
 
 @router.get(
     "/{session_id}/flap.csv",
     response_class=Response,
-    responses={**CSV_RESPONSE, **errors(401, 404)},
+    responses={**CSV_RESPONSE, **errors(401, 404, 409)},
     summary="The flap table as CSV: exactly formats.md's columns",
 )
 def get_flap_csv(session_id: SessionId, platform: PlatformDep, _token: ReadToken) -> Response:
+    return _csv(platform, session_id, "flap")
+
+
+def _json(platform: Platform, session_id: str, kind: str) -> Any:
     with platform.database.transaction(read_only=True) as db:
-        rows = results.flap(db, session_id)
-    return csv_response(results.to_csv(rows, FLAP_FIELDS), "flap.csv")
+        return kinds.session_json(db, session_id, kind)
+
+
+def _csv(platform: Platform, session_id: str, kind: str) -> Response:
+    with platform.database.transaction(read_only=True) as db:
+        text, filename = kinds.session_csv(db, session_id, kind)
+    return csv_response(text, filename)
+
+
+_RESULT_ERRORS = errors(401, 404, 409)
+
+
+@router.get(
+    "/{session_id}/flap_full",
+    response_model=list[FlapFullRow],
+    responses=_RESULT_ERRORS,
+    summary="flap_full: the flap table's rows with the mean flap's standard errors",
+)
+def get_flap_full(session_id: SessionId, platform: PlatformDep, _token: ReadToken) -> Any:
+    return _json(platform, session_id, "flap_full")
 
 
 @router.get(
     "/{session_id}/points",
-    response_model=list[PointRow],
-    responses=errors(401, 404),
-    summary="Marker points in the hub frame (mm), per revolution, azimuth and marker",
+    response_model=PointsOut,
+    responses=_RESULT_ERRORS,
+    summary="points: every labelled 3D point in the hub and rig frames (MeasuredPoints.to_dict())",
 )
-def get_points(session_id: SessionId, platform: PlatformDep, _token: ReadToken) -> list[dict[str, Any]]:
-    with platform.database.transaction(read_only=True) as db:
-        return results.points(db, session_id)
+def get_points(session_id: SessionId, platform: PlatformDep, _token: ReadToken) -> Any:
+    return _json(platform, session_id, "points")
 
 
 @router.get(
-    "/{session_id}/points.csv",
-    response_class=Response,
-    responses={**CSV_RESPONSE, **errors(401, 404)},
-    summary="Marker points in the hub frame as CSV",
+    "/{session_id}/modes",
+    response_model=ModeSetOut,
+    responses=_RESULT_ERRORS,
+    summary="modes: the flap mode fit of each azimuth, and the azimuths without one (ModeSet.to_dict())",
 )
-def get_points_csv(session_id: SessionId, platform: PlatformDep, _token: ReadToken) -> Response:
-    with platform.database.transaction(read_only=True) as db:
-        rows = results.points(db, session_id)
-    return csv_response(results.to_csv(rows, POINT_FIELDS), "points.csv")
+def get_modes(session_id: SessionId, platform: PlatformDep, _token: ReadToken) -> Any:
+    return _json(platform, session_id, "modes")
 
 
-# Fits: JSON as stored, CSV flattened (lists of objects one row each).
-# (summary, the list exploded into rows in CSV, top-level keys left out of the CSV)
-_FITS: dict[str, tuple[str, str | None, tuple[str, ...]]] = {
-    "modes": ("Flap mode per azimuth: polynomial in r through the hinge, its coefficients and RMS", None, ()),
-    "laws": (
-        "Time law per marker: harmonics (amplitude, phase, standard error), series, spectrum, the paper's fit",
-        "harmonic_fit.harmonics",
-        ("series", "spectrum", "paper_fit"),
-    ),
-    "leadlag": ("Lead-lag angle per azimuth", None, ()),
-    "spectra": ("FFT amplitude spectrum of each marker's flap over the revolutions", "spectrum", ()),
-    "summary": ("Counts and figures of the session's processing", None, ()),
-}
+@router.get(
+    "/{session_id}/laws",
+    response_model=TimeLawsOut,
+    responses=_RESULT_ERRORS,
+    summary="laws: each marker's time law, series, spectrum and the paper's fit (laws.json)",
+)
+def get_laws(session_id: SessionId, platform: PlatformDep, _token: ReadToken) -> Any:
+    return _json(platform, session_id, "laws")
 
 
-def _fit_routes(kind: str, summary: str, explode: str | None, drop: tuple[str, ...]) -> None:
-    def get_json(session_id: SessionId, platform: PlatformDep, _token: ReadToken) -> Any:
-        with platform.database.transaction(read_only=True) as db:
-            return results.spectra(db, session_id) if kind == "spectra" else results.fit(db, session_id, kind)
-
-    def get_csv(session_id: SessionId, platform: PlatformDep, _token: ReadToken) -> Response:
-        with platform.database.transaction(read_only=True) as db:
-            data = results.spectra(db, session_id) if kind == "spectra" else results.fit(db, session_id, kind)
-        return csv_response(results.to_csv(results.tabulate(data, explode, drop)), f"{kind}.csv")
-
-    router.add_api_route(
-        f"/{{session_id}}/{kind}",
-        get_json,
-        methods=["GET"],
-        response_model=Any,
-        responses=errors(401, 404, 409),
-        summary=summary + " (JSON)",
-        name=f"get_{kind}",
-    )
-    router.add_api_route(
-        f"/{{session_id}}/{kind}.csv",
-        get_csv,
-        methods=["GET"],
-        response_class=Response,
-        responses={**CSV_RESPONSE, **errors(401, 404, 409)},
-        summary=summary + " (CSV)",
-        name=f"get_{kind}_csv",
-    )
+@router.get(
+    "/{session_id}/spectrum",
+    response_model=list[SpectrumRow],
+    responses=_RESULT_ERRORS,
+    summary="spectrum: one row per marker and FFT bin (spectrum.csv's rows)",
+)
+def get_spectrum(session_id: SessionId, platform: PlatformDep, _token: ReadToken) -> Any:
+    return _json(platform, session_id, "spectrum")
 
 
-for _kind, (_summary, _explode, _drop) in _FITS.items():
-    _fit_routes(_kind, _summary, _explode, _drop)
+@router.get(
+    "/{session_id}/spectra",
+    response_model=list[SpectrumRow],
+    responses=_RESULT_ERRORS,
+    summary="The spectrum's former route: the same as /spectrum",
+    deprecated=True,
+)
+def get_spectra(session_id: SessionId, platform: PlatformDep, _token: ReadToken) -> Any:
+    return _json(platform, session_id, "spectrum")
+
+
+@router.get(
+    "/{session_id}/paper_fit",
+    response_model=list[PaperFitRow],
+    responses=_RESULT_ERRORS,
+    summary="paper_fit: one row per marker and term of the paper's free-frequency fit",
+)
+def get_paper_fit(session_id: SessionId, platform: PlatformDep, _token: ReadToken) -> Any:
+    return _json(platform, session_id, "paper_fit")
+
+
+@router.get(
+    "/{session_id}/series",
+    response_model=list[SeriesRow],
+    responses=_RESULT_ERRORS,
+    summary="series: one row per marker and sample of its series of whole revolutions",
+)
+def get_series(session_id: SessionId, platform: PlatformDep, _token: ReadToken) -> Any:
+    return _json(platform, session_id, "series")
+
+
+@router.get(
+    "/{session_id}/leadlag",
+    response_model=LeadLagOut,
+    responses=_RESULT_ERRORS,
+    summary="leadlag: the blade's lead-lag angle per azimuth and per frame (LeadLagTable.to_dict())",
+)
+def get_leadlag(session_id: SessionId, platform: PlatformDep, _token: ReadToken) -> Any:
+    return _json(platform, session_id, "leadlag")
+
+
+@router.get(
+    "/{session_id}/hub_residuals",
+    response_model=HubFrameOut,
+    responses=_RESULT_ERRORS,
+    summary="hub_residuals: the reference session's hub frame and its markers' residuals (hub_frame.json)",
+)
+def get_hub_residuals(session_id: SessionId, platform: PlatformDep, _token: ReadToken) -> Any:
+    return _json(platform, session_id, "hub_residuals")
+
+
+@router.get(
+    "/{session_id}/summary",
+    response_model=SessionSummaryOut,
+    responses=_RESULT_ERRORS,
+    summary="summary: the session's entry of summary.json: its state, frames, figures, warnings or error",
+)
+def get_summary(session_id: SessionId, platform: PlatformDep, _token: ReadToken) -> Any:
+    return _json(platform, session_id, "summary")
+
+
+@router.get(
+    "/{session_id}/export.zip",
+    response_class=Response,
+    responses={**ZIP_RESPONSE, **_RESULT_ERRORS},
+    summary="Every CSV of the session in one zip (under <session>/), with a README of their columns",
+)
+def export_session(session_id: SessionId, platform: PlatformDep, _token: ReadToken) -> Response:
+    return zip_response(platform, lambda db, target: kinds.export_session(db, session_id, target))
+
+
+@router.get(
+    "/{session_id}/{kind}.csv",
+    response_class=Response,
+    responses={**CSV_RESPONSE, **_RESULT_ERRORS},
+    summary="A result kind of the session as CSV, the bytes `flapscope process` writes for it",
+)
+def get_kind_csv(
+    session_id: SessionId,
+    kind: Annotated[SessionKind, Path(description="the result kind (docs/results.md)")],
+    platform: PlatformDep,
+    _token: ReadToken,
+) -> Response:
+    return _csv(platform, session_id, kind.value)

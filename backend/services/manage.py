@@ -16,6 +16,7 @@ from backend.db import enqueue_after_commit, on_commit
 from backend.errors import Conflict, NotFound
 from backend.models import Job, Session, utcnow
 from backend.services import reference
+from backend.services.campaign_results import refresh_cyclic
 from backend.states import (
     CalibrationStatus,
     FrameStatus,
@@ -50,7 +51,10 @@ def delete_session(db: DB, storage: Storage, session_id: str) -> None:
     if session.role == Role.REFERENCE:
         reference.fail_dependents(db, session, reference.deleted_reason(session))
     prefix = f"campaigns/{session.campaign_id}/sessions/{session.id}"
+    campaign_id, was_fitted = session.campaign_id, session.role == Role.MEASUREMENT
     repo.delete_session(db, session.id)
+    if was_fitted:
+        refresh_cyclic(db, campaign_id)  # the campaign's cyclic deltas without it
     on_commit(db, lambda: storage.delete_prefix(prefix))
 
 
@@ -80,6 +84,8 @@ def reprocess_session(db: DB, session_id: str) -> Job:
         # Sessions that failed because of it wait for it again (before the calibration's lock:
         # the one order).
         reference.restart_dependents(db, session.campaign_id, session.id)
+    else:
+        refresh_cyclic(db, session.campaign_id)  # its flap is gone until it is fitted again
     _start(db, job)
     return job
 
@@ -143,5 +149,7 @@ def retry_job(db: DB, job_id: str, *, stalled_after_s: float = 600.0) -> Job:
             # Sessions that failed because of it wait for it again (before the calibration's
             # lock: the one order).
             reference.restart_dependents(db, session.campaign_id, session.id)
+    else:
+        refresh_cyclic(db, session.campaign_id)  # its flap is gone until it is fitted again
     _start(db, job)
     return job

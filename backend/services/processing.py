@@ -29,6 +29,7 @@ from backend import repository as repo
 from backend.db import Database, enqueue_after_commit
 from backend.models import Job, Session, utcnow
 from backend.services import reference
+from backend.services.campaign_results import refresh_cyclic
 from backend.services.reference import mark_failed as _fail
 from backend.settings import Settings
 from backend.states import (
@@ -54,6 +55,7 @@ from flapscope.formats import (
     parse_calibration_images,
     parse_campaign,
 )
+from flapscope.pipeline.kinds import table_kind
 
 log = logging.getLogger(__name__)
 
@@ -450,6 +452,12 @@ def measure_frames(ctx: Context, job_id: str, frame_ids: list[str]) -> None:
             enqueue_after_commit(db, TaskName.FIT_SESSION, job.id, True)
 
 
+def typed_results(tables: dict[str, Any]) -> dict[str, Any]:
+    """The JSON to store of each result kind of a session: the ``to_dict()`` of every table whose
+    JSON is its own (a view, such as flap_full or spectrum, is rebuilt from its kind's)."""
+    return {kind: t.to_dict() for kind, t in tables.items() if table_kind(kind).json == kind}
+
+
 def _session_spec(session: Session, frames: list[Any], *, every: bool = False) -> SessionSpec:
     """The session as flapscope's Session, with its measured frames (or ``every`` frame)."""
     return SessionSpec(
@@ -509,6 +517,12 @@ def fit_session(ctx: Context, job_id: str, final: bool) -> None:
         errors = [
             f"r{f.revolution} a{f.azimuth_index}: {f.error}" for f in frames if f.status == FrameStatus.FAILED
         ]
+        failed = [
+            (f"r{f.revolution} a{f.azimuth_index}", f.error or "failed")
+            for f in frames
+            if f.status == FrameStatus.FAILED
+        ]
+        every = _session_spec(session, frames, every=True)
         campaign_obj = parse_campaign(campaign.spec, "campaign.json")
         calibration = repo.get_calibration(db, campaign.id)
         solved = calibration.solved if calibration is not None else None
@@ -528,27 +542,20 @@ def fit_session(ctx: Context, job_id: str, final: bool) -> None:
         fps = [pipeline.FramePoints.from_dict(d) for d in points]
         # The stereo rig corrects the centres' perspective bias, as `flapscope process` does.
         rig = None if solved is None or scene is None else _measurer(campaign.spec, solved, scene).rig
+        skipped = [pipeline.SkippedFrame(name, reason) for name, reason in failed]
+        result: Any
         if session.role == Role.REFERENCE:
-            rr = pipeline.reference_result(campaign_obj, spec, fps, rig=rig)
-            outcome = {
-                "flap": rr.flap_rows(),
-                "points": rr.points_rows(),
-                "fits": {"result": rr.to_dict(), "summary": rr.summary()},
-            }
+            result = pipeline.reference_result(campaign_obj, spec, fps, rig=rig)
+            extra = {"hub_residuals": result.hub.to_dict(), "result": result.to_dict()}
         else:
             ref_result = pipeline.ReferenceResult.from_dict(ref_data or {})
-            sr = pipeline.session_result(campaign_obj, spec, fps, ref_result, rig=rig)
-            outcome = {
-                "flap": sr.flap_rows(),
-                "points": sr.points_rows(),
-                "fits": {
-                    "result": sr.to_dict(),
-                    "summary": sr.summary(),
-                    "modes": sr.modes_rows(),
-                    "laws": sr.laws_rows(),
-                    "leadlag": sr.leadlag_rows(),
-                },
-            }
+            result = pipeline.session_result(campaign_obj, spec, fps, ref_result, rig=rig)
+            extra = {}
+        summary = pipeline.session_summary(every, result, frames_used=len(fps), skipped=skipped)
+        outcome = {
+            "flap": result.flap_table.rows(),
+            "fits": {**typed_results(result.tables()), **extra, "summary": summary.to_dict()},
+        }
     except ValueError as exc:  # ProcessingError: a reason a person can act on
         error = str(exc)
     with ctx.database.transaction() as db:
@@ -580,6 +587,8 @@ def fit_session(ctx: Context, job_id: str, final: bool) -> None:
         job.status, job.stage, job.progress, job.finished_at = JobStatus.SUCCEEDED, Stage.DONE, 1.0, utcnow()
         job.error, job.reason_code = None, None
         session_row.status = SessionStatus.SUCCEEDED
+        if session_row.role == Role.MEASUREMENT:
+            refresh_cyclic(db, session_row.campaign_id)
         if session_row.role == Role.REFERENCE:
             for waiting in repo.jobs_in_stage(db, session_row.campaign_id, Stage.WAITING_REFERENCE):
                 enqueue_after_commit(db, TaskName.FIT_SESSION, waiting.id, True)

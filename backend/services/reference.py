@@ -199,7 +199,9 @@ def restart_dependents(db: DB, campaign_id: str, ref_id: str | None) -> int:
         if waiting.reason_code == ReasonCode.NO_REFERENCE:
             waiting.reason_code = None
             waiting.error = (
-                None if waiting.stage == Stage.WAITING_REFERENCE else scene_note(campaign_id, None, uploaded=True)
+                None
+                if waiting.stage == Stage.WAITING_REFERENCE
+                else scene_note(campaign_id, None, uploaded=True)
             )
     n = 0
     for candidate in repo.failed_jobs_with_reason(db, campaign_id, ReasonCode.REFERENCE_FAILED):

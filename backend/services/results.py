@@ -1,24 +1,20 @@
-"""Reading back: campaigns, sessions, jobs and every kind of result, as JSON rows or CSV.
+"""Reading back: campaigns, sessions, jobs, and sessions compared side by side.
 
-Result rows come from the tables (flap, points) or the stored fits (modes, time laws,
-spectra, lead-lag); CSV flattens nested values into columns (``a.b``, ``c[0]``) and
-expands lists of objects into one row each, so that any result opens in a spreadsheet.
+Each result kind, as JSON, CSV or a zip of them, is read by :mod:`backend.services.kinds`.
 """
 
 from __future__ import annotations
 
-import csv
-import io
 import re
 from collections.abc import Sequence
-from typing import Any
 
 from sqlalchemy.orm import Session as DB
 
 from backend import repository as repo
-from backend.errors import Conflict, InvalidContent, NotFound
+from backend.errors import InvalidContent, NotFound
 from backend.models import Campaign, Job, Session
 from backend.repository import PageRequest
+from backend.result_schemas import ModeSetOut, SessionSummaryOut, TimeLawsOut
 from backend.schemas import (
     CalibrationOut,
     CampaignOut,
@@ -34,9 +30,7 @@ from backend.schemas import (
     SessionPage,
 )
 from backend.states import FrameStatus, JobKind, JobStatus, ReasonCode, Role, SessionStatus, Stage
-from flapscope.formats import parse_campaign
 
-FIT_KINDS = ("modes", "laws", "leadlag", "summary")
 MAX_COMPARE = 20
 
 
@@ -50,7 +44,7 @@ def sessions_out(db: DB, sessions: Sequence[Session]) -> list[SessionOut]:
     ids = [s.id for s in sessions]
     stats = repo.frame_stats(db, ids)
     jobs = repo.latest_jobs(db, ids)
-    results = repo.fits_of_kind(db, ids, "result")
+    results = repo.fits_of_kind(db, ids, "flap")
     out = []
     for session in sessions:
         counts, revolutions = stats[session.id]
@@ -204,56 +198,6 @@ def campaign_out(db: DB, campaign_id: str) -> CampaignOut:
     )
 
 
-def flap(db: DB, session_id: str) -> list[dict[str, Any]]:
-    return repo.flap_rows(db, get_session(db, session_id).id)
-
-
-def points(db: DB, session_id: str) -> list[dict[str, Any]]:
-    return repo.point_rows(db, get_session(db, session_id).id)
-
-
-def fit(db: DB, session_id: str, kind: str) -> Any:
-    """A stored fit of a session; 409 while there is none yet, saying why."""
-    session = get_session(db, session_id)
-    row = repo.get_fit(db, session.id, kind)
-    if row is None:
-        if session.role == Role.REFERENCE and kind in ("modes", "laws", "leadlag"):
-            raise Conflict(f"{session.label!r} is the reference session: it has no {kind} (its flap is zero)")
-        raise Conflict(f"session {session.label!r} has no {kind} yet (status {session.status})")
-    return row.data
-
-
-def spectra(db: DB, session_id: str) -> list[dict[str, Any]]:
-    """The FFT spectrum of each marker's time law: taken from the laws."""
-    laws = fit(db, session_id, "laws")
-    out = []
-    for law in laws if isinstance(laws, list) else []:
-        if isinstance(law, dict) and "spectrum" in law:
-            keys = {k: v for k, v in law.items() if not isinstance(v, list | dict)}
-            out.append({**keys, "spectrum": law["spectrum"]})
-    return out
-
-
-def cyclic(db: DB, campaign_id: str) -> list[dict[str, Any]]:
-    """Cyclic-pitch deltas of a campaign, from its fitted measurement sessions."""
-    campaign = get_campaign(db, campaign_id)
-    sessions = [
-        s
-        for s in repo.list_sessions(db, campaign.id)
-        if s.role == Role.MEASUREMENT and s.status == SessionStatus.SUCCEEDED
-    ]
-    fits = repo.fits_of_kind(db, [s.id for s in sessions], "result")
-    if not fits:
-        return []
-    from backend.services.processing import _session_spec
-    from flapscope import pipeline
-
-    spec = parse_campaign(campaign.spec, "campaign.json")
-    # Each stored result (SessionResult.to_dict) carries its full flap table.
-    pairs = [(_session_spec(s, []), fits[s.id].data) for s in sessions if s.id in fits]
-    return list(pipeline.cyclic_results(spec, pairs))
-
-
 def compare(db: DB, ids: Sequence[str]) -> CompareOut:
     """Results of sessions from any campaigns, side by side."""
     ids = [i for i in dict.fromkeys(x.strip() for x in ids) if i]
@@ -281,100 +225,11 @@ def compare(db: DB, ids: Sequence[str]) -> CompareOut:
                 session=session_out(db, s),
                 campaign_name=names.get(s.campaign_id, ""),
                 flap=[FlapRow(**r) for r in repo.flap_rows(db, s.id)],
-                modes=_list(fits["modes"].data if fits["modes"] else []),
-                laws=_list(fits["laws"].data if fits["laws"] else []),
-                summary=fits["summary"].data if fits["summary"] else None,
+                modes=None if fits["modes"] is None else ModeSetOut.model_validate(fits["modes"].data),
+                laws=None if fits["laws"] is None else TimeLawsOut.model_validate(fits["laws"].data),
+                summary=None
+                if fits["summary"] is None
+                else SessionSummaryOut.model_validate(fits["summary"].data),
             )
         )
     return CompareOut(sessions=out)
-
-
-def _list(value: Any) -> list[dict[str, Any]]:
-    return [v for v in value if isinstance(v, dict)] if isinstance(value, list) else []
-
-
-# CSV ------------------------------------------------------------------------------------
-
-
-def _flatten(value: Any, prefix: str, out: dict[str, Any]) -> None:
-    if isinstance(value, dict):
-        for k, v in value.items():
-            _flatten(v, f"{prefix}.{k}" if prefix else str(k), out)
-    elif isinstance(value, list) and not any(isinstance(v, dict | list) for v in value):
-        for i, v in enumerate(value):
-            out[f"{prefix}[{i}]"] = v
-    elif isinstance(value, list):
-        out[prefix] = repr(value)
-    else:
-        out[prefix] = value
-
-
-def _pop_path(row: dict[str, Any], path: str) -> Any:
-    """Remove and return the value at a dotted ``path`` of a (copied) nested dict, or None."""
-    *parents, last = path.split(".")
-    node: Any = row
-    for key in parents:
-        if not isinstance(node, dict) or not isinstance(node.get(key), dict):
-            return None
-        node[key] = dict(node[key])
-        node = node[key]
-    return node.pop(last, None) if isinstance(node, dict) else None
-
-
-def tabulate(rows: Any, explode: str | None = None, drop: tuple[str, ...] = ()) -> list[dict[str, Any]]:
-    """Flat rows of a result: nested keys joined with '.', lists of numbers as ``name[i]``.
-
-    ``explode`` (a dotted path) names a list of objects that becomes one row each, or an
-    object of equal-length lists (a spectrum) that becomes one row per index; ``drop``
-    leaves out top-level keys (long series that have their own table).
-    """
-    if isinstance(rows, dict):
-        rows = [rows]
-    flat: list[dict[str, Any]] = []
-    for row in rows if isinstance(rows, list) else []:
-        if not isinstance(row, dict):
-            continue
-        base = {k: v for k, v in row.items() if k not in drop}
-        inner = _pop_path(base, explode) if explode else None
-        head: dict[str, Any] = {}
-        _flatten(base, "", head)
-        if isinstance(inner, list) and inner and all(isinstance(i, dict) for i in inner):
-            for item in inner:
-                out = dict(head)
-                _flatten(item, explode or "", out)
-                flat.append(out)
-        elif isinstance(inner, dict) and any(isinstance(v, list) for v in inner.values()):
-            lists = {k: v for k, v in inner.items() if isinstance(v, list)}
-            scalars = {f"{explode}.{k}": v for k, v in inner.items() if not isinstance(v, list | dict)}
-            for i in range(max(len(v) for v in lists.values())):
-                out = {**head, **scalars}
-                for k, v in lists.items():
-                    out[f"{explode}.{k}"] = v[i] if i < len(v) else None
-                flat.append(out)
-        else:
-            if inner is not None:
-                _flatten(inner, explode or "", head)
-            flat.append(head)
-    return flat
-
-
-def to_csv(rows: Sequence[dict[str, Any]], columns: Sequence[str] | None = None) -> str:
-    """CSV text of rows; columns in first-seen order unless given."""
-    if columns is None:
-        seen: dict[str, None] = {}
-        for r in rows:
-            for k in r:
-                seen.setdefault(k, None)
-        columns = list(seen)
-    buf = io.StringIO()
-    w = csv.DictWriter(buf, fieldnames=list(columns), extrasaction="ignore", lineterminator="\n")
-    w.writeheader()
-    for r in rows:
-        w.writerow({k: _cell(r.get(k)) for k in columns})
-    return buf.getvalue()
-
-
-def _cell(v: Any) -> Any:
-    if isinstance(v, float):
-        return repr(v)
-    return "" if v is None else v

@@ -27,7 +27,9 @@ depends_on: str | Sequence[str] | None = None
 def upgrade() -> None:
     with op.batch_alter_table("calibrations", schema=None) as batch_op:
         batch_op.add_column(
-            sa.Column("scene", sa.JSON(), nullable=True, comment="the scene prior measured from the first frames")
+            sa.Column(
+                "scene", sa.JSON(), nullable=True, comment="the scene prior measured from the first frames"
+            )
         )
         batch_op.add_column(
             sa.Column("doctor", sa.JSON(), nullable=True, comment="the campaign's check (flapscope doctor)")
