@@ -1,31 +1,35 @@
 """A stand-in for flapscope.pipeline with the contract's names and shapes, for the
 platform's own tests: it "measures" a frame as the mean grey level of its left image,
 so the tests control results through the pixels and check the plumbing, not the science.
+
+Its results are flapscope's own typed classes (FlapTable, ModeSet, TimeLaws, ...) built from
+JSON of the contract's shape, so that the platform stores, serves and rebuilds them as it does
+the real ones; tests/unit/backend/test_result_contract.py runs the real pipeline on a tiny
+rendered campaign and checks that every kind here has exactly its keys and types.
 """
 
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
 
+from flapscope.analysis.cyclic_results import CyclicResults
+from flapscope.analysis.laws import TimeLaws
+from flapscope.analysis.modes import ModeSet
 from flapscope.formats import Calibration, CalibrationImages, Campaign, Session
+from flapscope.formats.exports import FLAP_COLUMNS
 from flapscope.formats.images import ImageError, decode_image
 from flapscope.formats.parse import parse_calibration
+from flapscope.formats.tables import Table
+from flapscope.pipeline.summary import FrameCounts, SessionSummary, SkippedFrame
+from flapscope.rotor.flap import FlapTable
+from flapscope.rotor.hub import HubFrame
+from flapscope.rotor.leadlag import LeadLagTable
+from flapscope.rotor.measured import MeasuredPoints
 
-FLAP_COLUMNS = (
-    "azimuth_index",
-    "azimuth_deg",
-    "marker_id",
-    "r_mm",
-    "r_over_R",
-    "flap_mm",
-    "flap_std_mm",
-    "n_used",
-    "n_rejected",
-)
 CALLS: dict[str, int] = {"measure": 0}
 # How many revolutions a reference session needs for its hub frame: a test raises it to make a
 # reference fail on demand, or lowers it to "fix" the pipeline and reprocess.
@@ -129,21 +133,179 @@ def _revolutions(frames: Sequence[FramePoints]) -> int:
     return len({f.revolution for f in frames})
 
 
+# The results: the real typed classes (so the JSON is the contract's by construction), made
+# from JSON of the contract's shape with the stand-in's numbers (tests/unit/backend/
+# test_result_contract.py checks every kind against the real pipeline's).
+
+
+def _column(rows: Sequence[dict[str, Any]], key: str) -> list[Any]:
+    return [r[key] for r in rows]
+
+
+def _flap_table(rows: Sequence[dict[str, Any]], tip_radius_mm: float) -> FlapTable:
+    data: dict[str, Any] = {"tip_radius_mm": tip_radius_mm}
+    for c in FLAP_COLUMNS:
+        data[c] = _column(rows, c)
+    data["flap_se_mm"] = [0.1 for _ in rows]
+    data["flap_se_prop_mm"] = [0.05 for _ in rows]
+    return FlapTable.from_dict(data)
+
+
+def _points(rows: Sequence[dict[str, Any]]) -> MeasuredPoints:
+    return MeasuredPoints.from_dict(
+        {
+            "revolution": [0 for _ in rows],
+            "azimuth_index": _column(rows, "azimuth_index"),
+            "marker_id": _column(rows, "marker_id"),
+            "xyz_hub_mm": [[r["r_mm"], 0.0, r["flap_mm"]] for r in rows],
+            "xyz_rig_mm": [[r["r_mm"], 0.0, 3000.0 - r["flap_mm"]] for r in rows],
+            "sigma_z_mm": [0.02 for _ in rows],
+            "sigma_z_calib_mm": None,
+            "residual_px": [0.01 for _ in rows],
+        }
+    )
+
+
+def _hub(
+    campaign_markers: list[dict[str, Any]], azimuth_deg: dict[int, float], rotor: dict[str, Any]
+) -> HubFrame:
+    return HubFrame.from_dict(
+        {
+            "format": "flapscope.hub-frame/1",
+            "R_hub_from_rig": [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]],
+            "origin_rig_mm": [0.0, 0.0, 3000.0],
+            "axis_rig": [0.0, 0.0, 1.0],
+            "method": "stand-in",
+            "residuals": [{"marker_id": m["id"], "rms_mm": 0.05} for m in campaign_markers],
+            "rejected": [],
+            "rotation": rotor["rotation"],
+            "rotation_observed": rotor["rotation"],
+            "azimuths_per_rev": len(azimuth_deg),
+            "azimuth0_deg": 0.0,
+            "tip_radius_mm": rotor["tip_radius_mm"],
+            "hinge_offset_mm": rotor["hinge_offset_mm"],
+            "azimuth_residual_deg": [{"azimuth_index": a, "residual_deg": 0.0} for a in sorted(azimuth_deg)],
+            "origin_scatter_mm": 0.1,
+            "axis_kmeans_rig": [0.0, 0.0, 1.0],
+            "axis_kmeans_angle_deg": 0.0,
+            "warnings": [],
+            "up_from": "rotation",
+        }
+    )
+
+
+def _mode_fit(a: int, deg: float, here: list[dict[str, Any]], hinge: float) -> dict[str, Any]:
+    x = [r["r_over_R"] for r in here]
+    h = [r["flap_mm"] for r in here]
+    return {
+        "azimuth_index": a,
+        "azimuth_deg": deg,
+        "order": 2,
+        "coefficients": [0.0, 1.0, 0.5],
+        "coef_boot_std": [0.01, 0.01, 0.01],
+        "n_boot": 10,
+        "hinge_r_over_R": hinge,
+        "rms_mm": 0.1,
+        "dof": max(len(here) - 2, 0),
+        "cond": 10.0,
+        "weighted": False,
+        "r_over_R": x,
+        "flap_mm": h,
+        "residuals_mm": [0.0 for _ in here],
+        "coef_cov": [[0.01, 0.0, 0.0], [0.0, 0.01, 0.0], [0.0, 0.0, 0.01]],
+    }
+
+
+def _law(marker_id: int, r_mm: float, r_over_R: float, revolutions: list[int], m: int) -> dict[str, Any]:
+    n = len(revolutions) * m
+    return {
+        "marker_id": marker_id,
+        "r_mm": r_mm,
+        "r_over_R": r_over_R,
+        "harmonic_fit": {
+            "marker_id": marker_id,
+            "offset_mm": 1.0,
+            "offset_se_mm": 0.01,
+            "harmonics": [
+                {
+                    "k": 1,
+                    "a_cos_mm": 0.5,
+                    "b_sin_mm": 1.5,
+                    "amplitude_mm": 2.0,
+                    "phase_deg": 10.0,
+                    "a_cos_se_mm": 0.1,
+                    "b_sin_se_mm": 0.1,
+                    "amplitude_se_mm": 0.1,
+                    "phase_se_deg": 1.0,
+                }
+            ],
+            "rms_mm": 0.2,
+            "n_samples": n,
+            "n_rejected": 0,
+            "dof": n - 3,
+            "cond": 1.5,
+        },
+        "series": {
+            "flap_mm": [float(i % m) for i in range(n)],
+            "revolutions": revolutions,
+            "azimuths_per_rev": m,
+            "azimuth0_deg": 0.0,
+            "dropped_revolutions": [99],
+        },
+        "spectrum": {
+            "per_rev": [0.0, 1.0, 2.0],
+            "omega_over_pi": [0.0, 0.5, 1.0],
+            "amplitude_mm": [0.0, 2.0, 0.1],
+            "n_samples": n,
+            "azimuths_per_rev": m,
+        },
+        "paper_fit": {
+            "terms": [{"amplitude_mm": 2.0, "omega_rad_per_sample": 1.0, "phase_deg": 5.0, "per_rev": 1.0}],
+            "mean_mm": 1.0,
+            "rms_mm": 0.3,
+            "n_samples": n,
+            "nfev": 12,
+            "initial_per_rev": [1.0],
+        },
+    }
+
+
 @dataclass
 class ReferenceResult:
     levels: dict[int, float]
     markers: list[dict[str, Any]]
     azimuth_deg: dict[int, float]
+    rotor: dict[str, Any] = field(
+        default_factory=lambda: {"tip_radius_mm": 2100.0, "hinge_offset_mm": 150.0, "rotation": "ccw"}
+    )
+    counts: dict[str, Any] = field(default_factory=dict)
 
     @property
-    def hub(self) -> dict[str, Any]:
-        return {"axis": [0.0, 0.0, 1.0]}
+    def hub(self) -> HubFrame:
+        return _hub(self.markers, self.azimuth_deg, self.rotor)
+
+    @property
+    def flap_table(self) -> FlapTable:
+        return _flap_table(
+            _rows(self, {a: 0.0 for a in self.levels}, {a: 1 for a in self.levels}),
+            self.rotor["tip_radius_mm"],
+        )
+
+    @property
+    def points(self) -> MeasuredPoints:
+        return _points(self.flap_table.rows())
+
+    def tables(self) -> dict[str, Table]:
+        flap = self.flap_table
+        return {"flap": flap, "flap_full": flap.full(), "points": self.points}
 
     def to_dict(self) -> dict[str, Any]:
         return {
             "levels": {str(k): v for k, v in self.levels.items()},
             "markers": self.markers,
             "azimuth_deg": {str(k): v for k, v in self.azimuth_deg.items()},
+            "rotor": self.rotor,
+            "counts": self.counts,
         }
 
     @classmethod
@@ -152,16 +314,9 @@ class ReferenceResult:
             {int(k): v for k, v in d["levels"].items()},
             d["markers"],
             {int(k): v for k, v in d["azimuth_deg"].items()},
+            d["rotor"],
+            d["counts"],
         )
-
-    def flap_rows(self) -> list[dict[str, Any]]:
-        return _rows(self, {a: 0.0 for a in self.levels}, {a: 1 for a in self.levels})
-
-    def points_rows(self) -> list[dict[str, Any]]:
-        return []
-
-    def summary(self) -> dict[str, Any]:
-        return {"role": "reference", "azimuths": len(self.levels)}
 
 
 def _rows(ref: ReferenceResult, flap: dict[int, float], used: dict[int, int]) -> list[dict[str, Any]]:
@@ -184,6 +339,20 @@ def _rows(ref: ReferenceResult, flap: dict[int, float], used: dict[int, int]) ->
     return rows
 
 
+def _counts(frames: Sequence[FramePoints]) -> dict[str, Any]:
+    rejected: dict[str, int] = {}
+    for f in frames:
+        for k, v in f.rejected.items():
+            rejected[k] = rejected.get(k, 0) + v
+    return {
+        "frames_measured": len(frames),
+        "frames_without_ids": 0,
+        "points": sum(f.n_points for f in frames),
+        "revolutions": _revolutions(frames),
+        "rejected": {"left:too_small": 1, **rejected},
+    }
+
+
 def reference_result(
     campaign: Campaign, session: Session, frames: Sequence[FramePoints], *, rig: Any = None
 ) -> ReferenceResult:
@@ -197,64 +366,82 @@ def reference_result(
         {"id": m.id, "radius_mm": m.radius_mm, "r_over_R": m.radius_mm / campaign.rotor.tip_radius_mm}
         for m in campaign.markers
     ]
-    return ReferenceResult(levels, markers, {a: campaign.azimuth_deg(a) for a in levels})
+    rotor = {
+        "tip_radius_mm": campaign.rotor.tip_radius_mm,
+        "hinge_offset_mm": campaign.rotor.hinge_offset_mm,
+        "rotation": campaign.rotor.rotation,
+    }
+    return ReferenceResult(
+        levels, markers, {a: campaign.azimuth_deg(a) for a in levels}, rotor, _counts(frames)
+    )
 
 
 @dataclass
 class SessionResult:
     rows: list[dict[str, Any]]
-    revolutions: int
+    revolutions: list[int]
+    azimuths_per_rev: int
+    tip_radius_mm: float
+    hinge_r_over_R: float
+    counts: dict[str, Any] = field(default_factory=dict)
 
-    def to_dict(self) -> dict[str, Any]:
-        return {"rows": self.rows, "revolutions": self.revolutions}
+    @property
+    def flap_table(self) -> FlapTable:
+        return _flap_table(self.rows, self.tip_radius_mm)
 
-    @classmethod
-    def from_dict(cls, d: dict[str, Any]) -> SessionResult:
-        return cls(d["rows"], d["revolutions"])
+    @property
+    def points(self) -> MeasuredPoints:
+        return _points(self.rows)
 
-    def flap_rows(self) -> list[dict[str, Any]]:
-        return [dict(r) for r in self.rows]
-
-    def modes_rows(self) -> list[dict[str, Any]]:
+    @property
+    def modes(self) -> ModeSet:
         azimuths = sorted({r["azimuth_index"] for r in self.rows})
-        return [{"azimuth_index": a, "coefficients": [0.0, 1.0, 0.5], "rms_mm": 0.1} for a in azimuths]
+        fits = []
+        for a in azimuths:
+            here = [r for r in self.rows if r["azimuth_index"] == a]
+            fits.append(_mode_fit(a, here[0]["azimuth_deg"], here, self.hinge_r_over_R))
+        return ModeSet.from_dict({"fits": fits, "failures": [], "order": 2})
 
-    def laws_rows(self) -> list[dict[str, Any]]:
-        markers = sorted({r["marker_id"] for r in self.rows})
-        return [
+    @property
+    def laws(self) -> TimeLaws:
+        markers = sorted({(r["marker_id"], r["r_mm"], r["r_over_R"]) for r in self.rows})
+        m = self.azimuths_per_rev
+        return TimeLaws.from_dict({"laws": [_law(i, r, x, self.revolutions, m) for i, r, x in markers]})
+
+    @property
+    def leadlag(self) -> LeadLagTable:
+        azimuths = sorted({(r["azimuth_index"], r["azimuth_deg"]) for r in self.rows})
+        return LeadLagTable.from_dict(
             {
-                "marker_id": m,
-                "harmonic_fit": {
-                    "offset_mm": 1.0,
-                    "harmonics": [{"k": 1, "amplitude_mm": 2.0, "phase_deg": 10.0, "amplitude_se_mm": 0.1}],
+                "azimuth_index": [a for a, _ in azimuths],
+                "azimuth_deg": [d for _, d in azimuths],
+                "lag_deg": [0.0 for _ in azimuths],
+                "lag_std_deg": [0.0 for _ in azimuths],
+                "n_used": [len(self.revolutions) for _ in azimuths],
+                "n_rejected": [0 for _ in azimuths],
+                "samples": {
+                    "revolution": [rev for rev in self.revolutions for _ in azimuths],
+                    "azimuth_index": [a for _ in self.revolutions for a, _ in azimuths],
+                    "lag_deg": [0.0 for _ in self.revolutions for _ in azimuths],
+                    "used": [True for _ in self.revolutions for _ in azimuths],
                 },
-                "series": {"flap_mm": [1.0, 2.0, 3.0]},
-                "spectrum": {"per_rev": [0.0, 1.0, 2.0], "amplitude_mm": [0.0, 2.0, 0.1], "n_samples": 6},
+                "relative_to_reference": True,
             }
-            for m in markers
-        ]
+        )
 
-    def leadlag_rows(self) -> list[dict[str, Any]]:
-        return [
-            {"azimuth_index": a, "leadlag_deg": 0.0} for a in sorted({r["azimuth_index"] for r in self.rows})
-        ]
-
-    def points_rows(self) -> list[dict[str, Any]]:
-        return [
-            {
-                "revolution": 0,
-                "azimuth_index": r["azimuth_index"],
-                "marker_id": r["marker_id"],
-                "x_mm": r["r_mm"],
-                "y_mm": 0.0,
-                "z_mm": r["flap_mm"],
-                "residual_px": 0.01,
-            }
-            for r in self.rows
-        ]
-
-    def summary(self) -> dict[str, Any]:
-        return {"role": "measurement", "revolutions": self.revolutions}
+    def tables(self) -> dict[str, Table]:
+        laws = self.laws
+        return {
+            "flap": self.flap_table,
+            "flap_full": self.flap_table.full(),
+            "points": self.points,
+            "modes": self.modes,
+            "laws": laws,
+            "spectrum": laws.spectra(),
+            "paper_fit": laws.paper_fits(),
+            "series": laws.series(),
+            "leadlag": self.leadlag,
+        }
 
 
 def session_result(
@@ -270,15 +457,131 @@ def session_result(
     levels = _levels(frames)
     flap = {a: float(np.mean(v)) - reference.levels.get(a, 0.0) for a, v in levels.items()}
     used = {a: len(v) for a, v in levels.items()}
-    return SessionResult(_rows(reference, flap, used), _revolutions(frames))
+    return SessionResult(
+        _rows(reference, flap, used),
+        sorted({f.revolution for f in frames}),
+        campaign.azimuths_per_rev,
+        campaign.rotor.tip_radius_mm,
+        campaign.rotor.hinge_offset_mm / campaign.rotor.tip_radius_mm,
+        _counts(frames),
+    )
 
 
-def cyclic_results(campaign: Campaign, results: Sequence[tuple[Session, Any]]) -> list[dict[str, Any]]:
-    return [
-        {"label": s.label, "cyclic_deg": s.cyclic_deg, "deltas": [{"azimuth_index": 0, "delta_mm": 0.0}]}
-        for s, _r in results
-        if s.cyclic_deg != 0.0
-    ]
+def session_summary(
+    session: Session,
+    result: SessionResult | ReferenceResult | None,
+    *,
+    frames_used: int,
+    skipped: Sequence[SkippedFrame] = (),
+    error: str | None = None,
+) -> SessionSummary:
+    base = SessionSummary(
+        label=session.label,
+        role=session.role,
+        rotor_speed_rpm=session.rotor_speed_rpm,
+        collective_deg=session.collective_deg,
+        collective_approach=session.collective_approach,
+        cyclic_deg=session.cyclic_deg,
+        frames_total=len(session.frames),
+        frames_used=frames_used,
+        frames_skipped=tuple(skipped),
+        error=error,
+    )
+    if result is None:
+        return base
+    counts = FrameCounts.from_dict(result.counts)
+    if isinstance(result, ReferenceResult):
+        return replace(base, counts=counts, hub_frame=result.hub)
+    flap = [r["flap_mm"] for r in result.rows]
+    return replace(
+        base,
+        counts=counts,
+        mode_fit_rms_mm=(0.1, 0.1),
+        mode_failures={},
+        flap_mm=(min(flap), max(flap)),
+        missing_reference=((0, 99),),
+        warnings=("a stand-in warning",),
+    )
+
+
+def _sine_fit(amplitude: float, n: int) -> dict[str, Any]:
+    return {
+        "amplitude_mm": amplitude,
+        "phase_deg": 0.0,
+        "offset_mm": 0.0,
+        "amplitude_se_mm": 0.1,
+        "phase_se_deg": 1.0,
+        "offset_se_mm": 0.1,
+        "rms_mm": 0.1,
+        "n_points": n,
+        "dof": n - 3,
+        "weighted": False,
+    }
+
+
+def cyclic_deltas(campaign: Campaign, results: Sequence[tuple[Session, FlapTable]]) -> CyclicResults:
+    """Each cyclic session against a 0-cyclic one of the same speed and collective: the deltas of
+    the mean flap over markers, per azimuth; one with no such base is listed with the reason."""
+    entries: list[dict[str, Any]] = []
+    for s, table in results:
+        if s.cyclic_deg == 0.0:
+            continue
+        bases = [
+            (b, t)
+            for b, t in results
+            if b.cyclic_deg == 0.0
+            and (b.rotor_speed_rpm, b.collective_deg) == (s.rotor_speed_rpm, s.collective_deg)
+        ]
+        if not bases:
+            entries.append(
+                {
+                    "label": s.label,
+                    "base_label": None,
+                    "failure": "no 0-cyclic session",
+                    "deltas": [],
+                    "fit": None,
+                }
+            )
+            continue
+        base, bt = bases[0]
+        mine, theirs = table.rows(), bt.rows()
+        azimuths = sorted({(r["azimuth_index"], r["azimuth_deg"]) for r in mine})
+        deltas = []
+        for a, deg in azimuths:
+            here = [r["flap_mm"] for r in mine if r["azimuth_index"] == a]
+            there = [r["flap_mm"] for r in theirs if r["azimuth_index"] == a] or [0.0]
+            d = float(np.mean(here) - np.mean(there))
+            deltas.append(
+                {"azimuth_index": a, "azimuth_deg": deg, "delta_mm": d, "delta_se_mm": 0.1, "fit_mm": d}
+            )
+        amplitude = max((abs(d["delta_mm"]) for d in deltas), default=0.0)
+        markers = sorted({r["marker_id"] for r in mine})
+        entries.append(
+            {
+                "label": s.label,
+                "base_label": base.label,
+                "cyclic_deg": s.cyclic_deg,
+                "r_over_R": 0.7,
+                "fit": _sine_fit(amplitude, len(deltas)),
+                "deltas": deltas,
+                "per_marker": [
+                    {
+                        "marker_id": m,
+                        "fit": _sine_fit(amplitude, len(deltas)),
+                        "series": {
+                            "marker_id": m,
+                            "r_over_R": None,
+                            "azimuth_index": [d["azimuth_index"] for d in deltas],
+                            "azimuth_deg": [d["azimuth_deg"] for d in deltas],
+                            "delta_mm": [d["delta_mm"] for d in deltas],
+                            "delta_se_mm": [d["delta_se_mm"] for d in deltas],
+                        },
+                    }
+                    for m in markers
+                ],
+            }
+        )
+    return CyclicResults.from_dict({"cyclic": entries})
 
 
 SOLVED: dict[str, Any] = {}

@@ -30,7 +30,7 @@ TABLES = [
     models.Frame,
     models.FramePoints,
     models.FlapRow,
-    models.Point,
+    models.CampaignResult,
     models.Fit,
     models.Job,
 ]

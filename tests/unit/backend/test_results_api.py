@@ -3,17 +3,24 @@ tokens and settings."""
 
 from __future__ import annotations
 
+import io
 import re
+import zipfile
 from pathlib import Path
 from typing import Any
 
 import pytest
-from pydantic import ValidationError
+from pydantic import TypeAdapter, ValidationError
 from sqlalchemy import select
 from support.formats import labelled, write_campaign_folder
 from support.platform import Api, drain, make_api, settings_for, zip_folder
 
 from backend import models, tokens
+from backend.result_schemas import KIND_MODELS
+from backend.schemas import FlapRow
+from backend.services.kinds import CAMPAIGN_KINDS, MEASUREMENT_KINDS, SESSION_KINDS, safe_name
+from flapscope.formats.exports import csv_text
+from flapscope.pipeline.kinds import table_from_dict, table_kind
 
 API_MD_ROUTES = {
     ("post", "/api/v1/campaigns"): "201",
@@ -39,41 +46,186 @@ def processed(api: Api, tmp_path: Path, name: str = "c") -> dict[str, str]:
     return {"campaign": r.json()["id"], **{s["label"]: s["id"] for s in r.json()["sessions"]}}
 
 
-def test_every_kind_of_result_is_served_as_json_and_csv(api: Api, tmp_path: Path, fake_pipeline: Any) -> None:
-    ids = processed(api, tmp_path)
-    m1 = ids["m1"]
-    modes = api.client.get(f"/api/v1/sessions/{m1}/modes").json()
-    assert [m["azimuth_index"] for m in modes] == [0, 1, 2]
-    assert api.client.get(f"/api/v1/sessions/{m1}/modes.csv").text.splitlines()[0] == (
-        "azimuth_index,coefficients[0],coefficients[1],coefficients[2],rms_mm"
-    )
-    laws_csv = api.client.get(f"/api/v1/sessions/{m1}/laws.csv").text.splitlines()
-    # One row per marker and harmonic; the long series and spectrum have their own tables.
-    assert laws_csv[0] == (
-        "marker_id,harmonic_fit.offset_mm,harmonic_fit.harmonics.k,harmonic_fit.harmonics.amplitude_mm,"
-        "harmonic_fit.harmonics.phase_deg,harmonic_fit.harmonics.amplitude_se_mm"
-    )
-    assert laws_csv[1:] == ["1,1.0,1,2.0,10.0,0.1", "2,1.0,1,2.0,10.0,0.1"]
-    spectra = api.client.get(f"/api/v1/sessions/{m1}/spectra").json()
-    assert spectra[0]["spectrum"]["amplitude_mm"] == [0.0, 2.0, 0.1]
-    spectra_csv = api.client.get(f"/api/v1/sessions/{m1}/spectra.csv").text.splitlines()
-    assert spectra_csv[0] == "marker_id,spectrum.n_samples,spectrum.per_rev,spectrum.amplitude_mm"
-    assert spectra_csv[2] == "1,6,1.0,2.0"
-    assert len(api.client.get(f"/api/v1/sessions/{m1}/leadlag").json()) == 3
-    assert api.client.get(f"/api/v1/sessions/{m1}/summary").json()["revolutions"] == 2
-    points = api.client.get(f"/api/v1/sessions/{m1}/points").json()
-    assert len(points) == 6 and set(points[0]) == {
-        "revolution", "azimuth_index", "marker_id", "x_mm", "y_mm", "z_mm", "residual_px"
-    }  # fmt: skip
-    assert api.client.get(f"/api/v1/sessions/{m1}/points.csv").text.startswith(
-        "revolution,azimuth_index,marker_id,x_mm,y_mm,z_mm,residual_px\n"
-    )
+def stored_json(api: Api, session_id: str, kind: str) -> Any:
+    with api.platform.database.transaction(read_only=True) as db:
+        row = db.scalars(
+            select(models.Fit).where(models.Fit.session_id == session_id, models.Fit.kind == kind)
+        ).first()
+        assert row is not None, (session_id, kind)
+        return row.data
+
+
+def check_kind(api: Api, url: str, kind: str, data: Any, filename: str) -> None:
+    """The kind's JSON in its documented model, and its CSV: csv_text of the table rebuilt from the
+    stored JSON, named after what it holds, with exactly the table's columns."""
+    table = table_from_dict(kind, data)
+    r = api.client.get(f"{url}.csv")
+    assert r.status_code == 200, (url, r.text)
+    assert r.headers["content-type"].startswith("text/csv")
+    assert r.headers["content-disposition"] == f'attachment; filename="{filename}"'
+    assert r.text == csv_text(table)
+    assert r.text.splitlines()[0] == ",".join(c.name for c in table.columns())
+    body = api.client.get(url).json()
+    if kind == "flap" or table_kind(kind).json != kind:
+        assert body == [{k: (None if v is None else v) for k, v in row.items()} for row in table.rows()]
+        TypeAdapter(KIND_MODELS.get(kind, list[FlapRow])).validate_python(body)
+    else:
+        model = KIND_MODELS[kind]
+        assert set(body) == set(model.model_fields), kind  # every field documented, none left out
+        assert model.model_validate(body) == model.model_validate(data)
+
+
+def test_every_kind_of_result_is_served_as_json_and_csv_from_its_stored_json(
+    api: Api, tmp_path: Path, fake_pipeline: Any
+) -> None:
+    sessions = {
+        "ref": labelled("ref", "reference"),
+        "m0": {**labelled("m0"), "cyclic_deg": 0.0},
+        "m1": labelled("m1"),
+    }
+    root = write_campaign_folder(tmp_path / "c", sessions=sessions)
+    r = api.post_zip("/api/v1/campaigns", zip_folder(root))
+    assert r.status_code == 201
+    drain(api)
+    ids = {s["label"]: s["id"] for s in r.json()["sessions"]}
+    campaign = r.json()["id"]
+    for label, sid in ids.items():
+        role = "reference" if label == "ref" else "measurement"
+        for kind in SESSION_KINDS:
+            url = f"/api/v1/sessions/{sid}/{kind}"
+            if (role == "reference" and kind in MEASUREMENT_KINDS) or (
+                role != "reference" and kind == "hub_residuals"
+            ):
+                r = api.client.get(url)
+                assert r.status_code == 409, (label, kind)
+                assert api.client.get(f"{url}.csv").status_code == 409
+                continue
+            data = stored_json(api, sid, table_kind(kind).json)
+            check_kind(api, url, kind, data, f"tunnel-2026-hover_{label}_{kind}.csv")
     r = api.client.get(f"/api/v1/sessions/{ids['ref']}/modes")
-    assert r.status_code == 409 and "is the reference session: it has no modes" in r.json()["detail"]
-    assert api.client.get(f"/api/v1/campaigns/{ids['campaign']}/cyclic").json()[0]["label"] == "m1"
-    assert api.client.get(f"/api/v1/campaigns/{ids['campaign']}/cyclic.csv").text.splitlines()[0] == (
-        "label,cyclic_deg,deltas.azimuth_index,deltas.delta_mm"
+    assert "is the reference session: it has no modes" in r.json()["detail"]
+    # The former name of the spectrum's routes still answers it.
+    assert api.client.get(f"/api/v1/sessions/{ids['m1']}/spectra").json() == (
+        api.client.get(f"/api/v1/sessions/{ids['m1']}/spectrum").json()
     )
+    assert api.client.get(f"/api/v1/sessions/{ids['m1']}/spectra.csv").text == (
+        api.client.get(f"/api/v1/sessions/{ids['m1']}/spectrum.csv").text
+    )
+    # The campaign's kinds: the cyclic deltas as stored at fit time (m1 against m0), the hub frame
+    # of the reference, and summary.json with sessions.csv.
+    with api.platform.database.transaction(read_only=True) as db:
+        cyclic = db.scalars(
+            select(models.CampaignResult.data).where(models.CampaignResult.kind == "cyclic")
+        ).one()
+    assert [(c["label"], c["base_label"]) for c in cyclic["cyclic"]] == [("m1", "m0")]
+    base = f"/api/v1/campaigns/{campaign}"
+    for kind in ("cyclic", "cyclic_fits", "cyclic_marker_fits", "cyclic_marker_deltas"):
+        check_kind(api, f"{base}/{kind}", kind, cyclic, f"tunnel-2026-hover_{kind}.csv")
+    hub = stored_json(api, ids["ref"], "hub_residuals")
+    check_kind(api, f"{base}/hub_residuals", "hub_residuals", hub, "tunnel-2026-hover_hub_residuals.csv")
+    summary = api.client.get(f"{base}/summary").json()
+    assert [s["label"] for s in summary["sessions"]] == ["ref", "m0", "m1"]
+    r = api.client.get(f"{base}/sessions.csv")
+    assert r.text == csv_text(table_from_dict("sessions", summary))
+    assert r.headers["content-disposition"] == 'attachment; filename="tunnel-2026-hover_sessions.csv"'
+    assert [line.split(",")[0] for line in r.text.splitlines()] == ["label", "ref", "m0", "m1"]
+
+
+def test_the_cyclic_deltas_are_stored_when_a_session_changes_never_on_a_read(
+    api: Api, tmp_path: Path, fake_pipeline: Any, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    sessions = {
+        "ref": labelled("ref", "reference"),
+        "m0": {**labelled("m0"), "cyclic_deg": 0.0},
+        "m1": labelled("m1"),
+    }
+    root = write_campaign_folder(tmp_path / "c", sessions=sessions)
+    r = api.post_zip("/api/v1/campaigns", zip_folder(root))
+    drain(api)
+    ids = {s["label"]: s["id"] for s in r.json()["sessions"]}
+    url = f"/api/v1/campaigns/{r.json()['id']}/cyclic"
+    assert [c["base_label"] for c in api.client.get(url).json()["cyclic"]] == ["m0"]
+
+    def no_computing(*args: Any, **kwargs: Any) -> Any:
+        raise AssertionError("the cyclic deltas were computed on a read")
+
+    computed = fake_pipeline.cyclic_deltas
+    monkeypatch.setattr(fake_pipeline, "cyclic_deltas", no_computing)
+    for _ in range(2):
+        assert api.client.get(url).status_code == 200 and api.client.get(f"{url}.csv").status_code == 200
+    monkeypatch.setattr(fake_pipeline, "cyclic_deltas", computed)
+    # Deleting the base: m1 has none now. Reprocessing m1: no deltas until it is fitted again.
+    assert api.client.delete(f"/api/v1/sessions/{ids['m0']}", headers=api.auth).status_code == 204
+    assert api.client.get(url).json()["cyclic"][0]["base_label"] is None
+    assert api.client.post(f"/api/v1/sessions/{ids['m1']}/reprocess", headers=api.auth).status_code == 202
+    assert api.client.get(url).json() == {"cyclic": []}
+    drain(api)
+    assert [c["label"] for c in api.client.get(url).json()["cyclic"]] == ["m1"]
+
+
+def read_zip(data: bytes) -> dict[str, str]:
+    with zipfile.ZipFile(io.BytesIO(data)) as zf:
+        return {name: zf.read(name).decode() for name in zf.namelist()}
+
+
+def test_a_session_and_a_campaign_export_as_one_zip_of_every_csv_with_a_readme(
+    api: Api, tmp_path: Path, fake_pipeline: Any
+) -> None:
+    sessions = {
+        "ref": labelled("ref", "reference"),
+        "m0": {**labelled("m0"), "cyclic_deg": 0.0},
+        "m1": labelled("m1"),
+    }
+    root = write_campaign_folder(tmp_path / "c", sessions=sessions)
+    r = api.post_zip("/api/v1/campaigns", zip_folder(root))
+    drain(api)
+    ids = {s["label"]: s["id"] for s in r.json()["sessions"]}
+    campaign = r.json()["id"]
+    measurement = [k for k in SESSION_KINDS if k != "hub_residuals"]
+    reference = [k for k in SESSION_KINDS if k not in MEASUREMENT_KINDS]
+
+    r = api.client.get(f"/api/v1/sessions/{ids['m1']}/export.zip")
+    assert r.status_code == 200 and r.headers["content-type"] == "application/zip"
+    assert r.headers["content-disposition"] == 'attachment; filename="tunnel-2026-hover_m1.zip"'
+    files = read_zip(r.content)
+    assert set(files) == {"README.md"} | {f"m1/{k}.csv" for k in measurement}
+    for kind in measurement:
+        assert files[f"m1/{kind}.csv"] == api.client.get(f"/api/v1/sessions/{ids['m1']}/{kind}.csv").text
+    assert_readme_lists_columns(files)
+    files = read_zip(api.client.get(f"/api/v1/sessions/{ids['ref']}/export.zip").content)
+    assert set(files) == {"README.md"} | {f"ref/{k}.csv" for k in reference}
+
+    r = api.client.get(f"/api/v1/campaigns/{campaign}/export.zip")
+    assert r.headers["content-disposition"] == 'attachment; filename="tunnel-2026-hover.zip"'
+    files = read_zip(r.content)
+    want = {"README.md", *(f"{k}.csv" for k in CAMPAIGN_KINDS)}
+    want |= {f"ref/{k}.csv" for k in reference if k != "hub_residuals"}
+    want |= {f"{s}/{k}.csv" for s in ("m0", "m1") for k in measurement}
+    assert set(files) == want
+    for kind in CAMPAIGN_KINDS:
+        assert files[f"{kind}.csv"] == api.client.get(f"/api/v1/campaigns/{campaign}/{kind}.csv").text
+    for label in ("m0", "m1"):
+        for kind in measurement:
+            got = api.client.get(f"/api/v1/sessions/{ids[label]}/{kind}.csv").text
+            assert files[f"{label}/{kind}.csv"] == got, (label, kind)
+    assert_readme_lists_columns(files)
+
+
+def assert_readme_lists_columns(files: dict[str, str]) -> None:
+    """README.md has a section for each CSV listing exactly its header's columns, in order."""
+    sections = files["README.md"].split("\n## ")[1:]
+    by_path = {s.split("\n", 1)[0]: s for s in sections}
+    assert set(by_path) == {p for p in files if p.endswith(".csv")}
+    for path, section in by_path.items():
+        listed = [line.split("`")[1] for line in section.splitlines() if line.startswith("| `")]
+        assert listed == files[path].splitlines()[0].split(","), path
+
+
+def test_a_file_name_is_made_safe() -> None:
+    assert safe_name("tunnel 2026/hover") == "tunnel_2026_hover"
+    assert safe_name("750rpm-col4-down-cyc1.0") == "750rpm-col4-down-cyc1.0"
+    assert safe_name('a"b\\c;d\ne') == "a_b_c_d_e"
+    assert safe_name("../..") == "unnamed"
 
 
 def test_sessions_of_several_campaigns_are_compared(api: Api, tmp_path: Path, fake_pipeline: Any) -> None:
@@ -83,7 +235,7 @@ def test_sessions_of_several_campaigns_are_compared(api: Api, tmp_path: Path, fa
     assert r.status_code == 200
     body = r.json()["sessions"]
     assert [s["session"]["campaign_id"] for s in body] == [a["campaign"], b["campaign"]]
-    assert all(len(s["flap"]) == 6 and len(s["modes"]) == 3 for s in body)
+    assert all(len(s["flap"]) == 6 and len(s["modes"]["fits"]) == 3 for s in body)
     r = api.client.get(f"/api/v1/compare?sessions={a['m1']},{'0' * 32}")
     assert r.status_code == 404 and f"no session '{'0' * 32}'" in r.json()["detail"]
     r = api.client.get(f"/api/v1/compare?sessions={a['m1']},nope")
