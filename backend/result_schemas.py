@@ -26,7 +26,21 @@ class _Out(BaseModel):
     model_config = ConfigDict(extra="ignore")
 
 
-# Rows of the views (and flap_full) -------------------------------------------------------
+# Rows of the flap table and of the views ------------------------------------------------
+
+
+class FlapRow(_Out):
+    """One row of flap.csv (formats.md): per azimuth and marker."""
+
+    azimuth_index: int
+    azimuth_deg: float
+    marker_id: int
+    r_mm: float
+    r_over_R: float
+    flap_mm: float
+    flap_std_mm: float
+    n_used: int
+    n_rejected: int
 
 
 class FlapFullRow(_Out):
@@ -474,6 +488,7 @@ class RunSummaryOut(_Out):
 
 #: The response model of each kind's JSON route.
 KIND_MODELS: dict[str, Any] = {
+    "flap": list[FlapRow],
     "flap_full": list[FlapFullRow],
     "points": PointsOut,
     "modes": ModeSetOut,

@@ -7,7 +7,7 @@ from typing import Any, Generic, Literal, TypeVar
 
 from pydantic import BaseModel, Field, computed_field
 
-from backend.result_schemas import ModeSetOut, SessionSummaryOut, TimeLawsOut
+from backend.result_schemas import FlapRow, ModeSetOut, SessionSummaryOut, TimeLawsOut
 from backend.states import (
     CalibrationKind,
     CalibrationStatus,
@@ -21,6 +21,7 @@ from backend.states import (
 )
 
 T = TypeVar("T")
+
 
 
 class ErrorOut(BaseModel):
@@ -158,20 +159,6 @@ class CampaignOut(BaseModel):
     spec: dict[str, Any] = Field(description="campaign.json as uploaded")
     calibration: CalibrationOut
     sessions: list[SessionOut]
-
-
-class FlapRow(BaseModel):
-    """One row of flap.csv (formats.md): per azimuth and marker."""
-
-    azimuth_index: int
-    azimuth_deg: float
-    marker_id: int
-    r_mm: float
-    r_over_R: float
-    flap_mm: float
-    flap_std_mm: float
-    n_used: int
-    n_rejected: int
 
 
 class FrameOut(BaseModel):

@@ -57,7 +57,10 @@ def test_campaign_page_shows_the_sessions_states(page: Any, platform: Any) -> No
     doctor = campaign["calibration"]["doctor"]
     check = page.page.text_content("section.rig-check")
     g = doctor["geometry"]
-    assert f"Baseline {g['baseline_mm']:.1f} mm ({g['baseline_axis']}, right camera towards {g['right_side']})" in check
+    assert (
+        f"Baseline {g['baseline_mm']:.1f} mm ({g['baseline_axis']}, right camera towards {g['right_side']})"
+        in check
+    )
     lo, hi = campaign["calibration"]["scene"]["marker_px"]
     assert f"Markers {lo:.1f}\u2013{hi:.1f} px across" in check
     assert f"{len(doctor['frames'])} of {len(doctor['frames'])} probed reference frames give points" in check

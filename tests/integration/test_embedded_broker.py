@@ -40,9 +40,16 @@ def test_tasks_travel_through_the_filesystem_broker_to_the_worker(
             time.sleep(0.3)
         s = c.get(f"/api/v1/sessions/{session['id']}").json()
         frames = c.get(f"/api/v1/sessions/{session['id']}/frames").json()
-    assert (job["status"], job["attempts"], job["stage"], job["stage_label"]) == ("failed", 1, "fitting", "fitting")
+    assert (job["status"], job["attempts"], job["stage"], job["stage_label"]) == (
+        "failed",
+        1,
+        "fitting",
+        "fitting",
+    )
     assert job["error"].startswith("session 'ref' could not be processed: no frame could be measured"), job
-    assert "the scene (marker sizes, depths) could not be measured from reference session 'ref'" in job["error"]
+    assert (
+        "the scene (marker sizes, depths) could not be measured from reference session 'ref'" in job["error"]
+    )
     assert "no stereo marker pair" in job["error"]
     # Every frame ended refused, each with the reason.
     assert s["status"] == "failed" and s["frames"]["total"] == s["frames"]["failed"] == 6

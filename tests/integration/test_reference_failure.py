@@ -98,7 +98,9 @@ def test_a_failed_reference_fails_its_sessions_and_a_good_one_restarts_them(
 
         # No reference yet: its frames wait for the scene, saying what is missing.
         job = wait_for(pg_stack, first_job, lambda j: j["stage"] == WAITING_SCENE or ended(j))
-        assert (job["status"], job["reason_code"], job["progress"]) == ("running", "no_reference", 0.0), job["error"]
+        assert (job["status"], job["reason_code"], job["progress"]) == ("running", "no_reference", 0.0), job[
+            "error"
+        ]
         assert job["error"].startswith("waiting for a reference session: none uploaded yet; its first frames")
 
         # A reference whose every frame is refused: it fails, and so does the waiting session.

@@ -31,6 +31,7 @@ from flapscope.rotor.leadlag import LeadLagTable
 from flapscope.rotor.measured import MeasuredPoints
 
 CALLS: dict[str, int] = {"measure": 0}
+ORDER = 4  # of the mode fits, the real pipeline's default: modes.csv has a0_mm .. a4_mm
 # How many revolutions a reference session needs for its hub frame: a test raises it to make a
 # reference fail on demand, or lowers it to "fix" the pipeline and reprocess.
 REFERENCE_NEEDS: dict[str, int] = {"revolutions": 2}
@@ -200,19 +201,19 @@ def _mode_fit(a: int, deg: float, here: list[dict[str, Any]], hinge: float) -> d
     return {
         "azimuth_index": a,
         "azimuth_deg": deg,
-        "order": 2,
-        "coefficients": [0.0, 1.0, 0.5],
-        "coef_boot_std": [0.01, 0.01, 0.01],
+        "order": ORDER,
+        "coefficients": [0.0, 1.0, 0.5, 0.0, 0.0][: ORDER + 1],
+        "coef_boot_std": [0.01] * (ORDER + 1),
         "n_boot": 10,
         "hinge_r_over_R": hinge,
         "rms_mm": 0.1,
-        "dof": max(len(here) - 2, 0),
+        "dof": max(len(here) - ORDER, 0),
         "cond": 10.0,
         "weighted": False,
         "r_over_R": x,
         "flap_mm": h,
         "residuals_mm": [0.0 for _ in here],
-        "coef_cov": [[0.01, 0.0, 0.0], [0.0, 0.01, 0.0], [0.0, 0.0, 0.01]],
+        "coef_cov": [[0.01 if i == j else 0.0 for j in range(ORDER + 1)] for i in range(ORDER + 1)],
     }
 
 
@@ -400,7 +401,7 @@ class SessionResult:
         for a in azimuths:
             here = [r for r in self.rows if r["azimuth_index"] == a]
             fits.append(_mode_fit(a, here[0]["azimuth_deg"], here, self.hinge_r_over_R))
-        return ModeSet.from_dict({"fits": fits, "failures": [], "order": 2})
+        return ModeSet.from_dict({"fits": fits, "failures": [], "order": ORDER})
 
     @property
     def laws(self) -> TimeLaws:

@@ -125,7 +125,9 @@ def test_a_measurement_waits_for_its_reference(api: Api, tmp_path: Path, fake_pi
         "waiting for reference frames",
         "no_reference",
     )
-    assert job["error"].startswith("waiting for a reference session: none uploaded yet; its first frames give")
+    assert job["error"].startswith(
+        "waiting for a reference session: none uploaded yet; its first frames give"
+    )
     frames = api.client.get(f"/api/v1/sessions/{created['sessions'][0]['id']}").json()["frames"]
     assert frames["pending"] == frames["total"] == 6 and fake_pipeline.CALLS["measure"] == 0
     folder = (

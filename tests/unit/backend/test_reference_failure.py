@@ -150,7 +150,9 @@ def test_a_failing_reference_fails_the_sessions_waiting_on_it_and_a_new_one_rest
     ms = {s["label"]: s["id"] for s in created["sessions"]}
     jobs = {s["label"]: s["job_id"] for s in created["sessions"]}
     drain(api)
-    assert {state(api, sid) for sid in ms.values()} == {("processing", "running", WAITING_SCENE, "no_reference")}
+    assert {state(api, sid) for sid in ms.values()} == {
+        ("processing", "running", WAITING_SCENE, "no_reference")
+    }
 
     bad = add_session(api, cid, session_folder(tmp_path, "ref", "reference", 20, revolutions=1))
     drain(api)
@@ -169,7 +171,9 @@ def test_a_failing_reference_fails_the_sessions_waiting_on_it_and_a_new_one_rest
     measured_before = fake_pipeline.CALLS["measure"]
     add_session(api, cid, good)
     assert api.client.get(f"/api/v1/sessions/{bad['id']}", headers=api.auth).status_code == 404
-    refs = [s for s in api.client.get(f"/api/v1/campaigns/{cid}").json()["sessions"] if s["role"] == "reference"]
+    refs = [
+        s for s in api.client.get(f"/api/v1/campaigns/{cid}").json()["sessions"] if s["role"] == "reference"
+    ]
     assert [s["label"] for s in refs] == ["ref-2"]
     # Restarted at once, the same jobs, back to waiting; nothing sent for them yet.
     for label, sid in ms.items():

@@ -17,7 +17,6 @@ from support.platform import Api, drain, make_api, settings_for, zip_folder
 
 from backend import models, tokens
 from backend.result_schemas import KIND_MODELS
-from backend.schemas import FlapRow
 from backend.services.kinds import CAMPAIGN_KINDS, MEASUREMENT_KINDS, SESSION_KINDS, safe_name
 from flapscope.formats.exports import csv_text
 from flapscope.pipeline.kinds import table_from_dict, table_kind
@@ -68,7 +67,7 @@ def check_kind(api: Api, url: str, kind: str, data: Any, filename: str) -> None:
     body = api.client.get(url).json()
     if kind == "flap" or table_kind(kind).json != kind:
         assert body == [{k: (None if v is None else v) for k, v in row.items()} for row in table.rows()]
-        TypeAdapter(KIND_MODELS.get(kind, list[FlapRow])).validate_python(body)
+        TypeAdapter(KIND_MODELS[kind]).validate_python(body)
     else:
         model = KIND_MODELS[kind]
         assert set(body) == set(model.model_fields), kind  # every field documented, none left out

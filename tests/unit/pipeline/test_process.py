@@ -249,6 +249,8 @@ def test_every_csv_with_a_json_file_is_its_table_rebuilt_from_that_json(
         for label in measured if "<label>" in k.file else [""]:
             data = json.loads((out / k.json_file.replace("<label>", label)).read_text())
             written = (out / k.file.replace("<label>", label)).read_bytes()
-            assert csv_text(table_from_dict(k.kind, data)).encode("utf-8") == written, k.file.replace("<label>", label)
+            assert csv_text(table_from_dict(k.kind, data)).encode("utf-8") == written, k.file.replace(
+                "<label>", label
+            )
             checked += 1
     assert checked == 4 * len(measured) + 6

@@ -76,7 +76,9 @@ def live(small_campaign: Path) -> Live:
             session_summary(entry.session, results[label], frames_used=len(frames), skipped=skipped)
         )
     failed = cb.session("750rpm-col0").session
-    summaries.append(session_summary(failed, None, frames_used=0, error="session '750rpm-col0': no usable frame"))
+    summaries.append(
+        session_summary(failed, None, frames_used=0, error="session '750rpm-col0': no usable frame")
+    )
     sessions = [(cb.session(label).session, r) for label, r in results.items()]
     cyc = cyclic_deltas(cb.campaign, sessions)
     run = RunSummary(
@@ -260,7 +262,9 @@ def test_csv_text_refuses_rows_that_are_not_its_columns() -> None:
 def test_the_parts_round_trip(live: Live) -> None:
     """The objects inside the kinds: flap result and samples, reference heights, lead-lag, reference."""
     r = live.results["750rpm-col4-down"]
-    assert _json(FlapResult.from_dict(json.loads(_json(r.flap.to_dict()))).to_dict()) == _json(r.flap.to_dict())
+    assert _json(FlapResult.from_dict(json.loads(_json(r.flap.to_dict()))).to_dict()) == _json(
+        r.flap.to_dict()
+    )
     s = FlapSamples.from_dict(r.flap.samples.to_dict())
     assert np.array_equal(s.used, r.flap.samples.used) and s.used.dtype == np.bool_
     h = live.reference.heights
@@ -320,7 +324,13 @@ def test_cyclic_results_are_the_typed_deltas_json(live: Live, small_campaign: Pa
 def test_an_unpaired_or_failed_cyclic_session_is_a_row_with_its_reason() -> None:
     data = {
         "cyclic": [
-            {"label": "c2", "base_label": None, "failure": "no 0-cyclic session at 750 r/min", "deltas": [], "fit": None}
+            {
+                "label": "c2",
+                "base_label": None,
+                "failure": "no 0-cyclic session at 750 r/min",
+                "deltas": [],
+                "fit": None,
+            }
         ]
     }
     c = CyclicResults.from_dict(data)
