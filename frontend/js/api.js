@@ -106,13 +106,21 @@ export function sleep(ms) {
   return new Promise((resolve) => setTimeout(resolve, ms));
 }
 
+/** The file name of a Content-Disposition header (`attachment; filename="..."`), or null. */
+export function attachmentName(header) {
+  const match = /filename="([^"]+)"/.exec(header || "");
+  return match ? match[1] : null;
+}
+
 /**
- * Download an API CSV route as a file. Plain links work when reads are open; with a
- * token saved, the file is fetched with it so that a read-protected API serves it too.
+ * Download an API CSV (or zip) route as a file, named as the API's Content-Disposition says.
+ * Plain links work when reads are open; with a token saved, the file is fetched with it so
+ * that a read-protected API serves it too.
  */
-export async function downloadWithToken(href, filename) {
+export async function downloadWithToken(href) {
   const response = await fetch(href, { headers: authHeaders() });
   if (!response.ok) throw await errorOf(response);
+  const filename = attachmentName(response.headers.get("Content-Disposition")) || href.split("/").pop();
   const blob = await response.blob();
   const url = URL.createObjectURL(blob);
   const a = document.createElement("a");

@@ -101,17 +101,18 @@ export function table(columns, rows, { caption, className = "data" } = {}) {
 
 /** A link to an API CSV route; with a saved token the file is fetched with it. */
 export function csvLink(href, label) {
-  const filename = href.split("/").pop();
+  // `download` without a name: the file is named as the API's Content-Disposition says
+  // (<campaign>_<session>_<kind>.csv), not after the route.
   return h(
     "a",
     {
       href,
       class: "csv-link",
-      download: filename,
+      download: "",
       onclick: (ev) => {
         if (!getToken()) return;
         ev.preventDefault();
-        downloadWithToken(href, filename).catch((err) => window.alert(`Download failed: ${err.message}`));
+        downloadWithToken(href).catch((err) => window.alert(`Download failed: ${err.message}`));
       },
     },
     label,

@@ -139,15 +139,21 @@ async function renderCyclic(campaign) {
   if (key === lastCyclic) return;
   lastCyclic = key;
   const section = document.getElementById("cyclic-section");
-  const step = 360 / campaign.spec.azimuths_per_rev;
-  const entries = normCyclic(raw, (i) => (campaign.spec.azimuth0_deg || 0) + i * step);
+  const entries = normCyclic(raw);
   if (!entries.length) {
     section.hidden = true;
     return;
   }
   section.hidden = false;
   if (!section.querySelector(".csv-links")) {
-    section.append(h("ul", { class: "csv-links" }, h("li", {}, csvLink(`${API}/campaigns/${encodeURIComponent(campaignId)}/cyclic.csv`, "cyclic.csv"))));
+    const base = `${API}/campaigns/${encodeURIComponent(campaignId)}`;
+    const links = [
+      ["cyclic.csv", "cyclic.csv: the deltas per azimuth with the fit"],
+      ["cyclic_fits.csv", "cyclic_fits.csv: the fit of each cyclic session"],
+      ["cyclic_marker_fits.csv", "cyclic_marker_fits.csv: the fit per marker"],
+      ["cyclic_marker_deltas.csv", "cyclic_marker_deltas.csv: the deltas per marker"],
+    ];
+    section.append(h("ul", { class: "csv-links" }, links.map(([file, label]) => h("li", {}, csvLink(`${base}/${file}`, label)))));
   }
   await drawCyclic("cyclic-campaign-plot", entries, null);
   const where = entries.find((e) => e.r_over_R !== null);
@@ -158,6 +164,19 @@ async function renderCyclic(campaign) {
     section.querySelector(".plot").after(note);
   }
   note.textContent = [where ? `Flap minus the flap at 0 cyclic, at r/R = ${fmt(where.r_over_R, 2)}, with the sine fit d0 sin(\u03c8 + d2) + d3.` : "", ...notes].join(" ");
+}
+
+function renderDownloads() {
+  const list = document.getElementById("campaign-downloads");
+  if (list.children.length) return;
+  const base = `${API}/campaigns/${encodeURIComponent(campaignId)}`;
+  const links = [
+    [`${base}/export.zip`, "Download all (zip): every CSV of every session and of the campaign"],
+    [`${base}/sessions.csv`, "sessions.csv: one row per session, what its frames gave"],
+    [`${base}/hub_residuals.csv`, "hub_residuals.csv: the reference's markers about the shaft axis"],
+  ];
+  list.replaceChildren(...links.map(([href, label]) => h("li", {}, csvLink(href, label))));
+  list.querySelector("a").id = "campaign-export";
 }
 
 async function refresh() {
@@ -175,6 +194,7 @@ async function refresh() {
   breadcrumbs([["Campaigns", "/"], [campaign.name]]);
   renderInfo(campaign);
   renderSessions(campaign);
+  renderDownloads();
   await renderCyclic(campaign);
   return campaign;
 }

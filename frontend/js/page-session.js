@@ -5,7 +5,7 @@
 import { API, getJSON, getToken, postEmpty, sleep } from "./api.js";
 import { breadcrumbs, clearMessage, fmt, fmtCollective, h, mountHeader, pathId, showMessage, stageText, statusBadge } from "./dom.js";
 import { drawCyclic, drawLeadlag, drawPoints } from "./figures.js";
-import { normCyclic, normLaws, normLeadlag, normModes } from "./shapes.js";
+import { normCyclic, normLaws, normLeadlag, normModes, normPoints } from "./shapes.js";
 import { renderCounts, renderCsvLinks, renderFlapTable } from "./session-tables.js";
 import { LawView, ModesView } from "./session-views.js";
 
@@ -103,31 +103,29 @@ function renderState(session, campaign) {
   }
 }
 
-async function fetchResults(session, campaign) {
+async function fetchResults(session) {
   const base = `${API}/sessions/${enc(session.id)}`;
   const fits = hasFits(session);
   const tables = hasTables(session);
   const [flap, points, summary, modes, laws, leadlag, cyclic] = await Promise.all([
     getJSON(`${base}/flap`),
-    getJSON(`${base}/points`),
+    tables ? getJSON(`${base}/points`) : null,
     tables ? getJSON(`${base}/summary`) : null,
     fits ? getJSON(`${base}/modes`) : null,
     fits ? getJSON(`${base}/laws`) : null,
     fits ? getJSON(`${base}/leadlag`) : null,
     session.role === "measurement" && fits
       ? getJSON(`${API}/campaigns/${enc(session.campaign_id)}/cyclic`).catch((err) => ({ error: err.message }))
-      : [],
+      : null,
   ]);
-  const step = 360 / session.azimuths_per_rev;
-  const azimuth0 = (campaign && campaign.spec.azimuth0_deg) || 0;
   return {
     flap,
-    points,
+    points: normPoints(points),
     summary,
     modes: normModes(modes),
     laws: normLaws(laws),
     leadlag: normLeadlag(leadlag),
-    cyclic: cyclic && cyclic.error ? [] : normCyclic(cyclic, (i) => azimuth0 + i * step),
+    cyclic: cyclic && cyclic.error ? [] : normCyclic(cyclic),
     cyclicError: cyclic && cyclic.error ? cyclic.error : null,
     fits,
   };
@@ -146,7 +144,7 @@ async function renderCyclic(session, entries, error) {
     showMessage(message, "error", `The campaign's cyclic-pitch deltas could not be read: ${error}`);
     return;
   }
-  const mine = entries.filter((e) => e.label === session.label || e.session_id === session.id || e.base_label === session.label);
+  const mine = entries.filter((e) => e.label === session.label || e.base_label === session.label);
   const tableHolder = document.getElementById("cyclic-table");
   if (!mine.length) {
     document.getElementById("cyclic-plot").hidden = true;
@@ -238,7 +236,7 @@ async function update() {
   const sig = await signature(session);
   if (sig !== state.signature) {
     state.signature = sig;
-    state.results = await fetchResults(session, state.campaign);
+    state.results = await fetchResults(session);
     await renderResults();
   }
   document.body.dataset.sessionStatus = session.status;

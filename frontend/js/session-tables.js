@@ -5,15 +5,27 @@ import { csvLink, fmt, h, table } from "./dom.js";
 
 const enc = encodeURIComponent;
 
-function scalarEntries(obj, prefix = "") {
-  const out = [];
-  if (!obj || typeof obj !== "object") return out;
-  for (const [k, v] of Object.entries(obj)) {
-    const key = prefix ? `${prefix}.${k}` : k;
-    if (v === null || typeof v !== "object") out.push([key, v]);
-    else if (!Array.isArray(v)) out.push(...scalarEntries(v, key));
-  }
-  return out;
+/** The summary's figures (SessionSummaryOut), as summary.csv has them. */
+function summaryEntries(s) {
+  if (!s) return [];
+  const range = (r, end) => (r ? r[end] : null);
+  return [
+    ["frames total", s.frames_total],
+    ["frames used", s.frames_used],
+    ["frames skipped", s.frames_skipped.length],
+    ["frames without ids", s.frames_without_ids],
+    ["points", s.points],
+    ["revolutions", s.revolutions],
+    ["mode fit rms min mm", range(s.mode_fit_rms_mm, "min")],
+    ["mode fit rms max mm", range(s.mode_fit_rms_mm, "max")],
+    ["mode failures", Object.keys(s.mode_failures).length],
+    ["flap min mm", range(s.flap_mm, "min")],
+    ["flap max mm", range(s.flap_mm, "max")],
+    ["missing reference", s.missing_reference.length],
+    ["warnings", s.warnings.length],
+    ...Object.entries(s.rejected).map(([reason, n]) => [`rejected › ${reason}`, n]),
+    ...(s.error ? [["error", s.error]] : []),
+  ];
 }
 
 /** Frames, samples used and rejected (2 sigma), fits, and the summary's own figures. */
@@ -36,8 +48,8 @@ export function renderCounts(holder, session, results) {
     if (results.modes.failures.length) rows.push({ what: "Azimuths whose mode fit failed", value: results.modes.failures.length });
     rows.push({ what: "Markers with a time law", value: results.laws.filter((l) => l.harmonics.length).length });
   }
-  const summary = scalarEntries(results.summary).map(([k, v]) => ({
-    what: k.replaceAll("_", " ").replaceAll(".", " \u203a "),
+  const summary = summaryEntries(results.summary).map(([what, v]) => ({
+    what,
     value: typeof v === "number" && !Number.isInteger(v) ? fmt(v, 3) : v,
   }));
   holder.replaceChildren(
@@ -70,24 +82,31 @@ export function renderCounts(holder, session, results) {
   }
 }
 
-/** Links to every CSV route that has data for this session. */
+/** Links to every CSV of this session (its kinds, docs/results.md), and to all of them in one zip. */
 export function renderCsvLinks(list, session, results) {
   const base = `${API}/sessions/${enc(session.id)}`;
   const links = [
     [`${base}/flap.csv`, "flap.csv: flap per azimuth and marker"],
-    [`${base}/points.csv`, "points.csv: hub-frame points"],
+    [`${base}/flap_full.csv`, "flap_full.csv: the same with the standard errors"],
+    [`${base}/points.csv`, "points.csv: hub- and rig-frame points"],
   ];
   if (results.summary) links.push([`${base}/summary.csv`, "summary.csv: counts and figures"]);
   if (results.fits) {
     links.push(
       [`${base}/modes.csv`, "modes.csv: mode fits per azimuth"],
       [`${base}/laws.csv`, "laws.csv: harmonics per marker"],
-      [`${base}/spectra.csv`, "spectra.csv: spectra per marker"],
+      [`${base}/spectrum.csv`, "spectrum.csv: spectra per marker"],
+      [`${base}/paper_fit.csv`, "paper_fit.csv: the paper's fit per marker"],
+      [`${base}/series.csv`, "series.csv: each marker's series of revolutions"],
       [`${base}/leadlag.csv`, "leadlag.csv: lead-lag per azimuth"],
     );
     if (results.cyclic.length) links.push([`${API}/campaigns/${enc(session.campaign_id)}/cyclic.csv`, "cyclic.csv: the campaign's cyclic deltas"]);
   }
-  list.replaceChildren(...links.map(([href, label]) => h("li", {}, csvLink(href, label))));
+  if (session.role === "reference") links.push([`${base}/hub_residuals.csv`, "hub_residuals.csv: the hub frame's markers"]);
+  const items = links.map(([href, label]) => h("li", {}, csvLink(href, label)));
+  const all = csvLink(`${base}/export.zip`, "Download all (zip): every CSV above with a README of the columns");
+  all.id = "session-export";
+  list.replaceChildren(h("li", {}, all), ...items);
 }
 
 /** The flap table, formats.md's columns. */

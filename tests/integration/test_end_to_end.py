@@ -3,25 +3,28 @@ by a Celery worker, gives the same flap tables as `flapscope process` on the sam
 a session streamed pair by pair gives the same as the uploaded one; on PostgreSQL + Redis
 and on the embedded default (SQLite + filesystem broker).
 
-Same code, same frames, same calibration: the tables agree to floating-point rounding
-(the worker sums the same numbers, maybe in another order), so the tolerance is 1e-9 mm
-(and 1e-12 relative) where flap values are tens of millimetres (support.flap_tables).
+Same code, same frames, same calibration, the same typed results stored as their to_dict():
+every CSV the API serves is byte for byte the file `flapscope process` writes of the same
+kind. (The flap tables are also compared as numbers, to 1e-9 mm and 1e-12 relative, where
+the streamed session is set against the uploaded one: support.flap_tables.)
 The tiny campaign, its zip and `flapscope process`'s tables on it are fixtures of
 conftest.py, rendered and processed once per run.
 """
 
 from __future__ import annotations
 
-import csv
 import io
 import json
 import time
+import zipfile
 from pathlib import Path
 from typing import Any
 
 import pytest
 from support.flap_tables import ABS_MM, COLUMNS, REL, assert_same_table, parse_flap_csv
 from support.stack import Stack
+
+from flapscope.pipeline.kinds import TABLE_KINDS
 
 pytestmark = pytest.mark.integration
 
@@ -54,29 +57,37 @@ def check_against_process(stack: Stack, created: dict[str, Any], processed: Path
         assert_same_table(api_flap(stack, s["id"]), want, s["label"])
 
 
-def check_results_of_every_kind(c: Any, created: dict[str, Any], processed: Path) -> None:
-    """Modes, laws, spectra, lead-lag and points of each measurement session: as many rows as
-    `flapscope process` wrote, and their CSV forms one row per item."""
+def check_every_csv_is_the_bytes_of_flapscope_process(
+    c: Any, created: dict[str, Any], processed: Path
+) -> None:
+    """Every CSV the API serves, session by session and for the campaign, byte for byte the file
+    `flapscope process` wrote of the same kind (both are csv_text of the same typed result), and
+    the campaign's zip holds the same files."""
+    compared = []
     for s in created["sessions"]:
-        if s["label"] == "50rpm-col0":
-            continue
-        base = f"/api/v1/sessions/{s['id']}"
-        modes = c.get(f"{base}/modes").json()
-        want_modes = list(csv.DictReader(io.StringIO((processed / s["label"] / "modes.csv").read_text())))
-        assert [m["azimuth_index"] for m in modes] == [int(r["azimuth_index"]) for r in want_modes]
-        laws = c.get(f"{base}/laws").json()
-        want_laws = json.loads((processed / s["label"] / "laws.json").read_text())["laws"]
-        assert [law["marker_id"] for law in laws] == [law["marker_id"] for law in want_laws]
-        n_harmonics = sum(len(law["harmonic_fit"]["harmonics"]) for law in laws if law["harmonic_fit"])
-        assert len(c.get(f"{base}/laws.csv").text.splitlines()) >= 1 + n_harmonics
-        spectra = c.get(f"{base}/spectra").json()
-        assert [sp["marker_id"] for sp in spectra] == [law["marker_id"] for law in laws]
-        n_bins = sum(len(sp["spectrum"]["amplitude_mm"]) for sp in spectra if sp["spectrum"])
-        assert len(c.get(f"{base}/spectra.csv").text.splitlines()) == 1 + n_bins
-        assert c.get(f"{base}/leadlag.csv").status_code == 200
-        points = c.get(f"{base}/points.csv").text.splitlines()
-        want_points = (processed / s["label"] / "points.csv").read_text().splitlines()
-        assert len(points) == len(want_points)
+        for path in sorted((processed / s["label"]).glob("*.csv")):
+            r = c.get(f"/api/v1/sessions/{s['id']}/{path.stem}.csv")
+            assert r.status_code == 200, (s["label"], path.name, r.text)
+            assert r.content == path.read_bytes(), (
+                f"{s['label']}/{path.name} differs from flapscope process's"
+            )
+            compared.append(f"{s['label']}/{path.name}")
+    for path in sorted(processed.glob("*.csv")):
+        r = c.get(f"/api/v1/campaigns/{created['id']}/{path.stem}.csv")
+        assert r.status_code == 200, (path.name, r.text)
+        assert r.content == path.read_bytes(), f"{path.name} differs from flapscope process's"
+        compared.append(path.name)
+    # Every kind `flapscope process` writes was compared (a measurement session has them all).
+    files = {p.split("/")[-1] for p in compared}
+    assert files == {f"{k.kind}.csv" for k in TABLE_KINDS if k.file is not None}, files
+    r = c.get(f"/api/v1/campaigns/{created['id']}/export.zip")
+    assert r.status_code == 200
+    with zipfile.ZipFile(io.BytesIO(r.content)) as zf:
+        # ... and each session's summary.csv, the platform's own (its row of sessions.csv).
+        summaries = {f"{s['label']}/summary.csv" for s in created["sessions"]}
+        assert {n for n in zf.namelist() if n.endswith(".csv")} == set(compared) | summaries
+        for name in compared:
+            assert zf.read(name) == (processed / name).read_bytes(), name
 
 
 def test_an_uploaded_campaign_gives_the_flap_tables_of_flapscope_process(
@@ -90,8 +101,8 @@ def test_an_uploaded_campaign_gives_the_flap_tables_of_flapscope_process(
     with pg_stack.client() as c:
         campaign = c.get(f"/api/v1/campaigns/{created['id']}").json()
         assert {s["status"] for s in campaign["sessions"]} == {"succeeded"}
-        cyclic = c.get(f"/api/v1/campaigns/{created['id']}/cyclic").json()
-        check_results_of_every_kind(c, created, processed)
+        cyclic = c.get(f"/api/v1/campaigns/{created['id']}/cyclic").json()["cyclic"]
+        check_every_csv_is_the_bytes_of_flapscope_process(c, created, processed)
     want = json.loads((processed / "cyclic.json").read_text())["cyclic"]
     assert [(e["label"], e["base_label"]) for e in cyclic] == [(e["label"], e["base_label"]) for e in want]
     for got_e, want_e in zip(cyclic, want, strict=True):
