@@ -66,12 +66,18 @@ def test_campaign_page_shows_the_sessions_states(page: Any, platform: Any) -> No
     assert f"{len(doctor['frames'])} of {len(doctor['frames'])} probed reference frames give points" in check
     assert doctor["ok"] is True
     # The campaign's cyclic deltas, as the API gives them.
-    cyclic = platform.get(f"/api/v1/campaigns/{platform.campaign_id}/cyclic")
+    cyclic = platform.get(f"/api/v1/campaigns/{platform.campaign_id}/cyclic")["cyclic"]
     entry = next(c for c in cyclic if c["label"] == CYCLIC)
     page.wait_plotted("cyclic-campaign-plot")
     deltas = page.trace("cyclic-campaign-plot", f"deltas:{CYCLIC}")
     assert deltas["y"] == [d["delta_mm"] for d in entry["deltas"]]
     assert f"r/R = {entry['r_over_R']:.2f}" in page.page.text_content("#cyclic-section")
+    # "Download all": the campaign's zip, named after it.
+    href = page.page.get_attribute("#campaign-export", "href")
+    assert href == f"/api/v1/campaigns/{platform.campaign_id}/export.zip"
+    with page.page.expect_download() as info:
+        page.page.click("#campaign-export")
+    assert info.value.suggested_filename == f"{campaign['name']}.zip"
     page.screenshot("campaign")
 
     # Tick two sessions from the keyboard and compare them.
@@ -92,6 +98,8 @@ def test_compare_page_overlays_and_sweep(page: Any, platform: Any) -> None:
         label: platform.get(f"/api/v1/compare?sessions={platform.sessions[label]}")["sessions"][0]
         for label in labels
     }
+    for d in data.values():  # the documented shapes: ModeSetOut and TimeLawsOut
+        d["modes"], d["laws"] = d["modes"]["fits"], d["laws"]["laws"]
     page.goto(f"/compare?sessions={','.join(ids)}")
     page.page.wait_for_selector("body[data-ready='1']")
 

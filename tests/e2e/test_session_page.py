@@ -37,6 +37,19 @@ def results(platform: Any, label: str) -> dict[str, Any]:
     out = {"id": sid, "campaign": platform.get(f"/api/v1/campaigns/{platform.campaign_id}")}
     for kind in ("flap", "modes", "laws", "leadlag", "points", "summary"):
         out[kind] = platform.get(f"{base}/{kind}")
+    # The documented shapes (backend/result_schemas.py), as rows to compare with the plots.
+    out["modes"] = out["modes"]["fits"]
+    out["laws"] = out["laws"]["laws"]
+    ll = out["leadlag"]
+    cols = ("azimuth_index", "azimuth_deg", "lag_deg", "lag_std_deg", "n_used", "n_rejected")
+    out["leadlag"] = [dict(zip(cols, v, strict=True)) for v in zip(*(ll[c] for c in cols), strict=True)]
+    pts = out["points"]
+    out["points"] = [
+        {"revolution": rev, "azimuth_index": az, "marker_id": m, "x_mm": x, "y_mm": y, "z_mm": z}
+        for rev, az, m, (x, y, z) in zip(
+            pts["revolution"], pts["azimuth_index"], pts["marker_id"], pts["xyz_hub_mm"], strict=True
+        )
+    ]
     return out
 
 
@@ -203,26 +216,42 @@ def test_lead_lag_points_counts_and_csv(page: Any, platform: Any) -> None:
         "points.csv",
         "modes.csv",
         "laws.csv",
-        "spectra.csv",
+        "spectrum.csv",
+        "paper_fit.csv",
+        "series.csv",
         "leadlag.csv",
         "summary.csv",
+        "flap_full.csv",
+        "export.zip",
     } <= names
+    csvs = {}
     for href in hrefs:
         got = httpx.get(f"{platform.base_url}{href}", timeout=60.0)
         assert got.status_code == 200, href
+        if href.endswith(".zip"):
+            archive = got.content
+            continue
         assert got.headers["content-type"].startswith("text/csv"), href
+        csvs[href.rsplit("/", 1)[1]] = got.text
+    # "Download all": the zip holds the session's every CSV, the same bytes, and a README.
+    label = next(s["label"] for s in r["campaign"]["sessions"] if s["id"] == r["id"])
+    with zipfile.ZipFile(io.BytesIO(archive)) as zf:
+        for name, text in csvs.items():
+            if name != "cyclic.csv":
+                assert zf.read(f"{label}/{name}").decode() == text, name
+        assert "README.md" in zf.namelist()
     flap_csv = httpx.get(f"{platform.base_url}/api/v1/sessions/{r['id']}/flap.csv", timeout=60.0).text
     assert flap_csv.splitlines()[0] == FLAP_COLUMNS
     assert len(list(csv.DictReader(io.StringIO(flap_csv)))) == len(r["flap"])
     # A link downloads the file in the browser too.
     with page.page.expect_download() as info:
         page.page.click("#csv-links a[href$='/flap.csv']")
-    assert info.value.suggested_filename == "flap.csv"
+    assert info.value.suggested_filename == f"{r['campaign']['name']}_{label}_flap.csv"
     page.screenshot("session-full")
 
 
 def test_cyclic_deltas_with_their_sine_fit(page: Any, platform: Any) -> None:
-    cyclic = platform.get(f"/api/v1/campaigns/{platform.campaign_id}/cyclic")
+    cyclic = platform.get(f"/api/v1/campaigns/{platform.campaign_id}/cyclic")["cyclic"]
     entry = next(c for c in cyclic if c["label"] == CYCLIC)
     assert entry["base_label"] == DOWN
     page.goto(f"/sessions/{platform.sessions[CYCLIC]}")
