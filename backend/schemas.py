@@ -23,7 +23,6 @@ from backend.states import (
 T = TypeVar("T")
 
 
-
 class ErrorOut(BaseModel):
     detail: str = Field(description="what is wrong, and what to do about it")
     issues: list[str] | None = Field(default=None, description="every problem, when there are several")
