@@ -282,8 +282,7 @@ def get_spectrum(session_id: SessionId, platform: PlatformDep, _token: ReadToken
     "/{session_id}/spectra",
     response_model=list[SpectrumRow],
     responses=_RESULT_ERRORS,
-    summary="The spectrum's former route: the same as /spectrum",
-    deprecated=True,
+    summary="spectra: the spectrum's former route, kept working: the same as /spectrum",
 )
 def get_spectra(session_id: SessionId, platform: PlatformDep, _token: ReadToken) -> Any:
     return _json(platform, session_id, "spectrum")
