@@ -278,7 +278,7 @@ def test_reference_session_says_what_it_is(page: Any, platform: Any) -> None:
     assert "reference session" in page.page.text_content("#session-message")
     for section in ("modes-section", "law-section", "cyclic-section", "leadlag-section"):
         assert page.page.is_hidden(f"#{section}"), section
-    assert page.trace("points-plot", "points")["z"] == [p["z_mm"] for p in points]
+    assert page.trace("points-plot", "points")["z"] == [xyz[2] for xyz in points["xyz_hub_mm"]]
     page.screenshot("session-reference")
 
 
