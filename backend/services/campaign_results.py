@@ -21,7 +21,7 @@ CYCLIC = "cyclic"
 
 def refresh_cyclic(db: DB, campaign_id: str) -> None:
     """Compute and store the campaign's cyclic deltas from its fitted measurement sessions."""
-    from backend.services.processing import _session_spec
+    from backend.services.jobs import session_spec
     from flapscope import pipeline
 
     campaign = repo.lock_campaign(db, campaign_id)
@@ -38,7 +38,7 @@ def refresh_cyclic(db: DB, campaign_id: str) -> None:
     )
     flaps = repo.fits_of_kind(db, [s.id for s in sessions], "flap")
     pairs = [
-        (_session_spec(s, []), FlapTable.from_dict(flaps[s.id].data))
+        (session_spec(s, []), FlapTable.from_dict(flaps[s.id].data))
         for s in sessions
         if s.id in flaps and not flaps[s.id].provisional
     ]

@@ -8,7 +8,9 @@ redelivered step sends again what the stored state says is next (its first deliv
 messages may be lost). Rows are locked in one order everywhere (the reference session, then
 the session, then its job) so that no two steps can deadlock. How measurement sessions
 follow their reference (wait, fail with it, restart with it) is in
-:mod:`backend.services.reference`.
+:mod:`backend.services.reference`; the scene every frame is measured with, in
+:mod:`backend.services.scene`; the context, locks and session spec the steps share, in
+:mod:`backend.services.jobs`.
 
 Long work (decoding, detection, fitting) runs outside any transaction: a step reads in one
 short transaction, computes, and writes in another.
@@ -20,18 +22,18 @@ import hashlib
 import json
 import logging
 from collections import OrderedDict
-from dataclasses import dataclass
 from typing import Any
 
 from sqlalchemy.orm import Session as DB
 
 from backend import repository as repo
-from backend.db import Database, enqueue_after_commit
+from backend.db import enqueue_after_commit
 from backend.models import Job, Session, utcnow
 from backend.services import reference
 from backend.services.campaign_results import refresh_cyclic
+from backend.services.jobs import Context, JobGone, locked, locked_job, locked_with_reference, session_spec
 from backend.services.reference import mark_failed as _fail
-from backend.settings import Settings
+from backend.services.scene import SceneUnmeasured, SceneWait, ensure_scene, hold_for_scene
 from backend.states import (
     CalibrationStatus,
     FrameStatus,
@@ -43,13 +45,7 @@ from backend.states import (
     Stage,
     TaskName,
 )
-from backend.storage import Storage, StorageError, StoredBundle
-from flapscope.formats import (
-    Frame as FrameSpec,
-)
-from flapscope.formats import (
-    Session as SessionSpec,
-)
+from backend.storage import StorageError, StoredBundle
 from flapscope.formats import (
     parse_calibration,
     parse_calibration_images,
@@ -60,19 +56,6 @@ from flapscope.pipeline.kinds import table_kind
 log = logging.getLogger(__name__)
 
 MEASURED_SHARE = 0.9  # of a job's progress; the fit is the rest
-
-
-class JobGone(LookupError):
-    """The job (or its session or campaign) was deleted: the task has nothing to do."""
-
-
-@dataclass
-class Context:
-    """What a task needs: the database, the storage and the settings of this process."""
-
-    database: Database
-    storage: Storage
-    settings: Settings
 
 
 _MEASURERS: OrderedDict[tuple[str, str, str], Any] = OrderedDict()
@@ -97,150 +80,12 @@ def _measurer(campaign_spec: dict[str, Any], solved: dict[str, Any], scene: dict
     return _MEASURERS[key]
 
 
-class SceneUnmeasured(ValueError):
-    """The scene could not be measured from the probed frames; the message says why."""
-
-
-class SceneWait(LookupError):
-    """The campaign's reference session has no frame yet to measure the scene from."""
-
-
-def _probe_frames(db: DB, ref: Session) -> list[tuple[str, str, str, str, str]]:
-    """The reference's frames to measure the scene from, chosen as `flapscope process` chooses
-    them: (name, left key, left sha, right key, right sha)."""
-    from flapscope.pipeline import probe_frames
-
-    rows = repo.list_frames(db, ref.id)
-    specs = [FrameSpec(f.revolution, f.azimuth_index, f.left_path, f.right_path, f.time_s) for f in rows]
-    chosen = {(f.revolution, f.azimuth_index) for f in probe_frames(specs, ref.azimuths_per_rev)}
-    return [
-        (f.left_path, f.left_key, f.left_sha256, f.right_key, f.right_sha256)
-        for f in rows
-        if (f.revolution, f.azimuth_index) in chosen
-    ]
-
-
-def ensure_scene(ctx: Context, job_id: str) -> dict[str, Any]:
-    """The campaign's scene prior, measured once, from a few first frames of its reference
-    session (as `flapscope process` measures it, so that both measure every frame alike),
-    and checked by flapscope's doctor; the check is kept for the campaign page.
-
-    The first worker to need it measures it; the first to finish keeps it (two would keep the
-    same) and sends on the jobs whose frames waited for it. Raises JobGone; SceneWait while
-    the campaign has no reference session with a frame; SceneUnmeasured when no probed frame
-    shows a stereo marker pair.
-    """
-    from flapscope.formats.images import ImageError, decode_image
-    from flapscope.pipeline import diagnose
-
-    with ctx.database.transaction() as db:
-        job = repo.get_job(db, job_id)
-        if job is None:
-            raise JobGone(f"job {job_id} no longer exists")
-        calibration = repo.get_calibration(db, job.campaign_id)
-        campaign = repo.get_campaign(db, job.campaign_id)
-        if calibration is None or campaign is None:
-            raise JobGone(f"campaign {job.campaign_id} no longer exists")
-        if calibration.scene is not None:
-            return dict(calibration.scene)
-        if calibration.solved is None:
-            raise SceneWait("the campaign's calibration is not solved")
-        ref = repo.reference_session(db, job.campaign_id)
-        probe = [] if ref is None else _probe_frames(db, ref)
-        if ref is None or not probe:
-            raise SceneWait("the campaign's reference session has no frame yet")
-        label = ref.label
-        ref_spec = _session_spec(ref, repo.list_frames(db, ref.id), every=True)
-        campaign_obj = parse_campaign(campaign.spec, "campaign.json")
-        cal_obj = parse_calibration(calibration.solved, "calibration.json")
-    pairs = []
-    unreadable = []
-    for name, lkey, lsha, rkey, rsha in probe:
-        try:
-            left = decode_image(ctx.storage.get(lkey, sha=lsha), f"{label}/{name} (left)")
-            right = decode_image(ctx.storage.get(rkey, sha=rsha), f"{label}/{name} (right)")
-            pairs.append((name, left, right))
-        except (ImageError, StorageError) as exc:
-            unreadable.append(str(exc))
-    diagnosis = diagnose(campaign_obj, cal_obj, ref_spec, pairs)
-    report = {**diagnosis.to_dict(), "unreadable": unreadable, "session": label}
-    with ctx.database.transaction() as db:
-        calibration = repo.get_calibration(db, job.campaign_id, lock=True)
-        if calibration is None:
-            raise JobGone(f"campaign {job.campaign_id} no longer exists")
-        if calibration.scene is None:
-            calibration.doctor = report  # on the campaign page, whether or not a scene came of it
-            if diagnosis.scene is not None:
-                calibration.scene = diagnosis.scene.to_dict()
-        scene = None if calibration.scene is None else dict(calibration.scene)
-    if scene is not None:
-        # Its own transaction: sessions and jobs are locked before the calibration everywhere.
-        with ctx.database.transaction() as db:
-            reference.wake_for_scene(db, job.campaign_id, ctx.settings.chunk_frames)
-        return scene
-    errors = [f.what for f in diagnosis.findings if f.severity == "error"]
-    raise SceneUnmeasured(
-        f"the scene (marker sizes, depths) could not be measured from reference session {label!r}: "
-        + ("; ".join(errors) or "no frame could be read: " + "; ".join(unreadable[:3]))
-    )
-
-
-def _hold_for_scene(ctx: Context, job_id: str, frame_ids: list[str]) -> None:
-    """Park a measurement session's job until the reference's scene is measured; fail it if the
-    reference has failed; measure the chunk again if the scene came meanwhile."""
-    with ctx.database.transaction() as db:
-        ref, session, job = _locked_with_reference(db, job_id)
-        if session is None or job.status != JobStatus.RUNNING:
-            return
-        calibration = repo.get_calibration(db, job.campaign_id)
-        if calibration is not None and calibration.scene is not None:
-            enqueue_after_commit(db, TaskName.MEASURE_FRAMES, job.id, frame_ids)
-        elif ref is not None and ref.status == SessionStatus.FAILED:
-            _fail(job, session, reference.failed_reason(db, ref), reason_code=ReasonCode.REFERENCE_FAILED)
-        else:
-            reference.park_for_scene(job, session, ref)
-
-
-def _job(db: DB, job_id: str) -> Job:
-    job = repo.get_job(db, job_id, lock=True)
-    if job is None:
-        raise JobGone(f"job {job_id} no longer exists")
-    return job
-
-
-def _locked(db: DB, job_id: str) -> tuple[Session | None, Job]:
-    """The job's session then the job, both locked, in the one order used everywhere."""
-    job = repo.get_job(db, job_id)
-    if job is None:
-        raise JobGone(f"job {job_id} no longer exists")
-    session = repo.get_session(db, job.session_id, lock=True) if job.session_id else None
-    if job.session_id and session is None:
-        raise JobGone(f"the session of job {job_id} no longer exists")
-    return session, _job(db, job_id)
-
-
-def _locked_with_reference(db: DB, job_id: str) -> tuple[Session | None, Session | None, Job]:
-    """The campaign's reference session (for a measurement session's job), the job's session
-    and the job, all locked in the one order."""
-    job = repo.get_job(db, job_id)
-    if job is None:
-        raise JobGone(f"job {job_id} no longer exists")
-    first = repo.get_session(db, job.session_id) if job.session_id else None
-    ref = (
-        reference.lock_reference(db, job.campaign_id)
-        if first is not None and first.role != Role.REFERENCE
-        else None
-    )
-    session, job = _locked(db, job_id)
-    return ref, session, job
-
-
 def fail_job(ctx: Context, job_id: str, reason: str) -> None:
     """Record that a job failed, with a reason a person can act on; a reference's failure
     fails the measurement sessions waiting on it."""
     with ctx.database.transaction() as db:
         try:
-            session, job = _locked(db, job_id)
+            session, job = locked(db, job_id)
         except JobGone:
             return
         if job.status in (JobStatus.SUCCEEDED, JobStatus.FAILED):
@@ -269,7 +114,7 @@ def solve_calibration(ctx: Context, job_id: str) -> None:
     from flapscope.pipeline import solve_calibration as solve
 
     with ctx.database.transaction() as db:
-        job = _job(db, job_id)
+        job = locked_job(db, job_id)
         if job.status in (JobStatus.SUCCEEDED, JobStatus.FAILED):
             return
         calibration = repo.get_calibration(db, job.campaign_id, lock=True)
@@ -287,7 +132,7 @@ def solve_calibration(ctx: Context, job_id: str) -> None:
     except (ValueError, StorageError) as exc:
         solved, report, error = None, None, str(exc)
     with ctx.database.transaction() as db:
-        job = _job(db, job_id)
+        job = locked_job(db, job_id)
         calibration = repo.get_calibration(db, job.campaign_id, lock=True)
         if calibration is None:
             raise JobGone(f"campaign {job.campaign_id} no longer exists")
@@ -317,7 +162,7 @@ def solve_calibration(ctx: Context, job_id: str) -> None:
 def start_session(ctx: Context, job_id: str) -> None:
     """Queue detection of a session's pending frames in chunks (or its fit, if none are left)."""
     with ctx.database.transaction() as db:
-        ref, session, job = _locked_with_reference(db, job_id)
+        ref, session, job = locked_with_reference(db, job_id)
         if session is None or job.status in (JobStatus.SUCCEEDED, JobStatus.FAILED):
             return
         if job.status == JobStatus.RUNNING and job.stage != Stage.QUEUED:
@@ -406,7 +251,7 @@ def measure_frames(ctx: Context, job_id: str, frame_ids: list[str]) -> None:
         scene: dict[str, Any] | None = ensure_scene(ctx, job_id)
     except (SceneWait, SceneUnmeasured) as exc:
         if not is_reference:
-            _hold_for_scene(ctx, job_id, frame_ids)
+            hold_for_scene(ctx, job_id, frame_ids)
             return
         # The reference's own frames show nothing to measure the scene from: reported and
         # skipped, frame by frame, so that the job ends by the usual path (its fit says why).
@@ -424,7 +269,7 @@ def measure_frames(ctx: Context, job_id: str, frame_ids: list[str]) -> None:
             except (FrameError, StorageError) as exc:
                 results.append((fid, lsha + rsha, None, None, str(exc)))
     with ctx.database.transaction() as db:
-        session, job = _locked(db, job_id)
+        session, job = locked(db, job_id)
         if session is None or job.status != JobStatus.RUNNING:
             return
         revolutions = set()
@@ -456,27 +301,6 @@ def typed_results(tables: dict[str, Any]) -> dict[str, Any]:
     """The JSON to store of each result kind of a session: the ``to_dict()`` of every table whose
     JSON is its own (a view, such as flap_full or spectrum, is rebuilt from its kind's)."""
     return {kind: t.to_dict() for kind, t in tables.items() if table_kind(kind).json == kind}
-
-
-def _session_spec(session: Session, frames: list[Any], *, every: bool = False) -> SessionSpec:
-    """The session as flapscope's Session, with its measured frames (or ``every`` frame)."""
-    return SessionSpec(
-        campaign=str(session.spec.get("campaign", "")),
-        label=session.label,
-        role="reference" if session.role == Role.REFERENCE else "measurement",
-        rotor_speed_rpm=session.rotor_speed_rpm,
-        collective_deg=session.collective_deg,
-        cyclic_deg=session.cyclic_deg,
-        azimuths_per_rev=session.azimuths_per_rev,
-        frames=tuple(
-            FrameSpec(f.revolution, f.azimuth_index, f.left_path, f.right_path, f.time_s)
-            for f in frames
-            if every or f.status == FrameStatus.MEASURED
-        ),
-        collective_approach="up"
-        if session.collective_approach == "up"
-        else ("down" if session.collective_approach == "down" else None),
-    )
 
 
 def fit_session(ctx: Context, job_id: str, final: bool) -> None:
@@ -512,7 +336,7 @@ def fit_session(ctx: Context, job_id: str, final: bool) -> None:
         else:
             ready = True
         frames = repo.list_frames(db, session.id)
-        spec = _session_spec(session, frames)
+        spec = session_spec(session, frames)
         points = repo.frame_points(db, session.id)
         errors = [
             f"r{f.revolution} a{f.azimuth_index}: {f.error}" for f in frames if f.status == FrameStatus.FAILED
@@ -522,7 +346,7 @@ def fit_session(ctx: Context, job_id: str, final: bool) -> None:
             for f in frames
             if f.status == FrameStatus.FAILED
         ]
-        every = _session_spec(session, frames, every=True)
+        every = session_spec(session, frames, every=True)
         campaign_obj = parse_campaign(campaign.spec, "campaign.json")
         calibration = repo.get_calibration(db, campaign.id)
         solved = calibration.solved if calibration is not None else None
@@ -559,7 +383,7 @@ def fit_session(ctx: Context, job_id: str, final: bool) -> None:
     except ValueError as exc:  # ProcessingError: a reason a person can act on
         error = str(exc)
     with ctx.database.transaction() as db:
-        ref, session_row, job = _locked_with_reference(db, job_id)
+        ref, session_row, job = locked_with_reference(db, job_id)
         if session_row is None or job.status != JobStatus.RUNNING:
             return
         if session_row.role == Role.MEASUREMENT:
@@ -598,7 +422,7 @@ def _follow_reference(ctx: Context, job_id: str) -> None:
     """A measured measurement session whose reference was not fitted: wait for it (its fit
     wakes the session), fail with it if it failed, or fit now if it was fitted meanwhile."""
     with ctx.database.transaction() as db:
-        ref, session, job = _locked_with_reference(db, job_id)
+        ref, session, job = locked_with_reference(db, job_id)
         if (
             session is None
             or job.status != JobStatus.RUNNING
