@@ -78,7 +78,9 @@ def _cmd_doctor(args: argparse.Namespace) -> int:
                 frames.append((f.left, read_image(ref.bundle, f.left), read_image(ref.bundle, f.right)))
             except ImageError as exc:
                 problems.append(str(exc))
-    d = diagnose(cb.campaign, calibration, None if ref is None else ref.session, frames, calibration_error=error)
+    d = diagnose(
+        cb.campaign, calibration, None if ref is None else ref.session, frames, calibration_error=error
+    )
     if args.json:
         print(json.dumps({**d.to_dict(), "unreadable": problems}, indent=2))
     else:

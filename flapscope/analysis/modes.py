@@ -347,7 +347,9 @@ class ModeSet:
         Column("azimuth_index", "", "the azimuth trigger's index i"),
         Column("azimuth_deg", "deg", "psi = azimuth0_deg + i * 360 / azimuths_per_rev"),
         Column("order", "", "the polynomial's order P"),
-        Column("a{k}_mm", "mm", "coefficient a_k of flap(x) = sum_k a_k x^k, x = r/R; one column per k = 0..P"),
+        Column(
+            "a{k}_mm", "mm", "coefficient a_k of flap(x) = sum_k a_k x^k, x = r/R; one column per k = 0..P"
+        ),
         Column(
             "a{k}_std_mm",
             "mm",

@@ -24,7 +24,7 @@ from __future__ import annotations
 from flapscope.analysis.cyclic_results import CyclicResults
 from flapscope.doctor import Diagnosis, diagnose
 from flapscope.formats.exports import FLAP_COLUMNS, csv_text
-from flapscope.pipeline.campaign import cyclic_deltas, cyclic_results
+from flapscope.pipeline.campaign import cyclic_deltas
 from flapscope.pipeline.errors import ProcessingError
 from flapscope.pipeline.frames import (
     FrameError,
@@ -58,7 +58,6 @@ __all__ = [
     "coning_warning",
     "csv_text",
     "cyclic_deltas",
-    "cyclic_results",
     "diagnose",
     "flap_table_of",
     "measure_scene",

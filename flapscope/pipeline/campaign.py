@@ -2,8 +2,7 @@
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
-from typing import Any
+from collections.abc import Sequence
 
 from flapscope.analysis.cyclic import SessionDescriptor
 from flapscope.analysis.cyclic_results import DEFAULT_R_OVER_R, CyclicResults, cyclic_campaign
@@ -11,7 +10,7 @@ from flapscope.formats import Campaign, Session
 from flapscope.pipeline.session import SessionResult, flap_table_of
 from flapscope.rotor.flap import FlapTable
 
-Results = Sequence[tuple[Session, SessionResult | FlapTable | Mapping[str, Any]]]
+Results = Sequence[tuple[Session, SessionResult | FlapTable]]
 
 
 def cyclic_deltas(
@@ -19,8 +18,8 @@ def cyclic_deltas(
 ) -> CyclicResults:
     """Per cyclic session: its 0-cyclic base, the deltas at ``r_over_R`` and the 1/rev sine fit.
 
-    results: each measurement session with its result, flap table or stored
-    ``SessionResult.to_dict()``. Deltas per azimuth at r/R (through each session's mode
+    results: each measurement session with its result or its flap table (as the
+    platform stores it). Deltas per azimuth at r/R (through each session's mode
     fits, as the paper at 0.7 R) with their sine fit d0 sin(psi + d2) + d3, and the same
     fit per marker. A cyclic session without a unique base is listed with the reason.
     """
@@ -30,10 +29,3 @@ def cyclic_deltas(
         hinge_offset_mm=campaign.rotor.hinge_offset_mm,
         r_over_R=r_over_R,
     )
-
-
-def cyclic_results(
-    campaign: Campaign, results: Results, *, r_over_R: float = DEFAULT_R_OVER_R
-) -> list[dict[str, Any]]:
-    """cyclic.json's entries (``cyclic_deltas(...).to_dict()["cyclic"]``), as the platform serves them."""
-    return list(cyclic_deltas(campaign, results, r_over_R=r_over_R).to_dict()["cyclic"])

@@ -64,16 +64,6 @@ class ReferenceResult:
         flap = self.flap_table
         return {"flap": flap, "flap_full": flap.full(), "points": self.points}
 
-    # -- kept for the platform (backend/services/processing.py) until it uses the tables --
-
-    def flap_rows(self) -> list[dict[str, Any]]:
-        """``flap_table.rows()``: flap.csv's rows."""
-        return list(self.flap_table.rows())
-
-    def points_rows(self) -> list[dict[str, Any]]:
-        """``points.rows()``: points.csv's rows."""
-        return list(self.points.rows())
-
     def summary(self) -> dict[str, Any]:
         """The session's part of summary.json that the pipeline knows (no frames skipped, no state)."""
         return {

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -70,28 +70,6 @@ class SessionResult:
             "leadlag": LeadLagTable.empty() if self.leadlag is None else self.leadlag,
         }
 
-    # -- kept for the platform (backend/services/processing.py) until it uses the typed results --
-
-    def flap_rows(self) -> list[dict[str, Any]]:
-        """``flap_table.rows()``: one dict per azimuth and marker with exactly FLAP_COLUMNS keys."""
-        return list(self.flap.table.rows())
-
-    def modes_rows(self) -> list[dict[str, Any]]:
-        """Each fit's ``ModeFit.to_dict()`` without its covariance (the JSON the platform serves)."""
-        return [{k: v for k, v in f.to_dict().items() if k != "coef_cov"} for f in self.modes.fits]
-
-    def laws_rows(self) -> list[dict[str, Any]]:
-        """``laws.to_dict()["laws"]``: laws.json's entries."""
-        return list(self.laws.to_dict()["laws"])
-
-    def leadlag_rows(self) -> list[dict[str, Any]]:
-        """``leadlag.rows()`` (leadlag.csv's rows), or none."""
-        return [] if self.leadlag is None else list(self.leadlag.rows())
-
-    def points_rows(self) -> list[dict[str, Any]]:
-        """``points.rows()``: points.csv's rows."""
-        return list(self.points.rows())
-
     def summary(self) -> dict[str, Any]:
         """The session's part of summary.json that the pipeline knows (no frames skipped, no state)."""
         t = self.flap.table
@@ -105,26 +83,11 @@ class SessionResult:
             **self.counts,
         }
 
-    def to_dict(self) -> dict[str, Any]:
-        """The results the platform stores: the flap table (``flap_table``, :func:`flap_table_of`
-        reads it back), the modes, laws and lead-lag JSON, the flap rows and the summary."""
-        return {
-            "label": self.label,
-            "flap": self.flap_rows(),
-            "modes": self.modes.to_dict(),
-            "laws": self.laws_rows(),
-            "leadlag": None if self.leadlag is None else self.leadlag.to_dict(),
-            "flap_table": self.flap.table.to_dict(),
-            "summary": self.summary(),
-        }
 
-
-def flap_table_of(result: SessionResult | FlapTable | Mapping[str, Any]) -> FlapTable:
-    """The flap table of a live result, a table, or a stored ``SessionResult.to_dict()``."""
+def flap_table_of(result: SessionResult | FlapTable) -> FlapTable:
+    """The flap table of a live result, or the table itself (as the platform stores it)."""
     if isinstance(result, FlapTable):
         return result
-    if isinstance(result, Mapping):
-        return FlapTable.from_dict(result["flap_table"])
     return result.flap.table
 
 

@@ -107,7 +107,9 @@ class ReferenceHeights:
             n_rejected=np.array(data["n_rejected"], dtype=np.int64),
         )
 
-    def flap_table(self, *, tip_radius_mm: float, azimuths_per_rev: int, azimuth0_deg: float = 0.0) -> FlapTable:
+    def flap_table(
+        self, *, tip_radius_mm: float, azimuths_per_rev: int, azimuth0_deg: float = 0.0
+    ) -> FlapTable:
         """The reference session's own flap table: flap 0 by definition, with the heights' scatter.
 
         flap_std_mm is the heights' z_std_mm, flap_se_mm (flap_se_prop_mm) their standard

@@ -24,7 +24,9 @@ FLAP_CSV_COLUMNS = FLAP_COLUMNS
 #: flap.csv's columns with their units and meaning, in formats.md's order.
 FLAP_TABLE_COLUMNS: tuple[Column, ...] = (
     Column("azimuth_index", "", "the azimuth trigger's index i, 0 .. azimuths_per_rev - 1"),
-    Column("azimuth_deg", "deg", "psi = azimuth0_deg + i * 360 / azimuths_per_rev, in the direction of rotation"),
+    Column(
+        "azimuth_deg", "deg", "psi = azimuth0_deg + i * 360 / azimuths_per_rev, in the direction of rotation"
+    ),
     Column("marker_id", "", "the marker's id (campaign.json markers[].id)"),
     Column("r_mm", "mm", "the marker's mean distance from the shaft axis over the kept revolutions"),
     Column("r_over_R", "1", "r_mm over the tip radius R"),

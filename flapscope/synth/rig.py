@@ -536,7 +536,13 @@ class SyntheticRig:
             if x1 > x0 and y1 > y0:
                 plane = Plane(r_c @ t + t_c, r_c @ r[:, 0], r_c @ r[:, 1])
                 img[y0:y1, x0:x1] = render_plane(
-                    cam, img[y0:y1, x0:x1], (x0, y0), plane, pattern, ss=self.rig.target_supersample, edges=self.rig.edge_test
+                    cam,
+                    img[y0:y1, x0:x1],
+                    (x0, y0),
+                    plane,
+                    pattern,
+                    ss=self.rig.target_supersample,
+                    edges=self.rig.edge_test,
                 )
             images.append(finish(img, self.rig, rng, blur=blur))
         return images[0], images[1]

@@ -297,5 +297,12 @@ def refine_with_bias(
         res = np.where(ok, res, measurement.residual_px)
         cov = np.where(ok[:, None, None], cov, measurement.cov_mm2)
     return FrameMeasurement(
-        uv_l, uv_r, xyz2, res, cov, measurement.sigma_px, dict(measurement.rejected), measurement.cov_calib_mm2
+        uv_l,
+        uv_r,
+        xyz2,
+        res,
+        cov,
+        measurement.sigma_px,
+        dict(measurement.rejected),
+        measurement.cov_calib_mm2,
     )

@@ -26,9 +26,10 @@ import pytest
 from flapscope.cli import main
 from flapscope.formats import read_campaign
 from flapscope.formats.exports import FLAP_COLUMNS, csv_text, read_csv
-from flapscope.pipeline import ProcessingError, ReferenceResult, cyclic_results, session_result
+from flapscope.pipeline import ProcessingError, ReferenceResult, cyclic_deltas, session_result
 from flapscope.pipeline.kinds import TABLE_KINDS, table_from_dict
 from flapscope.process import process_campaign
+from flapscope.rotor.flap import FlapTable
 
 FLAP_RMS_BOUND_MM = 0.5
 
@@ -183,17 +184,17 @@ def test_reference_result_round_trips_and_recovers_the_hub(campaign: Path) -> No
     mframes, _ = measure_session(entry, None, progress=False)
     a = session_result(cb.campaign, entry.session, mframes, reference, rig=rig, n_boot=0)
     b = session_result(cb.campaign, entry.session, mframes, stored, rig=rig, n_boot=0)
-    assert a.flap_rows() == b.flap_rows()
+    assert list(a.flap.table.rows()) == list(b.flap.table.rows())
     # Cyclic deltas from results stored as JSON (as the platform keeps them) equal the live ones.
     cyc = cb.session("750rpm-col4-down-cyc1.0")
     cframes, _ = measure_session(cyc, None, progress=False)
     c = session_result(cb.campaign, cyc.session, cframes, reference, rig=rig, n_boot=0)
-    live = cyclic_results(cb.campaign, [(entry.session, a), (cyc.session, c)])
+    live = cyclic_deltas(cb.campaign, [(entry.session, a), (cyc.session, c)]).to_dict()["cyclic"]
     stored_results = [
-        (entry.session, json.loads(json.dumps(a.to_dict()))),
-        (cyc.session, json.loads(json.dumps(c.to_dict()))),
+        (entry.session, FlapTable.from_dict(json.loads(json.dumps(a.flap.table.to_dict())))),
+        (cyc.session, FlapTable.from_dict(json.loads(json.dumps(c.flap.table.to_dict())))),
     ]
-    assert cyclic_results(cb.campaign, stored_results) == live
+    assert cyclic_deltas(cb.campaign, stored_results).to_dict()["cyclic"] == live
     assert live[0]["fit"]["amplitude_mm"] > 5.0
 
 

@@ -27,7 +27,6 @@ from flapscope.pipeline import (
     RunSummary,
     SessionResult,
     cyclic_deltas,
-    cyclic_results,
     reference_result,
     session_result,
     session_summary,
@@ -286,34 +285,23 @@ def test_the_parts_round_trip(live: Live) -> None:
     assert np.allclose(a, b, rtol=1e-12, atol=0.0)
 
 
-def test_the_kept_methods_are_the_tables(live: Live) -> None:
-    """The methods kept for the platform give what the typed results give."""
+def test_the_summaries_are_the_run_summary_entries(live: Live) -> None:
+    """Each result's own summary is its entry of the run summary, less what only process knows."""
     ref = live.reference
-    assert ref.flap_rows() == ref.flap_table.rows() and ref.points_rows() == ref.points.rows()
-    assert all(r["flap_mm"] == 0.0 for r in ref.flap_rows())
+    assert all(r["flap_mm"] == 0.0 for r in ref.flap_table.rows())
     for label, r in live.results.items():
-        assert r.flap_rows() == r.flap_table.rows()
-        assert r.points_rows() == r.points.rows()
-        assert r.laws_rows() == r.laws.to_dict()["laws"]
-        assert r.leadlag_rows() == ([] if r.leadlag is None else r.leadlag.rows())
-        modes = r.modes_rows()
-        assert [m["azimuth_index"] for m in modes] == [f.azimuth_index for f in r.modes.fits]
-        assert all("coef_cov" not in m and "coefficients" in m for m in modes)
-        d = r.to_dict()
-        assert set(d) == {"label", "flap", "modes", "laws", "leadlag", "flap_table", "summary"}
-        # The pipeline's part of the summary is the summary's entry, less what only process knows.
         entry = next(s for s in live.run.sessions if s.label == label).to_dict()
         assert {k: entry[k] for k in r.summary()} == r.summary()
     entry = next(s for s in live.run.sessions if s.role == "reference").to_dict()
     assert {k: entry[k] for k in ref.summary()} == ref.summary()
 
 
-def test_cyclic_results_are_the_typed_deltas_json(live: Live, small_campaign: Path) -> None:
+def test_cyclic_deltas_from_stored_flap_tables_are_the_live_ones(live: Live, small_campaign: Path) -> None:
     cb = read_campaign(small_campaign, check_files=False)
     pairs = [(cb.session(label).session, r) for label, r in live.results.items()]
-    stored = [(s, json.loads(_json(r.to_dict()))) for s, r in pairs]
-    assert cyclic_results(cb.campaign, pairs) == live.cyclic.to_dict()["cyclic"]
-    assert cyclic_results(cb.campaign, stored) == live.cyclic.to_dict()["cyclic"]
+    stored = [(s, FlapTable.from_dict(json.loads(_json(r.flap.table.to_dict())))) for s, r in pairs]
+    assert cyclic_deltas(cb.campaign, pairs).to_dict() == live.cyclic.to_dict()
+    assert cyclic_deltas(cb.campaign, stored).to_dict() == live.cyclic.to_dict()
     c = live.cyclic.results
     assert [r.label for r in c] == ["750rpm-col4-down-cyc1.0"] and c[0].fit is not None
     rows = live.cyclic.rows()
