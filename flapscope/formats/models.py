@@ -43,20 +43,31 @@ class Rotor:
 
 @dataclass(frozen=True)
 class MarkerSpec:
-    """A marker of the layout drawing: nominal radius from the shaft, on blade ``blade``."""
+    """A marker of the layout drawing: nominal radius from the shaft, on blade ``blade``.
+
+    ``chord_mm`` (optional, docs/formats.md): the marker's chordwise offset from the pitch
+    axis, positive towards the leading edge; 0 (the default) puts it on the pitch axis.
+    Markers of one blade at two or more chord positions and the same or nearby radii make
+    a torsion station (:mod:`flapscope.rotor.torsion`).
+    """
 
     id: int
     blade: int
     radius_mm: float
     diameter_mm: float
+    chord_mm: float = 0.0
 
     def to_dict(self) -> dict[str, Any]:
-        return {
+        out: dict[str, Any] = {
             "id": self.id,
             "blade": self.blade,
             "radius_mm": self.radius_mm,
             "diameter_mm": self.diameter_mm,
         }
+        if self.chord_mm != 0.0:
+            # Written only where it says something, so a one-line layout's file is as before.
+            out["chord_mm"] = self.chord_mm
+        return out
 
 
 @dataclass(frozen=True)

@@ -63,6 +63,8 @@ def parse_campaign(obj: dict[str, Any], file: str) -> Campaign:
         if not marker_list:
             f.problem("markers", "must list at least one marker")
         seen: dict[int, int] = {}
+        where_of: dict[int, str] = {}
+        chordwise = False
         for i, m in enumerate(marker_list):
             where = f"markers[{i}]"
             if not isinstance(m, dict):
@@ -72,6 +74,13 @@ def parse_campaign(obj: dict[str, Any], file: str) -> Campaign:
             blade = f.integer(m, "blade", where, minimum=0)
             radius = f.number(m, "radius_mm", where, exclusive_minimum=0.0)
             diameter = f.number(m, "diameter_mm", where, exclusive_minimum=0.0)
+            # Optional (docs/formats.md): the chordwise offset from the pitch axis (null: absent).
+            before = len(f.issues)
+            chord = f.number(m, "chord_mm", where, required=False)
+            chord_ok = len(f.issues) == before
+            chordwise = chordwise or chord is not None
+            if chord is not None and radius is not None and abs(chord) >= radius:
+                f.problem(f"{where}.chord_mm", f"{chord:g} is not less than the marker's radius {radius:g}")
             if mid is not None:
                 if mid in seen:
                     f.problem(f"{where}.id", f"{mid} is already the id of markers[{seen[mid]}]")
@@ -82,10 +91,19 @@ def parse_campaign(obj: dict[str, Any], file: str) -> Campaign:
                 f.problem(
                     f"{where}.radius_mm", f"{radius:g} is beyond the tip radius {rotor.tip_radius_mm:g}"
                 )
-            if None not in (mid, blade, radius, diameter):
+            if None not in (mid, blade, radius, diameter) and chord_ok:
                 markers.append(
-                    MarkerSpec(cast(int, mid), cast(int, blade), cast(float, radius), cast(float, diameter))
+                    MarkerSpec(
+                        cast(int, mid),
+                        cast(int, blade),
+                        cast(float, radius),
+                        cast(float, diameter),
+                        0.0 if chord is None else chord,
+                    )
                 )
+                where_of[markers[-1].id] = where
+        if chordwise:
+            _check_overlaps(f, markers, where_of)
     azimuths = f.integer(obj, "azimuths_per_rev", minimum=1)
     azimuth0 = f.number(obj, "azimuth0_deg")
     calibration = f.path(obj, "calibration")
@@ -104,6 +122,28 @@ def parse_campaign(obj: dict[str, Any], file: str) -> Campaign:
         calibration=cast(str, calibration),
         rig_distance_mm=distance,
     )
+
+
+def _check_overlaps(f: Fields, markers: list[MarkerSpec], where_of: dict[int, str]) -> None:
+    """A problem for each two markers of one blade whose disks overlap on the layout drawing
+    (centres closer than their mean diameter), once the layout places markers by chord: two
+    lines of markers must stay apart to be told apart in the images."""
+    if not markers:
+        return
+    reach = max(m.diameter_mm for m in markers)
+    ordered = sorted(markers, key=lambda m: (m.blade, m.radius_mm))
+    for i, a in enumerate(ordered):
+        # A sweep along the radius: only markers within one diameter of radius can overlap.
+        for b in ordered[i + 1 :]:
+            if b.blade != a.blade or b.radius_mm - a.radius_mm >= reach:
+                break
+            gap = float(np.hypot(a.radius_mm - b.radius_mm, a.chord_mm - b.chord_mm))
+            if gap < 0.5 * (a.diameter_mm + b.diameter_mm):
+                f.problem(
+                    where_of[b.id],
+                    f"marker {b.id} overlaps marker {a.id} ({where_of[a.id]}): their centres are "
+                    f"{gap:.1f} mm apart (radius_mm, chord_mm), less than their diameter",
+                )
 
 
 def _image_size(f: Fields, obj: dict[str, Any]) -> tuple[int, int] | None:
