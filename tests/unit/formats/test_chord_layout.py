@@ -78,7 +78,9 @@ def test_a_chord_beyond_the_radius_is_refused() -> None:
     bad["markers"][0]["chord_mm"] = 600.0
     with pytest.raises(FormatError) as exc:
         parse_campaign(bad, "campaign.json")
-    assert _issues(exc) == ["campaign.json: markers[0].chord_mm: 600 is not less than the marker's radius 580"]
+    assert _issues(exc) == [
+        "campaign.json: markers[0].chord_mm: 600 is not less than the marker's radius 580"
+    ]
 
 
 def test_markers_of_different_blades_may_share_a_place() -> None:
