@@ -35,7 +35,13 @@ from flapscope.vision.measure import (  # noqa: E402
     measure_pair,
     refine_with_bias,
 )
-from flapscope.vision.standard_part import StandardPartSettings, format_table, standard_part_table  # noqa: E402
+from flapscope.vision.standard_part import (  # noqa: E402
+    StandardPartSettings,
+    angle_check,
+    format_angle_table,
+    format_table,
+    standard_part_table,
+)
 
 N_FRAMES = 6
 
@@ -236,6 +242,12 @@ def main() -> None:
     table = standard_part_table(rig.calibration, settings=StandardPartSettings(repeats=50), seed=0)
     print(f"standard-part test (paper Table 2), 50 repeats a row, {time.perf_counter() - t0:.1f} s:")
     print(format_table(table))
+    t0 = time.perf_counter()
+    angles = angle_check(rig.calibration, settings=StandardPartSettings(repeats=50), seed=0)
+    print(
+        f"standard-part angle check (a tilted plate, 65 mm pair), 50 repeats a tilt, {time.perf_counter() - t0:.1f} s:"
+    )
+    print(format_angle_table(angles))
 
     # -- decoding ----------------------------------------------------------------------------
     img = frames[0].left

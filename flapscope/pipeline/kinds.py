@@ -15,12 +15,15 @@ from typing import Any
 from flapscope.analysis.cyclic_results import CyclicFits, CyclicMarkerDeltas, CyclicMarkerFits, CyclicResults
 from flapscope.analysis.laws import LawSeries, LawSpectra, PaperFits, TimeLaws
 from flapscope.analysis.modes import ModeSet
+from flapscope.formats import Campaign
 from flapscope.formats.tables import Table
 from flapscope.pipeline.summary import RunSummary, SessionSummary
 from flapscope.rotor.flap import FlapTable, FlapTableFull
 from flapscope.rotor.hub import HubFrame
 from flapscope.rotor.leadlag import LeadLagTable
 from flapscope.rotor.measured import MeasuredPoints
+from flapscope.rotor.torsion_layout import has_torsion
+from flapscope.rotor.torsion_table import TorsionTable
 
 
 @dataclass(frozen=True)
@@ -32,7 +35,9 @@ class TableKind:
     ``to_dict()`` it shares (its own name for most: a view of another kind's data has
     that kind's), json_file: the file `flapscope process` writes that JSON to, if any;
     sessions: ``all`` or ``measurement`` (which sessions have it), ``campaign`` for one
-    per campaign; about: what a row is, and anything a reader must know.
+    per campaign; about: what a row is, and anything a reader must know; layout: what the
+    campaign's marker layout needs for a session to have it (``torsion``: a torsion station,
+    markers of one blade at two chord positions), None for every layout.
     """
 
     kind: str
@@ -42,6 +47,11 @@ class TableKind:
     json_file: str | None
     sessions: str
     about: str
+    layout: str | None = None
+
+    def applies_to(self, campaign: Campaign) -> bool:
+        """Whether sessions of ``campaign`` have this kind (as far as the layout decides)."""
+        return self.layout is None or has_torsion(campaign.markers)
 
 
 TABLE_KINDS: tuple[TableKind, ...] = (
@@ -136,6 +146,22 @@ TABLE_KINDS: tuple[TableKind, ...] = (
         "measurement",
         "One row per azimuth: the blade line's in-plane angle against the nominal azimuth, relative to the "
         "reference session.",
+    ),
+    TableKind(
+        "torsion",
+        TorsionTable,
+        "<label>/torsion.csv",
+        "torsion",
+        "<label>/torsion.json",
+        "measurement",
+        "One row per azimuth and torsion station (markers of one blade at two or more chord positions, "
+        "campaign.json markers[].chord_mm; only for a layout that has them): the section's pitch, its "
+        "elastic twist against the reference session and the commanded pitch with its U95, flap and "
+        "in-plane offset of the pitch axis, and the station's harmonic law and the azimuth's first-mode "
+        "fit along the span at that row (torsion.json holds the laws' harmonics, the commanded against "
+        "the measured 1/rev pitch, the span fits and every frame's samples; flapscope.rotor.torsion_fits "
+        "says which model and why).",
+        layout="torsion",
     ),
     TableKind(
         "hub_residuals",

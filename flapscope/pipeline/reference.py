@@ -44,6 +44,10 @@ class ReferenceResult:
     # (K,) mm: each point's standard deviation along the shaft from the calibration's
     # covariance (systematic), None without one.
     sigma_z_calib_mm: np.ndarray[Any, np.dtype[np.float64]] | None = None
+    # The reference session's commanded pitch (deg): its twist is the zero of elastic twist
+    # (flapscope.pipeline.torsion), and a measurement's command counts against it.
+    collective_deg: float = 0.0
+    cyclic_deg: float = 0.0
 
     @property
     def flap_table(self) -> FlapTable:
@@ -86,6 +90,8 @@ class ReferenceResult:
             "sigma_z_calib_mm": None
             if self.sigma_z_calib_mm is None
             else [float(x) for x in self.sigma_z_calib_mm],
+            "collective_deg": self.collective_deg,
+            "cyclic_deg": self.cyclic_deg,
         }
 
     @classmethod
@@ -101,6 +107,8 @@ class ReferenceResult:
             sigma_z_calib_mm=None
             if data.get("sigma_z_calib_mm") is None
             else np.array(data["sigma_z_calib_mm"], dtype=np.float64),
+            collective_deg=float(data.get("collective_deg", 0.0)),
+            cyclic_deg=float(data.get("cyclic_deg", 0.0)),
         )
 
 
@@ -171,4 +179,6 @@ def reference_result(
         labelled.residual_px,
         frame_counts(frames, labelled),
         sigma_along(hub.axis_rig, labelled.cov_calib_mm2),
+        session.collective_deg,
+        session.cyclic_deg,
     )

@@ -46,6 +46,8 @@ def _where(k: TableKind) -> str:
         "measurement": "each measurement session",
         "campaign": "one per campaign",
     }[k.sessions]
+    if k.layout == "torsion":
+        scope += " whose layout has a torsion station (docs/formats.md, `markers[].chord_mm`)"
     return f"`OUT_DIR/{k.file}`, {scope}"
 
 

@@ -16,12 +16,14 @@ from flapscope.pipeline.errors import ProcessingError
 from flapscope.pipeline.frames import FramePoints
 from flapscope.pipeline.labelling import blade_markers, frame_counts, label_frames, sigma_along
 from flapscope.pipeline.reference import ReferenceResult
+from flapscope.pipeline.torsion import session_torsion
 from flapscope.rotor.errors import FitError
 from flapscope.rotor.flap import FlapResult, FlapTable, compute_flap
 from flapscope.rotor.hub import HubFrame
 from flapscope.rotor.leadlag import LeadLagTable, lead_lag
 from flapscope.rotor.measured import MeasuredPoints
 from flapscope.rotor.points import PointTable
+from flapscope.rotor.torsion_table import TorsionTable
 from flapscope.vision.measure import StereoRig
 
 
@@ -33,7 +35,8 @@ class SessionResult:
     (``rows()``): :attr:`flap_table` (flap.csv, and ``flap_table.full()``: flap_full.csv),
     :attr:`modes` (modes.csv), :attr:`laws` (laws.json; laws.csv, and its spectra,
     paper_fits and series tables), :attr:`leadlag` (leadlag.csv), :attr:`points`
-    (points.csv); :meth:`tables` gives them by kind.
+    (points.csv), :attr:`torsion` (torsion.csv, when the layout has torsion stations);
+    :meth:`tables` gives them by kind.
     """
 
     label: str
@@ -46,6 +49,8 @@ class SessionResult:
     hub: HubFrame
     counts: dict[str, Any] = field(default_factory=dict)
     sigma_z_calib_mm: np.ndarray[Any, np.dtype[np.float64]] | None = None  # as ReferenceResult's
+    # Elastic twist (torsion.csv) when the layout has torsion stations (flapscope.pipeline.torsion).
+    torsion: TorsionTable | None = None
 
     @property
     def flap_table(self) -> FlapTable:
@@ -68,6 +73,7 @@ class SessionResult:
             "paper_fit": self.laws.paper_fits(),
             "series": self.laws.series(),
             "leadlag": LeadLagTable.empty() if self.leadlag is None else self.leadlag,
+            **({} if self.torsion is None else {"torsion": self.torsion}),
         }
 
     def summary(self) -> dict[str, Any]:
@@ -146,6 +152,10 @@ def session_result(
     laws = time_laws(
         flap, ids_of_blade, azimuths_per_rev=campaign.azimuths_per_rev, azimuth0_deg=campaign.azimuth0_deg
     )
+    blade, _, _ = blade_markers(campaign)
+    torsion, torsion_warning = session_torsion(campaign, session, hub_points, reference, blade=blade)
+    if torsion_warning:
+        counts["warnings"].append(torsion_warning)
     return SessionResult(
         session.label,
         flap,
@@ -157,6 +167,7 @@ def session_result(
         hub,
         counts,
         sigma_along(hub.axis_rig, labelled.cov_calib_mm2),
+        torsion,
     )
 
 

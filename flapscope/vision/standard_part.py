@@ -10,6 +10,15 @@ read and shot noise; see :mod:`flapscope.vision.disks`). Along the optical axis 
 disks would hide each other, so a row's segment is tilted from the asked angle just as
 far as needed for both images to stand 1.3 diameters apart in both views; each row
 reports the angle actually used.
+
+The angle check (:func:`angle_check`) is the same test for an angle, the one a pair of
+chordwise markers measures (a blade section's pitch, flapscope.rotor.torsion): a plate with
+two markers ``separation_mm`` apart across the optical axis, facing the cameras, tilted by a
+known angle about the plate's line perpendicular to the pair (so that one marker moves away
+from the cameras and the other towards them, as a pitched chord seen from below), measured
+``repeats`` times. The angle measured is atan2(d . a, d . x) of the segment d between the two
+points, a the mean optical axis and x the direction across it that the pair lies along;
+each row gives its mean, standard deviation and error against the true tilt.
 """
 
 from __future__ import annotations
@@ -261,5 +270,110 @@ def format_table(rows: list[StandardPartRow]) -> str:
         lines.append(
             f"{r.placement:<9} {r.angle_deg:5.1f} {r.true_mm:8.1f} {r.mean_mm:9.3f} {r.sd_mm:7.3f} "
             f"{r.rms_error_mm:11.3f} {r.n:4d} {r.n_failed:6d}"
+        )
+    return "\n".join(lines)
+
+
+ANGLE_TILTS_DEG: tuple[float, ...] = (0.0, 2.0, 5.0, 10.0)
+
+
+@dataclass(frozen=True)
+class AngleCheckRow:
+    """One tilt of the angle check: true tilt, what the repeats measured (deg), the pair's spacing."""
+
+    tilt_deg: float
+    separation_mm: float
+    mean_deg: float
+    sd_deg: float
+    error_deg: float  # mean minus the true tilt
+    rms_error_deg: float
+    n: int
+    n_failed: int
+
+    def to_dict(self) -> dict[str, Any]:
+        return dict(self.__dict__)
+
+
+def tilted_pair(
+    rig: StereoRig, tilt_deg: float, separation_mm: float, settings: StandardPartSettings
+) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
+    """The two disk centres (2, 3) mm (the + end second), the plate's normal (3,), and the
+    frame of the angle: the mean optical axis a (3,) and the direction x across it, rig frame."""
+    base, axis, across = _frame(rig)
+    th = np.radians(tilt_deg)
+    direction = np.cos(th) * across + np.sin(th) * axis
+    normal = np.sin(th) * across - np.cos(th) * axis
+    middle = base + settings.depth_mm * axis
+    pts = middle + np.outer([-0.5, 0.5], separation_mm * direction)
+    if not _separate(rig, pts, settings):
+        raise ValueError(
+            f"a {separation_mm} mm pair at {settings.depth_mm} mm does not stand apart in the images"
+        )
+    return pts, normal, axis, across
+
+
+def angle_check(
+    calibration: Calibration,
+    *,
+    tilts_deg: tuple[float, ...] = ANGLE_TILTS_DEG,
+    separation_mm: float = 65.0,
+    settings: StandardPartSettings | None = None,
+    seed: int = 0,
+) -> list[AngleCheckRow]:
+    """The angle check of the module docstring, one row per tilt (deg), ``repeats`` each."""
+    cfg = settings or StandardPartSettings()
+    rig = StereoRig.from_calibration(calibration)
+    rng = np.random.default_rng(seed)
+    table = []
+    for tilt in tilts_deg:
+        pts, normal, axis, across = tilted_pair(rig, tilt, separation_mm, cfg)
+        clean = _render_clean(rig, pts, normal, cfg)
+        found: list[float] = []
+        failed = 0
+        for _ in range(cfg.repeats):
+            left, right = _noisy(clean, cfg, rng)
+            try:
+                fm = measure_detections(
+                    detect_markers(left, cfg.options.detect),
+                    detect_markers(right, cfg.options.detect),
+                    rig,
+                    options=cfg.options,
+                )
+            except FrameError:
+                failed += 1
+                continue
+            if len(fm) != 2:
+                failed += 1
+                continue
+            if cfg.correct_bias:
+                fm = refine_with_bias(fm, normal, cfg.diameter_mm, rig)
+            p = fm.xyz_rig_mm[np.argsort(fm.xyz_rig_mm @ across)]
+            d = p[1] - p[0]
+            found.append(float(np.degrees(np.arctan2(d @ axis, d @ across))))
+        a = np.array(found)
+        if a.size == 0:
+            raise ValueError(f"tilt {tilt} deg: no repeat measured both markers")
+        table.append(
+            AngleCheckRow(
+                tilt_deg=float(tilt),
+                separation_mm=float(separation_mm),
+                mean_deg=float(a.mean()),
+                sd_deg=float(a.std(ddof=1)) if a.size > 1 else 0.0,
+                error_deg=float(a.mean() - tilt),
+                rms_error_deg=float(np.sqrt(np.mean((a - tilt) ** 2))),
+                n=int(a.size),
+                n_failed=failed,
+            )
+        )
+    return table
+
+
+def format_angle_table(rows: list[AngleCheckRow]) -> str:
+    """The angle check as text, one line a tilt."""
+    lines = ["tilt deg  pair mm  mean deg  sd deg  error deg  rms err deg   n  failed"]
+    for r in rows:
+        lines.append(
+            f"{r.tilt_deg:8.2f} {r.separation_mm:8.1f} {r.mean_deg:9.4f} {r.sd_deg:7.4f} {r.error_deg:+10.4f} "
+            f"{r.rms_error_deg:12.4f} {r.n:4d} {r.n_failed:6d}"
         )
     return "\n".join(lines)

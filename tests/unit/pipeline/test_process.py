@@ -111,7 +111,9 @@ def test_every_export_is_written(processed: tuple[Path, dict[str, Any]]) -> None
             if k.file is not None
             and k.file.startswith("<label>/")
             and (k.sessions == "all" or s["role"] == "measurement")
+            and k.layout is None  # the small preset's layout has one line of markers: no torsion
         }
+        assert not (out / s["label"] / "torsion.csv").exists()
         for f in files:
             assert (out / s["label"] / f).is_file(), f"{s['label']}/{f}"
     modes = read_csv(out / "750rpm-col4-down" / "modes.csv")
@@ -245,7 +247,7 @@ def test_every_csv_with_a_json_file_is_its_table_rebuilt_from_that_json(
     measured = [s["label"] for s in summary["sessions"] if s["role"] == "measurement" and "error" not in s]
     checked = 0
     for k in TABLE_KINDS:
-        if k.file is None or k.json_file is None:
+        if k.file is None or k.json_file is None or k.layout is not None:
             continue
         for label in measured if "<label>" in k.file else [""]:
             data = json.loads((out / k.json_file.replace("<label>", label)).read_text())

@@ -114,7 +114,9 @@ def every_table(live: Live) -> list[tuple[str, Table]]:
 
 def test_every_kind_is_among_the_tables(live: Live) -> None:
     kinds = {t.KIND for _, t in every_table(live)}
-    assert kinds == {k.kind for k in TABLE_KINDS}
+    # The small preset's layout has one line of markers: no kind that needs a chordwise one
+    # (tests/unit/pipeline/test_torsion_pipeline.py has those).
+    assert kinds == {k.kind for k in TABLE_KINDS if k.layout is None}
     for k in TABLE_KINDS:
         assert k.kind == k.cls.KIND and table_kind(k.json).json == k.json
 
