@@ -2,7 +2,7 @@
 
 A kind whose JSON is its own (``table_kind(kind).json == kind``) is served as its typed
 object's ``to_dict()``, read back as stored: :class:`PointsOut`, :class:`ModeSetOut`,
-:class:`TimeLawsOut`, :class:`LeadLagOut`, :class:`HubFrameOut`, :class:`CyclicResultsOut`,
+:class:`TimeLawsOut`, :class:`LeadLagOut`, :class:`TorsionOut`, :class:`HubFrameOut`, :class:`CyclicResultsOut`,
 :class:`SessionSummaryOut`, :class:`RunSummaryOut`. The flap table is served as rows
 (api.md: "rows as in formats.md flap.csv", :class:`backend.schemas.FlapRow`), and so is each
 kind that is a view of another kind's JSON (flap_full, spectrum, paper_fit, series,
@@ -19,6 +19,8 @@ from enum import StrEnum
 from typing import Any
 
 from pydantic import BaseModel, ConfigDict, Field
+
+from backend.result_schemas_torsion import TorsionOut
 
 
 class _Out(BaseModel):
@@ -497,6 +499,7 @@ KIND_MODELS: dict[str, Any] = {
     "paper_fit": list[PaperFitRow],
     "series": list[SeriesRow],
     "leadlag": LeadLagOut,
+    "torsion": TorsionOut,
     "hub_residuals": HubFrameOut,
     "summary": SessionSummaryOut,
     "cyclic": CyclicResultsOut,
@@ -519,6 +522,7 @@ class SessionKind(StrEnum):
     paper_fit = "paper_fit"
     series = "series"
     leadlag = "leadlag"
+    torsion = "torsion"
     hub_residuals = "hub_residuals"
     summary = "summary"
     spectra = "spectra"  # the spectrum's former name, kept working

@@ -38,6 +38,7 @@ from backend.result_schemas import (
     SessionSummaryOut,
     SpectrumRow,
     TimeLawsOut,
+    TorsionOut,
 )
 from backend.schemas import FlapRow, FrameAccepted, FrameOut, JobRef, SessionOut, SessionPage
 from backend.services import kinds, manage, results, streaming
@@ -316,6 +317,17 @@ def get_series(session_id: SessionId, platform: PlatformDep, _token: ReadToken) 
 )
 def get_leadlag(session_id: SessionId, platform: PlatformDep, _token: ReadToken) -> Any:
     return _json(platform, session_id, "leadlag")
+
+
+@router.get(
+    "/{session_id}/torsion",
+    response_model=TorsionOut,
+    responses=_RESULT_ERRORS,
+    summary="torsion: elastic twist per station and azimuth, its laws and span fits (TorsionTable.to_dict()); "
+    "409 for a layout without torsion stations",
+)
+def get_torsion(session_id: SessionId, platform: PlatformDep, _token: ReadToken) -> Any:
+    return _json(platform, session_id, "torsion")
 
 
 @router.get(

@@ -26,6 +26,7 @@ from backend.errors import Conflict, NotFound
 from backend.models import Campaign, Session
 from backend.services.campaign_results import CYCLIC
 from backend.states import CalibrationKind, FrameStatus, Role, SessionStatus
+from flapscope.formats import parse_campaign
 from flapscope.formats.exports import FLAP_COLUMNS, csv_text, rows_csv_text
 from flapscope.formats.tables import Table
 from flapscope.pipeline.kinds import table_from_dict, table_kind
@@ -42,12 +43,15 @@ SESSION_KINDS: tuple[str, ...] = (
     "paper_fit",
     "series",
     "leadlag",
+    "torsion",
     "hub_residuals",
     "summary",
 )
 #: Kinds only a measurement session has; hub_residuals only the reference has.
-MEASUREMENT_KINDS = frozenset({"modes", "laws", "spectrum", "paper_fit", "series", "leadlag"})
+MEASUREMENT_KINDS = frozenset({"modes", "laws", "spectrum", "paper_fit", "series", "leadlag", "torsion"})
 REFERENCE_KINDS = frozenset({"hub_residuals"})
+#: Kinds only a campaign whose marker layout has what they need has (TableKind.layout).
+LAYOUT_KINDS = frozenset(k for k in SESSION_KINDS if table_kind(k).layout is not None)
 #: The kinds of a whole campaign (hub_residuals: its reference's), as `flapscope process` writes them.
 CAMPAIGN_KINDS: tuple[str, ...] = (
     "hub_residuals",
@@ -89,14 +93,28 @@ def get_campaign(db: DB, campaign_id: str) -> Campaign:
     return campaign
 
 
-def has_kind(session: Session, kind: str) -> bool:
-    """Whether a session of its role has ``kind`` at all (not whether it is stored yet)."""
+def layout_has(campaign: Campaign, kind: str) -> bool:
+    """Whether the campaign's marker layout gives sessions ``kind`` (docs/results.md: a kind that
+    needs torsion stations, markers[].chord_mm, has none without them)."""
+    return table_kind(kind).applies_to(parse_campaign(campaign.spec, "campaign.json"))
+
+
+def has_kind(session: Session, kind: str, campaign: Campaign | None = None) -> bool:
+    """Whether a session of its role (and, given, its campaign's layout) has ``kind`` at all (not
+    whether it is stored yet)."""
+    if campaign is not None and kind in LAYOUT_KINDS and not layout_has(campaign, kind):
+        return False
     if session.role == Role.REFERENCE:
         return kind not in MEASUREMENT_KINDS
     return kind not in REFERENCE_KINDS
 
 
-def _missing(session: Session, kind: str) -> Conflict:
+def _missing(session: Session, kind: str, campaign: Campaign | None = None) -> Conflict:
+    if campaign is not None and kind in LAYOUT_KINDS and not layout_has(campaign, kind):
+        return Conflict(
+            f"campaign {campaign.name!r} has no {kind}: its marker layout has no torsion station (markers "
+            "of one blade at two chord positions, campaign.json markers[].chord_mm, docs/formats.md)"
+        )
     if session.role == Role.REFERENCE and kind in MEASUREMENT_KINDS:
         return Conflict(f"{session.label!r} is the reference session: it has no {kind} (its flap is zero)")
     if kind in REFERENCE_KINDS:
@@ -137,8 +155,9 @@ def failed_summary(db: DB, session: Session) -> SessionSummary:
 
 def stored(db: DB, session: Session, kind: str) -> Any:
     """The stored JSON that ``kind`` is rebuilt from (``table_kind(kind).json``'s); 409 if none."""
-    if not has_kind(session, kind):
-        raise _missing(session, kind)
+    campaign = get_campaign(db, session.campaign_id) if kind in LAYOUT_KINDS else None
+    if not has_kind(session, kind, campaign):
+        raise _missing(session, kind, campaign)
     json_kind = table_kind(kind).json
     row = repo.get_fit(db, session.id, json_kind)
     if row is not None:

@@ -94,7 +94,7 @@ class StationLaw:
             return np.full(np.shape(psi_deg), np.nan)
         return self.fit.evaluate(psi_deg)
 
-    def pitch_1rev(self) -> dict[str, float] | None:
+    def pitch_1rev(self) -> dict[str, float | None] | None:
         """The measured pitch's 1/rev (against the reference): a cos psi + b sin psi =
         A sin(psi + phi), with standard errors and U95; None without a 1/rev fitted."""
         if self.fit is None or not self.fit.harmonics:
@@ -183,7 +183,7 @@ def _nan_none(x: float) -> float | None:
     return x if math.isfinite(x) else None
 
 
-def _one_rev(a: float, b: float, sa: float, sb: float, dof: float) -> dict[str, float]:
+def _one_rev(a: float, b: float, sa: float, sb: float, dof: float) -> dict[str, float | None]:
     """a cos psi + b sin psi = A sin(psi + phi): A, phi and their standard errors (first order)."""
     amp = math.hypot(a, b)
     phase = math.degrees(math.atan2(a, b))
@@ -198,7 +198,7 @@ def _one_rev(a: float, b: float, sa: float, sb: float, dof: float) -> dict[str, 
         "phase_deg": phase,
         "amplitude_se_deg": amp_se,
         "phase_se_deg": phase_se,
-        "amplitude_u95_deg": u95(amp_se, dof) if amp_se > 0.0 else 0.0,
+        "amplitude_u95_deg": _nan_none(u95(amp_se, dof)) if amp_se > 0.0 else 0.0,
     }
 
 

@@ -29,6 +29,9 @@ from flapscope.rotor.flap import FlapTable
 from flapscope.rotor.hub import HubFrame
 from flapscope.rotor.leadlag import LeadLagTable
 from flapscope.rotor.measured import MeasuredPoints
+from flapscope.rotor.torsion import SectionSamples
+from flapscope.rotor.torsion_layout import torsion_stations
+from flapscope.rotor.torsion_table import CommandedPitch, TorsionTable, torsion_table
 
 CALLS: dict[str, int] = {"measure": 0}
 ORDER = 4  # of the mode fits, the real pipeline's default: modes.csv has a0_mm .. a4_mm
@@ -385,6 +388,7 @@ class SessionResult:
     tip_radius_mm: float
     hinge_r_over_R: float
     counts: dict[str, Any] = field(default_factory=dict)
+    torsion: TorsionTable | None = None  # the real pipeline's: only for a layout with torsion stations
 
     @property
     def flap_table(self) -> FlapTable:
@@ -442,6 +446,7 @@ class SessionResult:
             "paper_fit": laws.paper_fits(),
             "series": laws.series(),
             "leadlag": self.leadlag,
+            **({} if self.torsion is None else {"torsion": self.torsion}),
         }
 
 
@@ -465,6 +470,47 @@ def session_result(
         campaign.rotor.tip_radius_mm,
         campaign.rotor.hinge_offset_mm / campaign.rotor.tip_radius_mm,
         _counts(frames),
+        _torsion(campaign, session, frames, reference),
+    )
+
+
+def _sections(keys: Sequence[tuple[int, int, float]], stations: Sequence[Any]) -> SectionSamples:
+    """Stand-in sections: per (revolution, azimuth index, grey level) and station, a pitch of a
+    hundredth of the level (deg) and a pitch-axis point flapped by a thousandth of it per metre."""
+    rows = [(rev, az, st, level) for rev, az, level in keys for st in stations]
+    n = len(rows)
+    return SectionSamples(
+        revolution=np.array([r[0] for r in rows], dtype=np.int64),
+        azimuth_index=np.array([r[1] for r in rows], dtype=np.int64),
+        station=np.array([r[2].station for r in rows], dtype=np.int64),
+        theta_deg=np.array([0.01 * r[3] for r in rows]),
+        point_mm=np.array([[r[2].radius_mm, 0.0, 1e-6 * r[3] * r[2].radius_mm] for r in rows]).reshape(n, 3),
+        motion=np.tile([0.0, 1.0, 0.0], (n, 1)),
+        slope_deg=np.zeros(n),
+        chord_scale=np.ones(n),
+        n_markers=np.full(n, 2, dtype=np.int64),
+        single={st.station: 0 for st in stations},
+    )
+
+
+def _torsion(
+    campaign: Campaign, session: Session, frames: Sequence[FramePoints], reference: ReferenceResult
+) -> TorsionTable | None:
+    """The real TorsionTable of stand-in sections, for a layout with torsion stations (else None)."""
+    stations = torsion_stations(campaign.markers)
+    if not stations:
+        return None
+    ref_keys = [(rev, a, level + 0.5 * rev) for a, level in reference.levels.items() for rev in (0, 1)]
+    return torsion_table(
+        _sections([(f.revolution, f.azimuth_index, f.level) for f in frames], stations),
+        _sections(ref_keys, stations),
+        stations,
+        commanded=CommandedPitch(session.collective_deg, session.cyclic_deg),
+        reference_commanded=CommandedPitch(0.0, 0.0),
+        tip_radius_mm=campaign.rotor.tip_radius_mm,
+        hinge_offset_mm=campaign.rotor.hinge_offset_mm,
+        azimuths_per_rev=campaign.azimuths_per_rev,
+        azimuth0_deg=campaign.azimuth0_deg,
     )
 
 

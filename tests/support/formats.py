@@ -78,9 +78,27 @@ def png_bytes() -> bytes:
     return encode_png(np.full((48, 64), 30, dtype=np.uint8))
 
 
-def write_campaign_folder(root: Path, *, sessions: dict[str, dict[str, Any]] | None = None) -> Path:
-    """A valid campaign folder with a solved calibration and the given sessions (label -> json)."""
+#: CAMPAIGN's markers with a partner aft of each (campaign.json markers[].chord_mm): two
+#: torsion stations.
+CHORDWISE_MARKERS: list[dict[str, Any]] = [
+    {"id": 1, "blade": 0, "radius_mm": 580.0, "diameter_mm": 44.0},
+    {"id": 2, "blade": 0, "radius_mm": 670.0, "diameter_mm": 44.0},
+    {"id": 3, "blade": 0, "radius_mm": 580.0, "diameter_mm": 44.0, "chord_mm": -65.0},
+    {"id": 4, "blade": 0, "radius_mm": 670.0, "diameter_mm": 44.0, "chord_mm": -65.0},
+]
+
+
+def write_campaign_folder(
+    root: Path,
+    *,
+    sessions: dict[str, dict[str, Any]] | None = None,
+    markers: list[dict[str, Any]] | None = None,
+) -> Path:
+    """A valid campaign folder with a solved calibration and the given sessions (label -> json);
+    ``markers`` replaces CAMPAIGN's layout."""
     campaign = copy.deepcopy(CAMPAIGN)
+    if markers is not None:
+        campaign["markers"] = copy.deepcopy(markers)
     campaign["azimuths_per_rev"] = 3
     write_json(root / "campaign.json", campaign)
     write_json(root / "calibration.json", CALIBRATION)

@@ -141,7 +141,7 @@ def test_the_stand_in_gives_every_kind_with_the_real_keys_and_types(
     assert mismatches == []
     # Every kind of table is among them, its JSON read back by the real classes, rows alike.
     json_kinds = {key.split(".")[-1] for key in real}
-    assert {table_kind(k.kind).json for k in TABLE_KINDS} <= json_kinds
+    assert {table_kind(k.kind).json for k in TABLE_KINDS if k.layout is None} <= json_kinds
     for key in real:
         role, kind = key.split(".") if "." in key else ("campaign", key)
         for view in (k.kind for k in TABLE_KINDS if k.json == kind):

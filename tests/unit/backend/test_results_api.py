@@ -12,12 +12,12 @@ from typing import Any
 import pytest
 from pydantic import TypeAdapter, ValidationError
 from sqlalchemy import select
-from support.formats import labelled, write_campaign_folder
+from support.formats import CHORDWISE_MARKERS, labelled, write_campaign_folder
 from support.platform import Api, drain, make_api, settings_for, zip_folder
 
 from backend import models, tokens
 from backend.result_schemas import KIND_MODELS
-from backend.services.kinds import CAMPAIGN_KINDS, MEASUREMENT_KINDS, SESSION_KINDS, safe_name
+from backend.services.kinds import CAMPAIGN_KINDS, LAYOUT_KINDS, MEASUREMENT_KINDS, SESSION_KINDS, safe_name
 from flapscope.formats.exports import csv_text
 from flapscope.pipeline.kinds import table_from_dict, table_kind
 
@@ -92,8 +92,10 @@ def test_every_kind_of_result_is_served_as_json_and_csv_from_its_stored_json(
         role = "reference" if label == "ref" else "measurement"
         for kind in SESSION_KINDS:
             url = f"/api/v1/sessions/{sid}/{kind}"
-            if (role == "reference" and kind in MEASUREMENT_KINDS) or (
-                role != "reference" and kind == "hub_residuals"
+            if (
+                (role == "reference" and kind in MEASUREMENT_KINDS)
+                or (role != "reference" and kind == "hub_residuals")
+                or kind in LAYOUT_KINDS  # this layout has one line of markers (test_torsion_api.py)
             ):
                 r = api.client.get(url)
                 assert r.status_code == 409, (label, kind)
@@ -180,7 +182,7 @@ def test_a_session_and_a_campaign_export_as_one_zip_of_every_csv_with_a_readme(
     drain(api)
     ids = {s["label"]: s["id"] for s in r.json()["sessions"]}
     campaign = r.json()["id"]
-    measurement = [k for k in SESSION_KINDS if k != "hub_residuals"]
+    measurement = [k for k in SESSION_KINDS if k != "hub_residuals" and k not in LAYOUT_KINDS]
     reference = [k for k in SESSION_KINDS if k not in MEASUREMENT_KINDS]
 
     r = api.client.get(f"/api/v1/sessions/{ids['m1']}/export.zip")
@@ -359,3 +361,48 @@ def test_the_pages_are_served(api: Api) -> None:
         assert r.status_code == 200 and r.headers["content-type"].startswith("text/html")
     assert api.client.get("/vendor/plotly.min.js").status_code == 200
     assert api.client.get("/api/v1/health").json()["status"] == "ok"
+
+
+# Torsion: a kind of a chordwise layout only ------------------------------------------------
+
+
+def upload_folder(api: Api, root: Path) -> tuple[str, dict[str, str]]:
+    r = api.post_zip("/api/v1/campaigns", zip_folder(root))
+    assert r.status_code == 201, r.text
+    drain(api)
+    return r.json()["id"], {s["label"]: s["id"] for s in r.json()["sessions"]}
+
+
+def test_a_chordwise_layout_gives_every_measurement_session_its_torsion(
+    api: Api, tmp_path: Path, fake_pipeline: Any
+) -> None:
+    sessions = {"ref": labelled("ref", "reference"), "m1": labelled("m1")}
+    root = write_campaign_folder(tmp_path / "c", sessions=sessions, markers=CHORDWISE_MARKERS)
+    _, ids = upload_folder(api, root)
+    data = stored_json(api, ids["m1"], "torsion")
+    assert [s["marker_ids"] for s in data["stations"]] == [[1, 3], [2, 4]]
+    check_kind(
+        api, f"/api/v1/sessions/{ids['m1']}/torsion", "torsion", data, "tunnel-2026-hover_m1_torsion.csv"
+    )
+    table = table_from_dict("torsion", data)
+    csv = api.client.get(f"/api/v1/sessions/{ids['m1']}/torsion.csv").text
+    assert csv == csv_text(table) and len(csv.splitlines()) == 1 + 2 * 3  # 2 stations, 3 azimuths
+    assert data["commanded"] == {"collective_deg": 4.0, "cyclic_deg": 1.0}
+    files = read_zip(api.client.get(f"/api/v1/sessions/{ids['m1']}/export.zip").content)
+    assert files["m1/torsion.csv"] == csv
+    # The reference has none: its twist is the zero.
+    r = api.client.get(f"/api/v1/sessions/{ids['ref']}/torsion")
+    assert r.status_code == 409 and "is the reference session" in r.json()["detail"]
+    assert "ref/torsion.csv" not in read_zip(
+        api.client.get(f"/api/v1/sessions/{ids['ref']}/export.zip").content
+    )
+
+
+def test_a_one_line_layout_has_no_torsion_and_says_why(api: Api, tmp_path: Path, fake_pipeline: Any) -> None:
+    sessions = {"ref": labelled("ref", "reference"), "m1": labelled("m1")}
+    _, ids = upload_folder(api, write_campaign_folder(tmp_path / "c", sessions=sessions))
+    for url in (f"/api/v1/sessions/{ids['m1']}/torsion", f"/api/v1/sessions/{ids['m1']}/torsion.csv"):
+        r = api.client.get(url)
+        assert r.status_code == 409
+        assert "its marker layout has no torsion station" in r.json()["detail"]
+        assert "markers[].chord_mm" in r.json()["detail"]
