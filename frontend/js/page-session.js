@@ -8,6 +8,7 @@ import { drawCyclic, drawLeadlag, drawPoints } from "./figures.js";
 import { normCyclic, normLaws, normLeadlag, normModes, normPoints } from "./shapes.js";
 import { renderCounts, renderCsvLinks, renderFlapTable } from "./session-tables.js";
 import { LawView, ModesView } from "./session-views.js";
+import { TorsionView, hasTorsionStations, normTorsion } from "./session-torsion.js";
 
 const POLL_MS = 2000;
 const sessionId = pathId();
@@ -16,6 +17,7 @@ const enc = encodeURIComponent;
 const state = { session: null, campaign: null, results: null, signature: "" };
 const modesView = new ModesView();
 const lawView = new LawView();
+const torsionView = new TorsionView();
 
 function running(session) {
   return session.status === "pending" || session.status === "processing";
@@ -107,7 +109,9 @@ async function fetchResults(session) {
   const base = `${API}/sessions/${enc(session.id)}`;
   const fits = hasFits(session);
   const tables = hasTables(session);
-  const [flap, points, summary, modes, laws, leadlag, cyclic] = await Promise.all([
+  // Only a layout with torsion stations has the torsion kind: no request for one without.
+  const torsion = fits && hasTorsionStations(state.campaign && state.campaign.spec.markers);
+  const [flap, points, summary, modes, laws, leadlag, cyclic, twist] = await Promise.all([
     getJSON(`${base}/flap`),
     tables ? getJSON(`${base}/points`) : null,
     tables ? getJSON(`${base}/summary`) : null,
@@ -117,8 +121,11 @@ async function fetchResults(session) {
     session.role === "measurement" && fits
       ? getJSON(`${API}/campaigns/${enc(session.campaign_id)}/cyclic`).catch((err) => ({ error: err.message }))
       : null,
+    torsion ? getJSON(`${base}/torsion`).catch((err) => ({ error: err.message })) : null,
   ]);
   return {
+    torsion: twist && !twist.error ? normTorsion(twist) : null,
+    torsionError: twist && twist.error ? twist.error : null,
     flap,
     points: normPoints(points),
     summary,
@@ -175,6 +182,19 @@ async function renderCyclic(session, entries, error) {
   );
 }
 
+async function renderTorsion(results) {
+  const section = document.getElementById("torsion-section");
+  const message = document.getElementById("torsion-message");
+  section.hidden = !results.torsion && !results.torsionError;
+  if (results.torsionError) {
+    showMessage(message, "error", `The session's torsion could not be read: ${results.torsionError}`);
+    return;
+  }
+  if (!results.torsion) return;
+  clearMessage(message);
+  await torsionView.render(results.torsion);
+}
+
 async function renderResults() {
   const { session, campaign, results } = state;
   const container = document.getElementById("results");
@@ -185,11 +205,13 @@ async function renderResults() {
   container.hidden = false;
   const measurement = session.role === "measurement" && results.fits;
   for (const id of ["modes-section", "law-section", "cyclic-section", "leadlag-section"]) document.getElementById(id).hidden = !measurement;
+  if (!measurement) document.getElementById("torsion-section").hidden = true;
   const hinge = hingeOf(campaign);
   if (measurement) {
     await modesView.render({ rows: results.flap, modes: results.modes, hinge, provisional: session.provisional });
     await lawView.render({ rows: results.flap, laws: results.laws, modes: results.modes, azimuthsPerRev: session.azimuths_per_rev, azimuth0: (campaign && campaign.spec.azimuth0_deg) || 0 });
     await renderCyclic(session, results.cyclic, results.cyclicError);
+    await renderTorsion(results);
     const llMessage = document.getElementById("leadlag-message");
     if (results.leadlag.length) {
       clearMessage(llMessage);
@@ -279,6 +301,7 @@ function main() {
   mountHeader("");
   modesView.bind();
   lawView.bind();
+  torsionView.bind();
   follow();
 }
 

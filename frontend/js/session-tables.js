@@ -100,6 +100,7 @@ export function renderCsvLinks(list, session, results) {
       [`${base}/series.csv`, "series.csv: each marker's series of revolutions"],
       [`${base}/leadlag.csv`, "leadlag.csv: lead-lag per azimuth"],
     );
+    if (results.torsion) links.push([`${base}/torsion.csv`, "torsion.csv: elastic twist per station and azimuth"]);
     if (results.cyclic.length) links.push([`${API}/campaigns/${enc(session.campaign_id)}/cyclic.csv`, "cyclic.csv: the campaign's cyclic deltas"]);
   }
   if (session.role === "reference") links.push([`${base}/hub_residuals.csv`, "hub_residuals.csv: the hub frame's markers"]);
