@@ -98,7 +98,7 @@ def parse_campaign(obj: dict[str, Any], file: str) -> Campaign:
                         cast(int, blade),
                         cast(float, radius),
                         cast(float, diameter),
-                        0.0 if chord is None else chord,
+                        chord_mm=0.0 if chord is None else chord,
                     )
                 )
                 where_of[markers[-1].id] = where

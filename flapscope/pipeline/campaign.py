@@ -7,7 +7,8 @@ from collections.abc import Sequence
 from flapscope.analysis.cyclic import SessionDescriptor
 from flapscope.analysis.cyclic_results import DEFAULT_R_OVER_R, CyclicResults, cyclic_campaign
 from flapscope.formats import Campaign, Session
-from flapscope.pipeline.session import SessionResult, flap_table_of
+from flapscope.pipeline.labelling import axis_markers
+from flapscope.pipeline.session import SessionResult, axis_table, flap_table_of
 from flapscope.rotor.flap import FlapTable
 
 Results = Sequence[tuple[Session, SessionResult | FlapTable]]
@@ -23,8 +24,9 @@ def cyclic_deltas(
     fits, as the paper at 0.7 R) with their sine fit d0 sin(psi + d2) + d3, and the same
     fit per marker. A cyclic session without a unique base is listed with the reason.
     """
+    on_axis = axis_markers(campaign)  # the blade line's flap: markers off the pitch axis pitch too
     return cyclic_campaign(
-        {s.label: flap_table_of(r) for s, r in results},
+        {s.label: axis_table(flap_table_of(r), on_axis) for s, r in results},
         [SessionDescriptor.from_session(s) for s, _ in results],
         hinge_offset_mm=campaign.rotor.hinge_offset_mm,
         r_over_R=r_over_R,

@@ -16,6 +16,7 @@ import numpy as np
 from flapscope.formats import Campaign
 from flapscope.pipeline.errors import ProcessingError
 from flapscope.pipeline.frames import FramePoints
+from flapscope.rotor.hub import rotation_sign
 from flapscope.rotor.points import PointTable
 from flapscope.vision.ids import assign_ids
 from flapscope.vision.measure import StereoRig, refine_with_bias
@@ -51,14 +52,18 @@ def label_frames(
     *,
     bias: bool,
     rig: StereoRig | None,
+    axis_is_up: bool = False,
 ) -> Labelled:
     """The frames' points labelled against the axis (point, direction in the rig frame).
 
-    ``bias`` (with ``rig``): correct the centres' perspective bias first. Raises
-    ProcessingError when no frame has a marker whose radius matches the layout.
+    ``bias`` (with ``rig``): correct the centres' perspective bias first. ``axis_is_up``: the
+    axis points to hub +Z (the hub frame's), so that with the campaign's rotation it says on
+    which side of the blade its leading edge is (a layout with markers across the chord).
+    Raises ProcessingError when no frame has a marker whose radius matches the layout.
     """
     blade, ids_of_blade, diameter = blade_markers(campaign)
     valid_ids = set(ids_of_blade)
+    sign = rotation_sign(campaign.rotor.rotation) if axis_is_up else None
     rev: list[int] = []
     az: list[int] = []
     mid: list[int] = []
@@ -73,7 +78,7 @@ def label_frames(
         if bias and rig is not None and len(m):
             m = refine_with_bias(m, axis_dir, diameter, rig)
         try:
-            a = assign_ids(m.xyz_rig_mm, axis_point, axis_dir, campaign.markers, blade=blade)
+            a = assign_ids(m.xyz_rig_mm, axis_point, axis_dir, campaign.markers, blade=blade, chord_sign=sign)
         except ValueError:
             unproven["too_many_points"] += len(m)
             empty += 1
@@ -106,6 +111,14 @@ def label_frames(
     )
     cov_calib = None if any(c is None for c in cal) else np.concatenate([c for c in cal if c is not None])
     return Labelled(table, np.concatenate(res), dict(unproven), empty, cov_calib)
+
+
+def axis_markers(campaign: Campaign) -> list[int]:
+    """The measured blade's markers on its pitch axis (chord 0): the blade line of flap modes,
+    lead-lag and the hub frame's origin; all of its markers when none is at chord 0."""
+    blade, ids, _ = blade_markers(campaign)
+    on_axis = [m.id for m in campaign.markers if m.blade == blade and m.chord_mm == 0.0]
+    return on_axis or ids
 
 
 def sigma_along(axis: Array, cov: Array | None) -> Array | None:

@@ -12,7 +12,7 @@ from flapscope.formats import Campaign, Session
 from flapscope.formats.tables import Table
 from flapscope.pipeline.errors import ProcessingError
 from flapscope.pipeline.frames import FramePoints
-from flapscope.pipeline.labelling import Labelled, blade_markers, frame_counts, label_frames, sigma_along
+from flapscope.pipeline.labelling import Labelled, axis_markers, frame_counts, label_frames, sigma_along
 from flapscope.rotor.errors import FitError
 from flapscope.rotor.flap import FlapTable, ReferenceHeights, reference_heights
 from flapscope.rotor.hub import HubFrame, build_hub_frame
@@ -136,12 +136,14 @@ def reference_result(
         point, direction = axis_from_blade_lines([f.measurement.xyz_rig_mm for f in frames])
     except FitError as exc:
         raise ProcessingError(f"reference session {session.label!r}: {exc}") from exc
-    _blade, ids_of_blade, _ = blade_markers(campaign)
+    ids_of_blade = axis_markers(campaign)  # the blade line: its markers on the pitch axis
     rotor = campaign.rotor
     hub: HubFrame | None = None
     labelled: Labelled | None = None
     for _ in range(2):
-        labelled = label_frames(frames, campaign, point, direction, bias=bias, rig=rig)
+        labelled = label_frames(
+            frames, campaign, point, direction, bias=bias, rig=rig, axis_is_up=hub is not None
+        )
         try:
             hub = build_hub_frame(
                 labelled.points,

@@ -14,7 +14,7 @@ from flapscope.formats import Campaign, Session
 from flapscope.formats.tables import Table
 from flapscope.pipeline.errors import ProcessingError
 from flapscope.pipeline.frames import FramePoints
-from flapscope.pipeline.labelling import blade_markers, frame_counts, label_frames, sigma_along
+from flapscope.pipeline.labelling import axis_markers, blade_markers, frame_counts, label_frames, sigma_along
 from flapscope.pipeline.reference import ReferenceResult
 from flapscope.pipeline.torsion import session_torsion
 from flapscope.rotor.errors import FitError
@@ -90,6 +90,12 @@ class SessionResult:
         }
 
 
+def axis_table(table: FlapTable, on_axis: list[int]) -> FlapTable:
+    """The rows of ``table`` of markers on the pitch axis (the table itself when all are)."""
+    keep = np.isin(table.marker_id, on_axis)
+    return table if keep.all() else table.select(keep)
+
+
 def flap_table_of(result: SessionResult | FlapTable) -> FlapTable:
     """The flap table of a live result, or the table itself (as the platform stores it)."""
     if isinstance(result, FlapTable):
@@ -112,7 +118,9 @@ def session_result(
     if not frames:
         raise ProcessingError(f"session {session.label!r}: no usable frame")
     hub = reference.hub
-    labelled = label_frames(frames, campaign, hub.origin_rig_mm, hub.axis_rig, bias=bias, rig=rig)
+    labelled = label_frames(
+        frames, campaign, hub.origin_rig_mm, hub.axis_rig, bias=bias, rig=rig, axis_is_up=True
+    )
     hub_points = hub.points_to_hub(labelled.points)
     try:
         flap = compute_flap(
@@ -124,11 +132,13 @@ def session_result(
         )
     except FitError as exc:
         raise ProcessingError(f"session {session.label!r}: {exc}") from exc
+    # The flap mode is the pitch axis's: markers off it move with the pitch, not only the flap.
+    on_axis = axis_markers(campaign)
     modes = fit_modes(
-        flap.table,
+        axis_table(flap.table, on_axis),
         hinge_offset_mm=campaign.rotor.hinge_offset_mm,
         order=order,
-        samples=flap.samples,
+        samples=flap.samples.select(np.isin(flap.samples.marker_id, on_axis)),
         n_boot=n_boot,
     )
     _, ids_of_blade, _ = blade_markers(campaign)
@@ -138,7 +148,7 @@ def session_result(
             azimuths_per_rev=campaign.azimuths_per_rev,
             azimuth0_deg=campaign.azimuth0_deg,
             rotation=campaign.rotor.rotation,
-            marker_ids=ids_of_blade,
+            marker_ids=on_axis,
             reference=reference.leadlag,
         )
     except FitError:

@@ -4,11 +4,17 @@ From the sections of :mod:`flapscope.rotor.torsion`, a measurement session's and
 reference session's, per station, azimuth index and revolution:
 
 - twist = theta - theta_ref - (commanded - commanded_ref): the section's pitch minus the
-  reference session's mean pitch of the same station at the same azimuth (the blade's
-  built-in twist, the markers' surface and the rig's own errors at that place on the disk
-  drop out), minus the commanded pitch, collective + cyclic cos psi (session.json's
+  reference session's pitch of the same station (the blade's built-in twist and the markers'
+  surface drop out), minus the commanded pitch, collective + cyclic cos psi (session.json's
   ``collective_deg`` and ``cyclic_deg``, the cyclic taken as the 1/rev pitch whose peak is
-  at psi = 0), against the reference's command (0 for the paper's flat reference run);
+  at psi = 0), against the reference's command (0 for the paper's flat reference run).
+  theta_ref is the reference's law against azimuth to 1/rev, fitted to all its samples of
+  the station: the slow flat blade's section pitch is the same at every azimuth, but a
+  tilt of the hub frame's axis puts the same 1/rev into every session's pitch, which this
+  cancels, while the fit averages the reference's noise and the centres' sub-pixel errors
+  (a few thousandths of a pixel, the same at one place on the disk revolution after
+  revolution) over all azimuths instead of keeping each azimuth's (``reference_model``
+  "azimuth" keeps them: the mean at that azimuth alone, as flap does);
 - flap at the pitch axis: the pitch-axis point's hub Z minus the reference's mean there;
 - in-plane offset: the pitch-axis point's displacement from the reference's mean, along the
   direction of rotation (positive: the section leads).
@@ -38,6 +44,7 @@ from flapscope.rotor.stats import sigma_clip
 from flapscope.rotor.torsion import SectionSamples
 from flapscope.rotor.torsion_fits import MODE_SHAPE, SpanFit, StationLaw, combine, span_fit, station_law, u95
 from flapscope.rotor.torsion_layout import TorsionStation
+from flapscope.rotor.torsion_reference import reference_laws, reference_means
 
 F64 = NDArray[np.float64]
 #: Degrees of freedom are stored up to this (an infinite number is JSON's no number).
@@ -125,7 +132,9 @@ class TorsionTable(FixedColumns):
             "positive, hub frame, the local flap slope removed",
         ),
         Column(
-            "theta_ref_deg", "deg", "the reference session's mean section pitch at this station and azimuth"
+            "theta_ref_deg",
+            "deg",
+            "the reference session's section pitch at this station and azimuth: its law to 1/rev",
         ),
         Column("commanded_deg", "deg", "commanded pitch collective + cyclic cos psi, minus the reference's"),
         Column(
@@ -193,6 +202,7 @@ class TorsionTable(FixedColumns):
     span: tuple[SpanFit, ...]
     single: dict[int, int]
     missing_reference: tuple[tuple[int, int], ...]
+    reference_model: str = "law"
 
     def __len__(self) -> int:
         return int(self.rows_data["azimuth_index"].size)
@@ -279,6 +289,7 @@ class TorsionTable(FixedColumns):
             "span": [s.to_dict() for s in self.span],
             "single": {str(k): int(v) for k, v in sorted(self.single.items())},
             "missing_reference": [list(k) for k in self.missing_reference],
+            "reference_model": self.reference_model,
         }
 
     @classmethod
@@ -304,29 +315,8 @@ class TorsionTable(FixedColumns):
             span=tuple(SpanFit.from_dict(x) for x in data["span"]),
             single={int(k): int(v) for k, v in dict(data["single"]).items()},
             missing_reference=tuple((int(a), int(b)) for a, b in data["missing_reference"]),
+            reference_model=str(data["reference_model"]),
         )
-
-
-def _reference_means(
-    reference: SectionSamples, k_sigma: float
-) -> dict[tuple[int, int], tuple[float, float, float, F64, F64, int]]:
-    """Per (station, azimuth index): mean theta, its standard uncertainty and degrees of freedom,
-    the mean pitch-axis point (3,) and its standard uncertainty (3,), and the revolutions used."""
-    out: dict[tuple[int, int], tuple[float, float, float, F64, F64, int]] = {}
-    keys = np.column_stack([reference.station, reference.azimuth_index])
-    if keys.size == 0:
-        return out
-    uniq, inverse = np.unique(keys, axis=0, return_inverse=True)
-    for g in range(uniq.shape[0]):
-        idx = np.flatnonzero(inverse == g)
-        c = sigma_clip(reference.theta_deg[idx], k_sigma=k_sigma)
-        kept = idx[c.used]
-        n = c.n_used
-        pts = reference.point_mm[kept]
-        pu = pts.std(axis=0, ddof=1) / math.sqrt(n) if n >= 2 else np.full(3, math.nan)
-        u = c.se if n >= 2 else math.nan
-        out[(int(uniq[g, 0]), int(uniq[g, 1]))] = (c.mean, u, float(n - 1), pts.mean(axis=0), pu, n)
-    return out
 
 
 def torsion_table(
@@ -341,15 +331,26 @@ def torsion_table(
     azimuths_per_rev: int,
     azimuth0_deg: float = 0.0,
     k_sigma: float = 2.0,
+    reference_model: str = "law",
 ) -> TorsionTable:
     """A measurement session's twist against the reference's sections (see the module docstring).
 
-    Raises FitError ``too_few_points`` when the session has no section, ``no_reference`` when
-    no station and azimuth it measured is in the reference.
+    ``reference_model``: ``law`` (default), the reference's pitch at a station as its law
+    against azimuth to 1/rev fitted to all its samples (the module docstring says why);
+    ``azimuth``, its mean at the same azimuth alone. Raises FitError ``too_few_points`` when
+    the session has no section, ``no_reference`` when no station and azimuth it measured is in
+    the reference.
     """
+    if reference_model not in ("law", "azimuth"):
+        raise ValueError(f"reference_model must be 'law' or 'azimuth', not {reference_model!r}")
     if len(measured) == 0:
         raise FitError("too_few_points", "no frame shows two chord positions of a torsion station")
-    ref = _reference_means(reference, k_sigma)
+    ref = reference_means(reference, k_sigma)
+    ref_laws = (
+        reference_laws(reference, azimuths_per_rev=azimuths_per_rev, azimuth0_deg=azimuth0_deg)
+        if reference_model == "law"
+        else {}
+    )
     step = 360.0 / azimuths_per_rev
     psi_all = np.asarray(azimuth0_deg + measured.azimuth_index * step, dtype=np.float64)
     cmd_all = commanded.at(psi_all) - reference_commanded.at(psi_all)
@@ -368,7 +369,12 @@ def torsion_table(
         if r is None:
             missing.append((st, az))
             continue
-        theta_ref, u_ref, dof_ref, p_ref, pu_ref, _ = r
+        theta_ref, u_ref, dof_ref, p_ref, pu_ref, n_ref = r
+        ref_law = ref_laws.get(st)
+        if ref_law is not None:
+            theta_ref, u_ref = ref_law.at(azimuth0_deg + az * step)
+            dof_ref = float(ref_law.dof)
+        dof_p = float(n_ref - 1)
         twist = measured.theta_deg[idx] - theta_ref - cmd_all[idx]
         flap = measured.point_mm[idx, 2] - p_ref[2]
         inplane = np.einsum("ij,ij->i", measured.point_mm[idx] - p_ref, measured.motion[idx])
@@ -377,9 +383,9 @@ def torsion_table(
         n = c.n_used
         u_t, dof_t = combine([(c.se if n >= 2 else math.nan, float(n - 1)), (u_ref, dof_ref)])
         mean_m = measured.motion[idx][kept].mean(axis=0)
-        u_f, dof_f = combine([(_se(flap[kept]), float(n - 1)), (float(pu_ref[2]), dof_ref)])
+        u_f, dof_f = combine([(_se(flap[kept]), float(n - 1)), (float(pu_ref[2]), dof_p)])
         u_ref_inplane = float(np.sqrt(np.sum((pu_ref * mean_m) ** 2)))
-        u_i, dof_i = combine([(_se(inplane[kept]), float(n - 1)), (u_ref_inplane, dof_ref)])
+        u_i, dof_i = combine([(_se(inplane[kept]), float(n - 1)), (u_ref_inplane, dof_p)])
         twist_all[idx], flap_all[idx], inplane_all[idx] = twist, flap, inplane
         used_all[idx] = kept
         values = {
@@ -437,6 +443,7 @@ def torsion_table(
         span=tuple(spans),
         single=dict(measured.single),
         missing_reference=tuple(missing),
+        reference_model=reference_model,
     )
 
 

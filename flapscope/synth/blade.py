@@ -4,7 +4,9 @@ The blade sweeps about the hub Z axis; its quarter-chord line starts at the flap
 (``hinge_offset_mm`` from the shaft), lags about a vertical axis through the hinge,
 flaps along Z (:mod:`flapscope.synth.flap`) and feathers about itself by the pitch.
 Markers are stickers on the surface that faces the cameras (the lower one for a rig below
-the rotor, the upper one for a rig above it) centred on that line; the blade is a surface
+the rotor, the upper one for a rig above it) centred on that line or at a chord offset from
+it (RotorConfig.chord_markers); a twisting blade (RotorConfig.torsion) pitches each section
+by its own angle; the blade is a surface
 of no thickness, so a marker's disk lies in the surface's tangent plane either way and
 its normal (:meth:`SurfaceFrames.facing`) follows flap slope and pitch.
 """
@@ -18,7 +20,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from flapscope.synth.config import RotorConfig
-from flapscope.synth.flap import BladeShape, ShapeBasis
+from flapscope.synth.flap import BladeShape, ShapeBasis, section_pitch_deg
 
 F64 = NDArray[np.float64]
 
@@ -68,9 +70,14 @@ def surface_frames(
     point = rotor.hinge_offset_mm * radial + x * radial_l + w * up
     span = ct * radial_l + w1 * up
     normal_up = -w1 * radial_l + ct * up
-    phi = math.radians(shape.pitch_deg)
-    chord = math.cos(phi) * motion_l + math.sin(phi) * normal_up
-    down = -(math.cos(phi) * normal_up - math.sin(phi) * motion_l)
+    if rotor.torsion is None:
+        phi = math.radians(shape.pitch_deg)
+        chord = math.cos(phi) * motion_l + math.sin(phi) * normal_up
+        down = -(math.cos(phi) * normal_up - math.sin(phi) * motion_l)
+    else:  # each section at its own pitch: built-in and elastic twist
+        ph = np.radians(section_pitch_deg(rotor, shape, s))[:, None]
+        chord = np.cos(ph) * motion_l + np.sin(ph) * normal_up
+        down = -(np.cos(ph) * normal_up - np.sin(ph) * motion_l)
     return SurfaceFrames(point, span, np.broadcast_to(chord, point.shape).copy(), down)
 
 

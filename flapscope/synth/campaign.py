@@ -256,3 +256,7 @@ def write_campaign(
         dropped={the_rig.states[i].label: plans[i][1] for i in range(len(plans))},
         calibration=[cals[i] for i in sorted(cals)],
     )
+    if the_rig.rotor.chord_markers:
+        from flapscope.synth.torsion import write_torsion_truth
+
+        write_torsion_truth(out / "truth" / "torsion.csv", the_rig, [frames[k] for k in sorted(frames)])

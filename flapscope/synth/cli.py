@@ -17,6 +17,11 @@ def _cmd_campaign(args: argparse.Namespace) -> int:
 
     out = Path(args.out)
     try:
+        rig = zoo_rig(args.rig, args.preset, seed=args.seed)
+        if args.torsion:
+            from flapscope.synth.torsion import torsion_rig
+
+            rig = torsion_rig(rig)
         write_campaign(
             out,
             preset=args.preset,
@@ -24,12 +29,15 @@ def _cmd_campaign(args: argparse.Namespace) -> int:
             seed=args.seed,
             workers=args.workers,
             progress=not args.quiet,
-            rig=zoo_rig(args.rig, args.preset, seed=args.seed),
+            rig=rig,
         )
     except (FileExistsError, ValueError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
-    print(f"wrote {out} (rig {args.rig}, preset {args.preset}, seed {args.seed}); truth in {out / 'truth'}")
+    extra = ", with torsion" if args.torsion else ""
+    print(
+        f"wrote {out} (rig {args.rig}{extra}, preset {args.preset}, seed {args.seed}); truth in {out / 'truth'}"
+    )
     return 0
 
 
@@ -76,5 +84,11 @@ def register(subparsers: Any) -> None:
     )
     c.add_argument("--seed", type=int, default=0, help="random seed (default: 0)")
     c.add_argument("--workers", type=int, default=None, help="rendering processes (default: every core)")
+    c.add_argument(
+        "--torsion",
+        action="store_true",
+        help="add an aft partner to every third marker (campaign.json markers[].chord_mm) and let the "
+        "blade twist: built-in and elastic twist, truth/torsion.csv (docs/synth-truth.md)",
+    )
     c.add_argument("--quiet", action="store_true", help="no progress bar")
     c.set_defaults(handler=_cmd_campaign)

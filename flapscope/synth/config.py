@@ -162,6 +162,28 @@ class RigConfig:
 
 
 @dataclass(frozen=True)
+class TorsionConfig:
+    """How the blade twists (deg), for a rotor with markers off the pitch axis (flapscope.synth.torsion).
+
+    The section at arc length s from the hinge is pitched by the blade's pitch (collective +
+    cyclic cos psi, with the backlash) plus a built-in twist ``builtin_tip_deg`` s / L (L the
+    hinge-to-tip span; the same in every state) plus the elastic twist t(psi) sin(pi s / 2 L),
+    the first torsion mode of a blade held at its root. In a measurement state the tip's
+    elastic twist is t = ``mean_tip_deg[0] + [1] c`` (c the effective collective) + the
+    harmonics (amplitude, phase): amp cos(k psi - phase), k = 1, 2, ... + a response to the
+    cyclic, ``cyclic_tip_deg_per_deg`` cyclic cos(psi - ``cyclic_phase_deg``), + a random
+    ``scatter_tip_deg`` per revolution; in the reference state only a third of that scatter.
+    """
+
+    builtin_tip_deg: float = -6.0
+    mean_tip_deg: tuple[float, float] = (-0.25, -0.04)
+    harmonics: tuple[tuple[float, float], ...] = ((0.12, 30.0), (0.05, 120.0), (0.02, 250.0))
+    cyclic_tip_deg_per_deg: float = -0.04
+    cyclic_phase_deg: float = 15.0
+    scatter_tip_deg: float = 0.02
+
+
+@dataclass(frozen=True)
 class RotorConfig:
     """The rotor, its marker layout and how its shaft stands against the rig.
 
@@ -192,6 +214,10 @@ class RotorConfig:
     shaft_tilt_heading_deg: float = 35.0
     hub_offset_mm: tuple[float, float] = (38.0, -24.0)
     x_heading_deg: float = 25.0
+    # Markers off the pitch axis on blade 0 (radius_mm, chord_mm; campaign.json markers[].chord_mm),
+    # ids after the line's, and how the blade twists (None: a rigid pitch, no built-in twist).
+    chord_markers: tuple[tuple[float, float], ...] = ()
+    torsion: TorsionConfig | None = None
 
     @property
     def blade_span_mm(self) -> float:
@@ -199,7 +225,14 @@ class RotorConfig:
         return self.tip_radius_mm - self.hinge_offset_mm
 
     def marker_radii_mm(self) -> tuple[float, ...]:
+        """The radii of the markers on the pitch axis (the quarter-chord line)."""
         return tuple(self.first_marker_radius_mm + j * self.marker_pitch_mm for j in range(self.marker_count))
+
+    def marker_layout_mm(self) -> tuple[tuple[float, ...], tuple[float, ...]]:
+        """(radii, chords) of every marker of blade 0 in id order: the line's, then ``chord_markers``."""
+        radii = self.marker_radii_mm() + tuple(r for r, _ in self.chord_markers)
+        chords = (0.0,) * self.marker_count + tuple(c for _, c in self.chord_markers)
+        return radii, chords
 
     def azimuth_deg(self, azimuth_index: int) -> float:
         return self.azimuth0_deg + azimuth_index * 360.0 / self.azimuths_per_rev

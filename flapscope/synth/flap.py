@@ -32,15 +32,17 @@ class RevolutionScatter:
     one_per_rev_sin_mm: float = 0.0
     elastic_mm: float = 0.0
     lag_deg: float = 0.0
+    twist_unit: float = 0.0  # a unit normal draw for the twist's scatter (RotorConfig.torsion)
 
     @staticmethod
     def draw(flap: FlapConfig, state: State, rng: np.random.Generator) -> RevolutionScatter:
         """A revolution's scatter for ``state``; the same draws whatever the state's role."""
         z = rng.standard_normal(5)
+        tz = float(rng.standard_normal())  # drawn after the five: those stay as they were
         if state.role == "reference":
             sigma = flap.reference_scatter_tip_mm
             return RevolutionScatter(
-                sigma * z[0], sigma / 3 * z[1], sigma / 3 * z[2], 0.0, flap.lag_scatter_deg * z[4]
+                sigma * z[0], sigma / 3 * z[1], sigma / 3 * z[2], 0.0, flap.lag_scatter_deg * z[4], tz
             )
         c = effective_collective(flap, state)
         sigma = flap.scatter_tip_mm + flap.scatter_low_collective_mm * math.exp(-max(c, 0.0))
@@ -50,6 +52,7 @@ class RevolutionScatter:
             0.4 * sigma * z[2],
             0.4 * sigma * z[3],
             flap.lag_scatter_deg * z[4],
+            tz,
         )
 
 
@@ -62,6 +65,7 @@ class BladeShape:
     lag_deg: float  # in-plane angle behind the nominal azimuth, about the hinge
     pitch_deg: float  # feathering about the quarter-chord line, nose up positive
     azimuth_deg: float  # the blade's actual azimuth, in the direction of rotation
+    twist_tip_deg: float = 0.0  # elastic twist at the tip (RotorConfig.torsion; 0 without)
 
 
 def effective_collective(flap: FlapConfig, state: State) -> float:
@@ -104,7 +108,34 @@ def blade_shape(
         pitch = c + state.cyclic_deg * math.cos(psi)
     rigid += sc.coning_mm + sc.one_per_rev_cos_mm * math.cos(psi) + sc.one_per_rev_sin_mm * math.sin(psi)
     elastic += sc.elastic_mm
-    return BladeShape(rigid, elastic, lag + sc.lag_deg, pitch, azimuth_deg)
+    twist = 0.0
+    t = rotor.torsion
+    if t is not None:
+        if state.role == "reference":
+            twist = t.scatter_tip_deg / 3.0 * sc.twist_unit
+        else:
+            c = effective_collective(flap, state)
+            twist = t.mean_tip_deg[0] + t.mean_tip_deg[1] * c + t.scatter_tip_deg * sc.twist_unit
+            for k, (amp, ph) in enumerate(t.harmonics, start=1):
+                twist += amp * math.cos(k * psi - math.radians(ph))
+            twist += (
+                t.cyclic_tip_deg_per_deg * state.cyclic_deg * math.cos(psi - math.radians(t.cyclic_phase_deg))
+            )
+    return BladeShape(rigid, elastic, lag + sc.lag_deg, pitch, azimuth_deg, twist)
+
+
+def section_pitch_deg(rotor: RotorConfig, shape: BladeShape, s: F64) -> F64:
+    """The pitch (deg) of the blade's sections at arc lengths ``s`` (N,) mm from the hinge: the
+    blade's pitch, its built-in twist and its elastic twist (RotorConfig.torsion)."""
+    s = np.asarray(s, dtype=np.float64)
+    t = rotor.torsion
+    if t is None:
+        return np.full(s.shape, shape.pitch_deg)
+    x = s / rotor.blade_span_mm
+    return np.asarray(
+        shape.pitch_deg + t.builtin_tip_deg * x + shape.twist_tip_deg * np.sin(0.5 * np.pi * x),
+        dtype=np.float64,
+    )
 
 
 def _phi(xi: F64) -> F64:

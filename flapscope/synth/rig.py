@@ -90,9 +90,11 @@ class SyntheticRig:
             raise ValueError(f"state labels repeat: {labels}")
         self.geometry = build_geometry(self.rig, self.rotor)
         self.basis = ShapeBasis.of(self.rotor, self.flap)
-        self.marker_radii = np.array(self.rotor.marker_radii_mm(), dtype=np.float64)
+        radii, chords = self.rotor.marker_layout_mm()
+        self.marker_radii = np.array(radii, dtype=np.float64)
+        self.marker_chord = np.array(chords, dtype=np.float64)  # mm towards the leading edge
         self.marker_arc = self.marker_radii - self.rotor.hinge_offset_mm
-        self.marker_ids = np.arange(1, self.rotor.marker_count + 1, dtype=np.int64)
+        self.marker_ids = np.arange(1, self.marker_radii.size + 1, dtype=np.int64)
         refs = [s for s in self._states if s.role == "reference"]
         self.reference = refs[0] if refs else State.make(50, 0, role="reference")
         self._sky: Any = None
@@ -126,8 +128,8 @@ class SyntheticRig:
     def campaign(self) -> Campaign:
         r = self.rotor
         markers = tuple(
-            MarkerSpec(int(i), 0, float(rad), r.marker_diameter_mm)
-            for i, rad in zip(self.marker_ids, self.marker_radii, strict=True)
+            MarkerSpec(int(i), 0, float(rad), r.marker_diameter_mm, chord_mm=float(c))
+            for i, rad, c in zip(self.marker_ids, self.marker_radii, self.marker_chord, strict=True)
         )
         return Campaign(
             name=self.name,
@@ -171,10 +173,15 @@ class SyntheticRig:
     def true_flap_mm(self, state: State, azimuth_index: int, marker_ids: Sequence[int] | None = None) -> F64:
         """Noise-free model flap (M,) mm of ``marker_ids`` (default all) at an azimuth."""
         idx = self._marker_index(marker_ids)
-        s = self.marker_arc[idx]
-        z = self.basis.deflection(self.model_shape(state, azimuth_index), s)
-        z_ref = self.basis.deflection(self.model_shape(self.reference, azimuth_index), s)
+        z = self.marker_centres(self.model_shape(state, azimuth_index))[0][idx, 2]
+        z_ref = self.marker_centres(self.model_shape(self.reference, azimuth_index))[0][idx, 2]
         return np.asarray(z - z_ref, dtype=np.float64)
+
+    def marker_centres(self, shape: BladeShape) -> tuple[F64, F64, F64]:
+        """(centres, span, chord) (M, 3) of blade 0's marker disks in ``shape``, hub frame: each
+        on the pitch axis, or ``marker_chord`` mm from it along the chord."""
+        f = surface_frames(self.rotor, self.basis, shape, self.marker_arc)
+        return f.point + self.marker_chord[:, None] * f.chord, f.span, f.chord
 
     def _marker_index(self, marker_ids: Sequence[int] | None) -> NDArray[np.int64]:
         if marker_ids is None:
@@ -213,17 +220,18 @@ class SyntheticRig:
         glints_right: F64,
     ) -> FrameTruth:
         f = surface_frames(self.rotor, self.basis, shape, self.marker_arc)
+        centre_hub = f.point + self.marker_chord[:, None] * f.chord
         rh, th = self.hub_to_rig
-        centre_rig = f.point @ rh.T + th
+        centre_rig = centre_hub @ rh.T + th
         normal_rig = f.facing(self.rig.viewpoint) @ rh.T
-        ref_z = self.basis.deflection(self.model_shape(self.reference, azimuth_index), self.marker_arc)
+        ref_z = self.marker_centres(self.model_shape(self.reference, azimuth_index))[0][:, 2]
         out: dict[str, Any] = {}
         for side in ("left", "right"):
             cam = self.geometry.camera(side)
             c_cam = self._to_camera(side, centre_rig)
             out[f"uv_{side}"] = project_points(c_cam, cam)
             cents, vis = self._disk_centroids(
-                side, f.point, f.span, f.chord, self.rotor.marker_diameter_mm / 2
+                side, centre_hub, f.span, f.chord, self.rotor.marker_diameter_mm / 2
             )
             out[f"centroid_{side}"] = cents
             out[f"visible_{side}"] = vis
@@ -241,7 +249,7 @@ class SyntheticRig:
             radius_mm=self.marker_radii.copy(),
             diameter_mm=np.full(m, self.rotor.marker_diameter_mm),
             centre_rig_mm=centre_rig,
-            centre_hub_mm=f.point.copy(),
+            centre_hub_mm=centre_hub.copy(),
             normal_rig=normal_rig,
             uv_left=out["uv_left"],
             uv_right=out["uv_right"],
@@ -249,19 +257,18 @@ class SyntheticRig:
             centroid_right=out["centroid_right"],
             visible_left=out["visible_left"],
             visible_right=out["visible_right"],
-            flap_mm=f.point[:, 2] - ref_z,
+            flap_mm=centre_hub[:, 2] - ref_z,
             underexposed=under,
             glints_left=glints_left,
             glints_right=glints_right,
+            twist_tip_deg=shape.twist_tip_deg,
         )
 
     def marker_outlines(self, state: State, revolution: int, azimuth_index: int, side: str) -> F64:
         """Projected outlines (M, 720, 2) px, (x, y), distorted, of one frame's marker disks
         in camera ``side`` ('left' or 'right'), rows in marker id order (no images rendered)."""
-        f = surface_frames(
-            self.rotor, self.basis, self.frame_shape(state, revolution, azimuth_index), self.marker_arc
-        )
-        return self._disk_outlines(side, f.point, f.span, f.chord, self.rotor.marker_diameter_mm / 2.0)
+        centres, span, chord = self.marker_centres(self.frame_shape(state, revolution, azimuth_index))
+        return self._disk_outlines(side, centres, span, chord, self.rotor.marker_diameter_mm / 2.0)
 
     def _disk_outlines(self, side: str, centre_hub: F64, span: F64, chord: F64, radius: float) -> F64:
         """Projected outlines (M, K, 2) px of disks given in the hub frame."""
@@ -340,13 +347,13 @@ class SyntheticRig:
                 blade_outline(self.rotor, self.basis, shape, blade=b),
             ):
                 fill_polygon(img, project_points(self._hub_to_camera(side, outline), cam), rig.blade_dn)
-        f = surface_frames(self.rotor, self.basis, shape, self.marker_arc)
+        centre_hub, span, chord = self.marker_centres(shape)
         radius = self.rotor.marker_diameter_mm / 2.0
-        outlines = self._disk_outlines(side, f.point, f.span, f.chord, radius)
+        outlines = self._disk_outlines(side, centre_hub, span, chord, radius)
         r_c, _ = self.geometry.rig_to_camera(side)
         rh, _ = self.hub_to_rig
         to_cam = r_c @ rh
-        centres = self._hub_to_camera(side, f.point)
+        centres = self._hub_to_camera(side, centre_hub)
         under = set(int(i) for i in underexposed)
         h, w = img.shape
         margin = 3
@@ -362,7 +369,7 @@ class SyntheticRig:
             if int(mid) in under:
                 level = rig.blade_dn + rig.underexposed_factor * (rig.marker_dn - rig.blade_dn)
             pattern = DiskPattern(radius, level)
-            plane = Plane(centres[j], to_cam @ f.span[j], to_cam @ f.chord[j])
+            plane = Plane(centres[j], to_cam @ span[j], to_cam @ chord[j])
             img[y0:y1, x0:x1] = render_plane(
                 cam, img[y0:y1, x0:x1], (x0, y0), plane, pattern, ss=rig.supersample, edges=rig.edge_test
             )

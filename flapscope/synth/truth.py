@@ -59,6 +59,7 @@ class FrameTruth:
     underexposed: NDArray[np.bool_]
     glints_left: F64
     glints_right: F64
+    twist_tip_deg: float = 0.0  # the blade's elastic twist at the tip (RotorConfig.torsion)
 
 
 @dataclass(frozen=True, eq=False)

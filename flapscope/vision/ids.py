@@ -58,6 +58,7 @@ def assign_ids(
     blade: int | None = None,
     tolerance_mm: float | None = None,
     max_offset_mm: float | None = None,
+    chord_sign: int | None = None,
 ) -> IdAssignment:
     """Ids of a frame's points (N, 3) mm (ordered along the blade, either way) from their radii.
 
@@ -66,10 +67,21 @@ def assign_ids(
     ``tolerance_mm``, searched within +-``max_offset_mm``. Both must stay well under half
     the layout's smallest marker spacing, so that a shift by one marker cannot win: by
     default 20 and 30 mm, or a quarter and 0.35 of that spacing if it is under 80 mm.
+    A layout with markers at more than one chord position (``MarkerSpec.chord_mm``) is
+    matched by its 2D pattern (:mod:`flapscope.vision.ids_chord`); ``chord_sign`` says which
+    way across the blade its leading edge lies (None: not known, both are tried).
     """
     specs = [m for m in markers if blade is None or m.blade == blade]
     if not specs:
         raise ValueError("no markers in the layout for this blade")
+    if len({m.chord_mm for m in specs}) > 1:
+        # Markers across the chord share radii: the layout's 2D pattern names them.
+        from flapscope.vision.ids_chord import assign_ids_chordwise
+
+        return assign_ids_chordwise(
+            points, axis_point, axis_direction, specs, chord_sign=chord_sign,
+            tolerance_mm=tolerance_mm, max_offset_mm=max_offset_mm,
+        )  # fmt: skip
     # Work on ranks by nominal radius (1..K, 0 for none), so that the order check holds
     # whatever the campaign's ids are; ranks become ids (-1 for none) at the end.
     specs = sorted(specs, key=lambda m: m.radius_mm)

@@ -43,10 +43,10 @@ def layout(radii: Sequence[float], *, fore: float = 0.0, aft: float = -65.0, aft
     ``axis_radii``."""
     out = []
     for j, r in enumerate(radii):
-        out.append(MarkerSpec(2 * j + 1, 0, float(r), 44.0, fore))
-        out.append(MarkerSpec(2 * j + 2, 0, float(r) + aft_dr, 44.0, aft))
+        out.append(MarkerSpec(2 * j + 1, 0, float(r), 44.0, chord_mm=fore))
+        out.append(MarkerSpec(2 * j + 2, 0, float(r) + aft_dr, 44.0, chord_mm=aft))
     for k, r in enumerate(axis_radii):
-        out.append(MarkerSpec(100 + k, 0, float(r), 44.0, 0.0))
+        out.append(MarkerSpec(100 + k, 0, float(r), 44.0))
     return out
 
 

@@ -224,3 +224,37 @@ def test_with_noise_the_twist_is_within_its_u95() -> None:
     assert coverage_factor(19.0) == pytest.approx(2.093, abs=1e-3)
     # The span fit sees the noise in its residual and its uncertainty.
     assert all(s.tip_se_deg is not None and 0.0 < s.tip_se_deg < 0.2 for s in t.span)
+
+
+def _tilted(points, tilt_deg: float):  # type: ignore[no-untyped-def]
+    """The same points in a hub frame tilted by ``tilt_deg`` about X (a shaft axis misfit)."""
+    from flapscope.rotor.points import PointTable
+
+    t = math.radians(tilt_deg)
+    rot = np.array([[1.0, 0.0, 0.0], [0.0, math.cos(t), -math.sin(t)], [0.0, math.sin(t), math.cos(t)]])
+    return PointTable(points.revolution, points.azimuth_index, points.marker_id, points.xyz_mm @ rot.T)
+
+
+def test_a_tilted_hub_frame_cancels_against_the_reference() -> None:
+    """A shaft axis fitted 0.2 deg off puts a 1/rev of 0.2 deg into every session's section pitch:
+    the reference's law to 1/rev takes it out (its mean over azimuths alone would not)."""
+    markers = layout(RADII, axis_radii=(900.0, 1000.0, 1450.0))
+    stations = torsion_stations(markers)
+    ids = [m.id for m in markers if m.chord_mm == 0.0]
+
+    def sections(state):  # type: ignore[no-untyped-def]
+        pts = _tilted(points(markers, state, revolutions=2), 0.2)
+        return section_samples(pts, stations, rotation="ccw", hinge_offset_mm=E, axis_marker_ids=ids)
+
+    meas, ref = sections(measured_state), sections(reference_state)
+    assert np.ptp(ref.theta_deg[ref.station == 1]) > 0.35  # the reference sees the 1/rev too
+    kw = {"commanded": CommandedPitch(COLLECTIVE, CYCLIC), "reference_commanded": CommandedPitch(0.0, 0.0),
+          "tip_radius_mm": R, "hinge_offset_mm": E, "azimuths_per_rev": M}  # fmt: skip
+    t = torsion_table(meas, ref, stations, **kw)  # type: ignore[arg-type]
+    # Left: what the tilt does to a section pitched 6 to 8 deg more than the reference's (second order).
+    assert np.max(np.abs(t.rows_data["twist_deg"] - truth(t))) < 0.002
+    by_azimuth = torsion_table(meas, ref, stations, reference_model="azimuth", **kw)  # type: ignore[arg-type]
+    assert np.max(np.abs(by_azimuth.rows_data["twist_deg"] - truth(t))) < 0.002
+    assert by_azimuth.to_dict()["reference_model"] == "azimuth"
+    with pytest.raises(ValueError, match="reference_model"):
+        torsion_table(meas, ref, stations, reference_model="mean", **kw)  # type: ignore[arg-type]
