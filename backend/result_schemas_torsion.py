@@ -145,3 +145,6 @@ class TorsionOut(_Out):
     span: list[SpanFitOut]
     single: dict[str, int] = Field(description="per station: frames that saw one of its chord positions only")
     missing_reference: list[list[int]] = Field(description="[station, azimuth_index] not in the reference")
+    reference_model: str = Field(
+        description="how the reference's pitch is taken: 'law' (its law to 1/rev) or 'azimuth' (its mean there)"
+    )

@@ -475,15 +475,16 @@ def session_result(
 
 
 def _sections(keys: Sequence[tuple[int, int, float]], stations: Sequence[Any]) -> SectionSamples:
-    """Stand-in sections: per (revolution, azimuth index, grey level) and station, a pitch of a
-    hundredth of the level (deg) and a pitch-axis point flapped by a thousandth of it per metre."""
+    """Stand-in sections: per (revolution, azimuth index, grey level) and station, a pitch of about
+    a hundredth of the level (deg) and a pitch-axis point flapped by a thousandth of it per metre."""
     rows = [(rev, az, st, level) for rev, az, level in keys for st in stations]
     n = len(rows)
     return SectionSamples(
         revolution=np.array([r[0] for r in rows], dtype=np.int64),
         azimuth_index=np.array([r[1] for r in rows], dtype=np.int64),
         station=np.array([r[2].station for r in rows], dtype=np.int64),
-        theta_deg=np.array([0.01 * r[3] for r in rows]),
+        # A hundredth of the level, and a wobble so that the harmonic fits have residuals.
+        theta_deg=np.array([0.01 * r[3] + 0.003 * np.sin(7 * r[0] + 3 * r[1] + r[2].station) for r in rows]),
         point_mm=np.array([[r[2].radius_mm, 0.0, 1e-6 * r[3] * r[2].radius_mm] for r in rows]).reshape(n, 3),
         motion=np.tile([0.0, 1.0, 0.0], (n, 1)),
         slope_deg=np.zeros(n),
@@ -500,7 +501,14 @@ def _torsion(
     stations = torsion_stations(campaign.markers)
     if not stations:
         return None
-    ref_keys = [(rev, a, level + 0.5 * rev) for a, level in reference.levels.items() for rev in (0, 1)]
+    # The reference's last azimuth seen in one revolution only (as the tiny campaign's, a frame
+    # dropped): its pitch-axis point's uncertainty there is unknown.
+    last = max(reference.levels)
+    ref_keys = [
+        (rev, a, level + 0.5 * rev)
+        for a, level in reference.levels.items()
+        for rev in ((0,) if a == last else (0, 1))
+    ]
     return torsion_table(
         _sections([(f.revolution, f.azimuth_index, f.level) for f in frames], stations),
         _sections(ref_keys, stations),

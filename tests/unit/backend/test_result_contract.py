@@ -4,7 +4,7 @@ types of the real pipeline's, and the API's models (backend/result_schemas.py) d
 exactly those fields, so that neither can drift from the real results unnoticed.
 
 The real pipeline runs in this process on the tiny synthetic campaign (support/tiny.py: the
-``small`` preset's 1024 x 1024 rig, three states, two revolutions), rendered and processed once
+``small`` preset's 1024 x 1024 rig with an aft line of markers, three states, two revolutions), rendered and processed once
 for the module; the stand-in runs on the same campaign's sessions with frames of its own.
 """
 
@@ -141,7 +141,7 @@ def test_the_stand_in_gives_every_kind_with_the_real_keys_and_types(
     assert mismatches == []
     # Every kind of table is among them, its JSON read back by the real classes, rows alike.
     json_kinds = {key.split(".")[-1] for key in real}
-    assert {table_kind(k.kind).json for k in TABLE_KINDS if k.layout is None} <= json_kinds
+    assert {table_kind(k.kind).json for k in TABLE_KINDS} <= json_kinds  # the tiny layout has torsion too
     for key in real:
         role, kind = key.split(".") if "." in key else ("campaign", key)
         for view in (k.kind for k in TABLE_KINDS if k.json == kind):
