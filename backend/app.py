@@ -12,6 +12,7 @@ from backend.api.common import bound_limits
 from backend.db import Database, Sender
 from backend.deps import NoUnknownQuery, Platform, PlatformDep
 from backend.errors import install_handlers
+from backend.requestid import RequestIdMiddleware
 from backend.schemas import Health
 from backend.settings import Settings, get_settings
 from backend.storage import Storage
@@ -22,7 +23,8 @@ Upload a campaign (or a session) as a zip, or stream a session's frame pairs as 
 takes them; workers measure and fit them; read back flap tables, mode fits, time laws,
 spectra, lead-lag, cyclic deltas and 3D points, as JSON or CSV. Writes need
 `Authorization: Bearer <token>` (`flapscope token create NAME`). Errors are
-`{"detail": "..."}` with a 4xx status.
+`{"detail": "...", "request_id": "..."}` with a 4xx status (503 with `Retry-After` while the
+database or the broker cannot be reached); every answer carries `X-Request-ID`.
 """
 
 
@@ -49,6 +51,7 @@ def create_app(settings: Settings | None = None, *, sender: Sender | None = None
         redoc_url=None,
     )
     app.state.platform = platform
+    app.add_middleware(RequestIdMiddleware)
     install_handlers(app)
     # Every API route refuses a query parameter it does not declare.
     for module in (campaigns, sessions, jobs, compare):

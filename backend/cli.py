@@ -15,9 +15,11 @@ def _serve(args: argparse.Namespace) -> int:
 
     from backend.app import create_app
     from backend.migrate import upgrade
+    from backend.requestid import configure_logging
     from backend.settings import get_settings
 
     settings = get_settings()
+    configure_logging(args.log_level)
     if not args.no_migrate:
         upgrade(settings.resolved_database_url)
     uvicorn.run(create_app(settings), host=args.host, port=args.port, log_level=args.log_level)

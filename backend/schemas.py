@@ -25,7 +25,13 @@ T = TypeVar("T")
 
 class ErrorOut(BaseModel):
     detail: str = Field(description="what is wrong, and what to do about it")
-    issues: list[str] | None = Field(default=None, description="every problem, when there are several")
+    issues: list[str] | None = Field(
+        default=None,
+        description="every problem, when there are several (at most 50, then one saying how many more)",
+    )
+    request_id: str | None = Field(
+        default=None, description="this request's id (also in the X-Request-ID header and the server's log)"
+    )
 
 
 class SessionCreated(BaseModel):

@@ -54,7 +54,8 @@ class Storage:
         try:
             data = bytes(self.fs.cat_file(self._path(key)))
         except FileNotFoundError as exc:
-            raise StorageError(f"stored file {key!r} is missing from {self.url}") from exc
+            # The key, never the storage root: this message reaches clients (a frame's error).
+            raise StorageError(f"stored file {key!r} is missing from storage; re-upload it") from exc
         if sha is not None and sha256(data) != sha:
             raise StorageError(f"stored file {key!r} does not match its recorded SHA-256; re-upload it")
         return data
@@ -96,7 +97,7 @@ class StoredBundle:
 
     def read_bytes(self, path: str) -> bytes:
         if path not in self._files:
-            raise FileNotFoundError(f"{self.name}/{path}: not stored")
+            raise FileNotFoundError(f"{posixpath.join(self.name, path)}: not stored")
         key, sha = self._files[path]
         return self.storage.get(key, sha=sha)
 

@@ -47,6 +47,24 @@ def context() -> Context:
     return _context
 
 
+def failure_reason(task: str, exc: BaseException, *, task_id: str, job_id: str, retries: int) -> str:
+    """The job's error for a task that gave up: what happened and where to look.
+
+    It is shown to clients, so it never holds the exception's class or text (which may name
+    server paths); the worker's log has both, under the task id quoted here.
+    """
+    if isinstance(exc, TRANSIENT):
+        return (
+            f"{task} gave up after {retries} retries: the database or the storage could not be reached "
+            f"(worker log reference {task_id}). Check that they are reachable, then "
+            f"POST /api/v1/jobs/{job_id}/retry"
+        )
+    return (
+        f"{task} failed unexpectedly (worker log reference {task_id}: the traceback is there); "
+        f"POST /api/v1/jobs/{job_id}/retry once the cause is fixed"
+    )
+
+
 class FlapscopeTask(Task):  # type: ignore[misc]
     """Bounded retries with backoff on transient errors; the job marked failed on giving up."""
 
@@ -62,16 +80,8 @@ class FlapscopeTask(Task):  # type: ignore[misc]
         job_id = args[0] if args else kwargs.get("job_id")
         if not job_id:
             return
-        if isinstance(exc, TRANSIENT):
-            reason = (
-                f"{self.name} gave up after {self.request.retries} retries: {type(exc).__name__}: {exc}. "
-                f"Check that the database and storage are reachable, then POST /api/v1/jobs/{job_id}/retry"
-            )
-        else:
-            reason = (
-                f"{self.name} failed: {type(exc).__name__}: {exc}. The worker's log has the traceback; "
-                f"POST /api/v1/jobs/{job_id}/retry once the cause is fixed"
-            )
+        log.error("task %s of job %s failed (reference %s)", self.name, job_id, task_id, exc_info=exc)
+        reason = failure_reason(self.name, exc, task_id=task_id, job_id=job_id, retries=self.request.retries)
         try:
             processing.fail_job(context(), job_id, reason)
         except Exception:

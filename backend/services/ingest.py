@@ -16,7 +16,7 @@ from sqlalchemy.orm import Session as DB
 
 from backend import repository as repo
 from backend.db import enqueue_after_commit, on_rollback
-from backend.errors import BadUpload, Conflict, InvalidContent, NotFound
+from backend.errors import BadUpload, Conflict, InvalidContent, NotFound, capped
 from backend.models import Calibration, Campaign, Job, Session, new_id
 from backend.services import reference
 from backend.services.textcheck import check_campaign_text, check_session_text
@@ -62,7 +62,7 @@ class CampaignCreated:
 def _format_error(what: str, exc: FormatError) -> InvalidContent:
     issues = [str(i) for i in exc.issues]
     return InvalidContent(
-        f"{what} fails validation, {len(issues)} problem(s): " + "; ".join(issues), issues=issues
+        f"{what} fails validation, {len(issues)} problem(s): " + "; ".join(capped(issues, 10)), issues=issues
     )
 
 
@@ -282,8 +282,9 @@ def _read_session_upload(
         raise _format_error("the session", exc) from exc
     except (zipfile.BadZipFile, OSError, EOFError) as exc:
         raise BadUpload(f"the session archive cannot be read: {exc}") from exc
-    check_new_session(db, campaign, spec, "session.json")
+    # Its text first: a label the database cannot take must not reach a lookup.
     check_session_text(spec, "session.json")
+    check_new_session(db, campaign, spec, "session.json")
     return campaign, calibration, zf, bundle, spec
 
 

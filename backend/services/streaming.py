@@ -11,7 +11,6 @@ final fit once every pair is measured.
 from __future__ import annotations
 
 import functools
-import json
 from dataclasses import dataclass
 from typing import Any
 
@@ -23,7 +22,7 @@ from backend.errors import Conflict, InvalidContent, NotFound
 from backend.models import Frame, Job, Session, new_id, utcnow
 from backend.services import reference
 from backend.services.ingest import _format_error, _session_row, campaign_calibration, check_new_session
-from backend.services.textcheck import check_session_text
+from backend.services.textcheck import check_json_text, check_session_text
 from backend.settings import Settings
 from backend.states import (
     CalibrationStatus,
@@ -64,8 +63,7 @@ def open_stream(db: DB, storage: Storage, campaign_id: str, obj: Any) -> tuple[S
         )
     if not isinstance(obj, dict):
         raise InvalidContent("the body must be a session.json object")
-    if "\\u0000" in json.dumps(obj):
-        raise InvalidContent("session.json contains a NUL character")
+    check_json_text(obj, "session.json")  # before any of it is used
     try:
         spec = parse_session(obj, "session.json")
     except FormatError as exc:
@@ -75,8 +73,8 @@ def open_stream(db: DB, storage: Storage, campaign_id: str, obj: Any) -> tuple[S
             f"session.json: frames: has {len(spec.frames)} frame(s); a stream opens with none: "
             "PUT each pair to /api/v1/sessions/{id}/frames/{revolution}/{azimuth_index}"
         )
-    check_new_session(db, campaign, spec, "session.json")
     check_session_text(spec, "session.json")
+    check_new_session(db, campaign, spec, "session.json")
     if Role(spec.role) is Role.REFERENCE:
         reference.replace_failed(db, storage, campaign.id)
     row = _session_row(new_id(), campaign.id, spec, status=SessionStatus.PROCESSING)

@@ -1,9 +1,12 @@
-"""Text the database and the storage can keep: lengths of names and keys, no NUL, no path clash.
+"""Text the database and the storage can keep: lengths of names and keys, no NUL, no lone
+surrogate, no path clash.
 
 The interchange formats accept any string; the platform's columns do not (``String(200)``
-names and labels, ``String(500)`` keys, no NUL in PostgreSQL text or JSON), and storage
-cannot keep both ``left/a`` and ``left/a/b.png`` as files. Uploads are checked here, while
-they are validated, so that such input is a 422 naming the file and the field.
+names and labels, ``String(500)`` keys, no NUL in PostgreSQL text or JSON, only what UTF-8
+can encode: a JSON ``"\\ud800"`` escape decodes to a lone surrogate that no database takes),
+and storage cannot keep both ``left/a`` and ``left/a/b.png`` as files. Uploads are checked
+here, before any of their text is used (a label looked up, a name stored), so that such input
+is a 422 naming the file and the field.
 """
 
 from __future__ import annotations
@@ -12,7 +15,7 @@ from collections.abc import Iterator, Sequence
 from pathlib import PurePosixPath
 from typing import Any
 
-from backend.errors import InvalidContent
+from backend.errors import InvalidContent, capped
 from flapscope.formats import Calibration, CalibrationImages
 from flapscope.formats import Campaign as CampaignSpec
 from flapscope.formats import Session as SessionSpec
@@ -37,12 +40,29 @@ def _strings(value: Any, where: str) -> Iterator[tuple[str, str]]:
             yield from _strings(v, f"{where}[{i}]")
 
 
-def _nul_issues(obj: dict[str, Any], where: str) -> list[str]:
-    return [
-        f"{where}: {field or 'a key'}: contains a NUL character"
-        for field, s in _strings(obj, "")
-        if "\0" in s
-    ]
+def _text_problem(s: str) -> str | None:
+    if "\0" in s:
+        return "contains a NUL character"
+    try:
+        s.encode("utf-8")
+    except UnicodeEncodeError as exc:
+        return f"contains a lone surrogate (U+{ord(s[exc.start]):04X}), which UTF-8 cannot encode"
+    return None
+
+
+def _nul_issues(obj: Any, where: str) -> list[str]:
+    """A problem for every string in ``obj`` (keys too) that cannot be stored: NUL, lone surrogates."""
+    issues = []
+    for field, s in _strings(obj, ""):
+        problem = _text_problem(s)
+        if problem is not None:
+            issues.append(f"{where}: {field or 'a key'}: {problem}")
+    return issues
+
+
+def check_json_text(obj: Any, where: str) -> None:
+    """InvalidContent (422) if any string of a JSON value (keys too) cannot be stored."""
+    _raise(where, _nul_issues(obj, where))
 
 
 def _name_issue(where: str, field: str, value: str) -> list[str]:
@@ -70,7 +90,8 @@ def _path_issues(where: str, paths: Sequence[tuple[str, str]], prefix: str) -> l
 def _raise(where: str, issues: list[str]) -> None:
     if issues:
         raise InvalidContent(
-            f"{where} cannot be kept, {len(issues)} problem(s): " + "; ".join(issues), issues=issues
+            f"{where} cannot be kept, {len(issues)} problem(s): " + "; ".join(capped(issues, 10)),
+            issues=issues,
         )
 
 
