@@ -5,13 +5,14 @@ from __future__ import annotations
 from typing import Any
 
 from fastapi import FastAPI
+from fastapi.responses import JSONResponse
 from sqlalchemy import text
 
 from backend.api import campaigns, compare, docs, jobs, pages, sessions
 from backend.api.common import bound_limits
 from backend.db import Database, Sender
-from backend.deps import NoUnknownQuery, Platform, PlatformDep
-from backend.errors import install_handlers
+from backend.deps import NoUnknownQuery, Platform, PlatformDep, Probe
+from backend.errors import DB_UNAVAILABLE, RETRY_AFTER_S, install_handlers
 from backend.requestid import RequestIdMiddleware
 from backend.schemas import Health
 from backend.settings import Settings, get_settings
@@ -35,11 +36,21 @@ def celery_sender(settings: Settings) -> Sender:
     return lambda message: send(settings, message)
 
 
+def celery_probe(settings: Settings) -> Probe:
+    """The Celery broker's check: None while it takes messages, else why not."""
+    from workers.broker_state import probe
+
+    return Probe(lambda: probe(settings), ttl_s=1.0)
+
+
 def create_app(settings: Settings | None = None, *, sender: Sender | None = None) -> FastAPI:
-    """The API; ``sender`` replaces the Celery broker (tests record what would be sent)."""
+    """The API; ``sender`` replaces the Celery broker (tests record what would be sent: that
+    broker is always up)."""
     settings = settings or get_settings()
     database = Database.from_url(settings.resolved_database_url, sender or celery_sender(settings))
     platform = Platform(settings=settings, database=database, storage=Storage(settings.resolved_storage_url))
+    if sender is None:
+        platform.broker_probe = celery_probe(settings)
     # A bound on every body (JSON included); uploads and pairs have their own, finer limits.
     max_body = max(settings.max_upload_bytes, settings.max_frame_bytes)
     app = FastAPI(
@@ -61,17 +72,30 @@ def create_app(settings: Settings | None = None, *, sender: Sender | None = None
         "/api/v1/health",
         response_model=Health,
         tags=["health"],
-        summary="Liveness and the database",
+        summary="Liveness, the database and the broker: 503 naming which cannot be reached",
+        responses={503: {"model": Health, "description": "the database or the broker cannot be reached"}},
         dependencies=[NoUnknownQuery],
     )
-    def health(p: PlatformDep) -> Health:
-        with p.database.transaction(read_only=True) as db:
-            db.execute(text("SELECT 1"))
-        return Health(
-            status="ok",
+    def health(p: PlatformDep) -> Any:
+        down: dict[str, str] = {}
+        try:
+            with p.database.transaction(read_only=True) as db:
+                db.execute(text("SELECT 1"))
+        except DB_UNAVAILABLE:
+            down["database"] = "the database cannot be reached"
+        broker = p.broker_probe()
+        if broker is not None:
+            down["broker"] = broker
+        body = Health(
+            status="unavailable" if down else "ok",
             database=p.database.engine.url.get_backend_name(),
             broker=p.settings.resolved_broker_url.split(":")[0],
+            down=sorted(down),
+            detail="; ".join(down[k] for k in sorted(down)) or None,
         )
+        if not down:
+            return body
+        return JSONResponse(body.model_dump(), status_code=503, headers={"Retry-After": str(RETRY_AFTER_S)})
 
     def openapi() -> dict[str, Any]:
         # The largest page is a setting: the schema says this process's value (idempotent).

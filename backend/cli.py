@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 import sys
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:
     SubParsers = argparse._SubParsersAction[argparse.ArgumentParser]
@@ -22,8 +22,40 @@ def _serve(args: argparse.Namespace) -> int:
     configure_logging(args.log_level)
     if not args.no_migrate:
         upgrade(settings.resolved_database_url)
-    uvicorn.run(create_app(settings), host=args.host, port=args.port, log_level=args.log_level)
+    server = _server_class()(
+        uvicorn.Config(
+            create_app(settings),
+            host=args.host,
+            port=args.port,
+            log_level=args.log_level,
+            # Requests in progress get this long once a stop is asked for; then they are cancelled
+            # (their long work gives up too: backend.cancel.STOPPING), so a stop is over in 10 s.
+            timeout_graceful_shutdown=5,
+        )
+    )
+    server.run()
     return 0
+
+
+def _server_class() -> Any:
+    """uvicorn's server, stopping on SIGHUP too, and telling long work to give up on a stop."""
+    import signal
+
+    import uvicorn
+    from uvicorn import server as uvicorn_server
+
+    from backend.cancel import STOPPING
+
+    # SIGHUP (the terminal gone) stops the API as SIGTERM does: gracefully, never half-way.
+    if signal.SIGHUP not in uvicorn_server.HANDLED_SIGNALS:
+        uvicorn_server.HANDLED_SIGNALS = (*uvicorn_server.HANDLED_SIGNALS, signal.SIGHUP)
+
+    class Server(uvicorn.Server):  # type: ignore[misc]
+        def handle_exit(self, sig: int, frame: object) -> None:
+            STOPPING.set()  # long checks in worker threads give up now
+            super().handle_exit(sig, frame)
+
+    return Server
 
 
 def register_serve(subparsers: SubParsers) -> None:

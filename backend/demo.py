@@ -4,12 +4,14 @@ Applies the migrations to the SQLite default, renders the ``small`` synthetic ca
 (once; kept under var/demo), starts a Celery worker (filesystem broker) and the API
 (uvicorn) as child processes, uploads the campaign through the API with a token made for
 the demo, prints the processing as it goes and the dashboard's address, and runs until
-Ctrl-C, which stops both children and waits for them.
+Ctrl-C (or SIGTERM, SIGHUP), which stops both children within 10 s. A child that dies is
+started again; a demo killed outright takes its children with it.
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import io
 import os
 import signal
@@ -26,6 +28,7 @@ import httpx
 from backend import tokens
 from backend.db import Database
 from backend.migrate import upgrade
+from backend.procs import STOP_SIGNALS, die_with_parent, stop_group
 from backend.settings import Settings
 from backend.states import CalibrationStatus, JobStatus, SessionStatus
 
@@ -72,42 +75,61 @@ def port_free(host: str, port: int) -> bool:
 
 
 class Children:
-    """The worker and API processes; stopped together, politely first."""
+    """The worker and API processes: started again if one dies, stopped together within 10 s
+    (politely first), and never left behind: each dies with the demo even if it is killed."""
+
+    MAX_RESTARTS = 5
 
     def __init__(self) -> None:
         self.procs: list[tuple[str, subprocess.Popen[bytes], Path]] = []
+        self.launch: dict[str, tuple[list[str], dict[str, str]]] = {}
+        self.restarts: dict[str, int] = {}
 
     def start(self, name: str, argv: list[str], env: dict[str, str], log: Path) -> subprocess.Popen[bytes]:
-        with log.open("wb") as fh:  # the child keeps its own copy of the descriptor
+        with log.open("ab") as fh:  # the child keeps its own copy of the descriptor
             proc = subprocess.Popen(
-                argv, env=env, stdout=fh, stderr=subprocess.STDOUT, start_new_session=True
+                argv,
+                env=env,
+                stdout=fh,
+                stderr=subprocess.STDOUT,
+                start_new_session=True,  # Ctrl-C reaches the demo, which stops them in order
+                preexec_fn=die_with_parent(signal.SIGTERM),
             )
-        self.procs.append((name, proc, log))
+        self.procs = [p for p in self.procs if p[0] != name] + [(name, proc, log)]
+        self.launch[name] = (argv, env)
         say(f"{name} started (pid {proc.pid}, log {log})")
         return proc
 
     def check(self) -> None:
-        for name, proc, log in self.procs:
-            if proc.poll() is not None:
-                tail = log.read_text(errors="replace").splitlines()[-15:]
+        """Start again a child that died (at most MAX_RESTARTS times each, then give up)."""
+        for name, proc, log in list(self.procs):
+            if proc.poll() is None:
+                continue
+            tail = log.read_text(errors="replace").splitlines()[-15:]
+            n = self.restarts.get(name, 0)
+            if n >= self.MAX_RESTARTS:
                 raise RuntimeError(
-                    f"the {name} stopped (exit {proc.returncode}); its log ends:\n" + "\n".join(tail)
+                    f"the {name} stopped (exit {proc.returncode}) {n + 1} times; its log ends:\n" + "\n".join(tail)
                 )
+            self.restarts[name] = n + 1
+            say(f"the {name} stopped (exit {proc.returncode}); starting it again")
+            argv, env = self.launch[name]
+            self.start(name, argv, env, log)
 
     def stop(self) -> None:
-        # A second Ctrl-C while stopping must not leave the children behind.
-        signal.signal(signal.SIGINT, signal.SIG_IGN)
+        # A second signal while stopping must not leave the children behind.
+        for sig in STOP_SIGNALS:
+            signal.signal(sig, signal.SIG_IGN)
         for name, proc, _log in reversed(self.procs):
             if proc.poll() is None:
                 say(f"stopping the {name} (pid {proc.pid})")
-                proc.send_signal(signal.SIGTERM)
-        deadline = time.monotonic() + 20.0
+                with contextlib.suppress(ProcessLookupError):
+                    proc.send_signal(signal.SIGTERM)
+        deadline = time.monotonic() + 9.0  # each stops itself within 8 s; then nothing is left
         for _name, proc, _log in self.procs:
-            try:
+            with contextlib.suppress(subprocess.TimeoutExpired):
                 proc.wait(timeout=max(0.1, deadline - time.monotonic()))
-            except subprocess.TimeoutExpired:
-                proc.kill()
-                proc.wait()
+            stop_group(proc, first=signal.SIGKILL, grace_s=0.0)
 
 
 def wait_healthy(client: httpx.Client, children: Children, timeout_s: float = 60.0) -> None:
@@ -164,6 +186,20 @@ def main(argv: list[str] | None = None) -> int:
     )
     args = parser.parse_args(argv)
 
+    def on_signal(_signum: int, _frame: Any) -> None:
+        raise KeyboardInterrupt
+
+    # SIGTERM (make's, a service manager's) and SIGHUP (the terminal gone) stop it as Ctrl-C does.
+    for sig in STOP_SIGNALS:
+        signal.signal(sig, on_signal)
+    try:
+        return _run(args)
+    except KeyboardInterrupt:
+        say("stopped")
+        return 0
+
+
+def _run(args: argparse.Namespace) -> int:
     home = Path(os.environ.get("FLAPSCOPE_HOME", ".")).resolve()
     env = {**os.environ, "FLAPSCOPE_HOME": str(home)}
     settings = Settings(home=home)
@@ -183,13 +219,7 @@ def main(argv: list[str] | None = None) -> int:
 
     children = Children()
     python = sys.executable
-    stop = {"now": False}
 
-    def on_signal(_signum: int, _frame: Any) -> None:
-        stop["now"] = True
-        raise KeyboardInterrupt
-
-    signal.signal(signal.SIGTERM, on_signal)
     try:
         worker = [python, "-m", "flapscope.cli", "worker", "--loglevel", "info"]
         if args.concurrency:

@@ -2,7 +2,10 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
 from datetime import UTC, timedelta
 from typing import Annotated, Any
 
@@ -12,7 +15,7 @@ from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
 
 from backend import tokens
 from backend.db import Database
-from backend.errors import Unauthorized, UnknownParameter
+from backend.errors import ServiceUnavailable, Unauthorized, UnknownParameter
 from backend.models import utcnow
 from backend.settings import Settings
 from backend.storage import Storage
@@ -20,13 +23,38 @@ from backend.storage import Storage
 _bearer = HTTPBearer(auto_error=False, description="an API token from `flapscope token create NAME`")
 
 
+class Probe:
+    """A dependency's check (``None``: up, else why not), its answer kept for ``ttl_s`` so that a
+    burst of requests asks the broker once."""
+
+    def __init__(self, check: Callable[[], str | None], ttl_s: float = 1.0) -> None:
+        self._check = check
+        self._ttl_s = ttl_s
+        self._lock = threading.Lock()
+        self._at = -float("inf")
+        self._answer: str | None = None
+
+    def __call__(self) -> str | None:
+        with self._lock:
+            now = time.monotonic()
+            if now - self._at >= self._ttl_s:
+                self._answer = self._check()
+                self._at = time.monotonic()
+            return self._answer
+
+
+def _always_up() -> str | None:
+    return None
+
+
 @dataclass
 class Platform:
-    """The database, storage and settings one API process serves from."""
+    """The database, storage and settings one API process serves from, and its broker's check."""
 
     settings: Settings
     database: Database
     storage: Storage
+    broker_probe: Probe = field(default_factory=lambda: Probe(_always_up))
 
 
 def get_platform(request: Request) -> Platform:
@@ -71,6 +99,22 @@ def require_read(platform: PlatformDep, credentials: Credentials) -> str | None:
 
 
 WriteToken = Annotated[str, Depends(require_write)]
+
+QUEUE_DOWN = (
+    "{reason}, so this cannot be queued for the workers; nothing was changed: try again shortly "
+    "(GET /api/v1/health says when it is back)"
+)
+
+
+def require_queue(platform: PlatformDep) -> None:
+    """503 with Retry-After, before anything is read or kept, when the broker cannot take the
+    work this write would queue (rather than a 202 for work that is never done)."""
+    reason = platform.broker_probe()
+    if reason is not None:
+        raise ServiceUnavailable(QUEUE_DOWN.format(reason=reason))
+
+
+QueueReady = Depends(require_queue)
 ReadToken = Annotated[str | None, Depends(require_read)]
 
 

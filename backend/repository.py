@@ -11,6 +11,7 @@ from __future__ import annotations
 
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
+from datetime import datetime
 from typing import Any, TypeVar
 
 from sqlalchemy import Select, delete, distinct, func, insert, select, update
@@ -421,6 +422,43 @@ def find_jobs(
             stmt = stmt.where(column.in_(list(values)))
     rows, total = _page(db, stmt, page)
     return [r[0] for r in rows], total
+
+
+def stalled_jobs(db: DB, before: datetime, *, limit: int) -> list[str]:
+    """Ids of the queued or running jobs not touched since ``before``, the longest silent first."""
+    stmt = (
+        select(Job.id)
+        .where(Job.status.in_([JobStatus.QUEUED, JobStatus.RUNNING]), Job.updated_at < before)
+        .order_by(Job.updated_at)
+        .limit(limit)
+    )
+    return list(db.scalars(stmt))
+
+
+def lock_stalled_job(db: DB, job_id: str, before: datetime) -> Job | None:
+    """The job, locked, if it is still queued or running and untouched since ``before``; None if
+    another sweeper holds it or it moved on (``SKIP LOCKED``: two sweepers never send it twice)."""
+    stmt = (
+        select(Job)
+        .where(
+            Job.id == job_id,
+            Job.status.in_([JobStatus.QUEUED, JobStatus.RUNNING]),
+            Job.updated_at < before,
+        )
+        .with_for_update(skip_locked=True)
+        .execution_options(populate_existing=True)
+    )
+    return db.scalars(stmt).first()
+
+
+def touch_job(db: DB, job_id: str) -> int:
+    """Mark a queued or running job as heard from now (a worker's heartbeat); how many rows."""
+    stmt = (
+        update(Job)
+        .where(Job.id == job_id, Job.status.in_([JobStatus.QUEUED, JobStatus.RUNNING]))
+        .values(updated_at=utcnow())
+    )
+    return int(db.execute(stmt).rowcount or 0)  # type: ignore[attr-defined]
 
 
 def calibration_job(db: DB, campaign_id: str) -> Job | None:

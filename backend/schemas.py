@@ -205,6 +205,8 @@ class TokenInfo(BaseModel):
 
 
 class Health(BaseModel):
-    status: Literal["ok"]
-    database: str
-    broker: str
+    status: Literal["ok", "unavailable"] = Field(description="ok, or unavailable (answered with 503)")
+    database: str = Field(description="the database's kind (sqlite, postgresql)")
+    broker: str = Field(description="the broker's kind (filesystem, redis)")
+    down: list[str] = Field(default_factory=list, description="which of database, broker cannot be reached")
+    detail: str | None = Field(default=None, description="what cannot be reached, in words")

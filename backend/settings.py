@@ -55,11 +55,29 @@ class Settings(BaseSettings):
     # Processing.
     chunk_frames: int = Field(default=50, gt=0, description="frames per detection task")
     provisional_every_revolutions: int = Field(default=1, gt=0)
-    task_max_retries: int = Field(default=3, ge=0)
+    # Transient errors (database or storage unreachable) are retried with a backoff doubling from
+    # 1 s up to its cap: 8 retries span about three minutes of outage.
+    task_max_retries: int = Field(default=8, ge=0)
     task_retry_backoff_max_s: int = Field(default=60, gt=0)
     broker_polling_interval_s: float = Field(default=0.2, gt=0.0)
-    # A running job whose row has not changed for this long may be retried (its messages lost).
-    stalled_job_after_s: float = Field(default=600.0, gt=0.0)
+
+    # Faults: nothing in flight is lost for good (docs/platform.md, "Faults and recovery").
+    # A task in progress touches its job this often, so that a job not heard from is known dead.
+    job_heartbeat_s: float = Field(default=10.0, gt=0.0)
+    # A queued or running job not heard from for this long is stalled: the workers' sweep sends
+    # again what its state implies unless the broker still holds a message of it, and
+    # POST /api/v1/jobs/{id}/retry restarts it.
+    stalled_job_after_s: float = Field(default=40.0, gt=0.0)
+    # How often each `flapscope worker` sweeps for stalled jobs.
+    reconcile_every_s: float = Field(default=10.0, gt=0.0)
+    # How long Redis keeps a message delivered to a worker that never acknowledged it before it
+    # gives it to another: longer than the longest task (a calibration solve, a session's fit).
+    visibility_timeout_s: int = Field(default=900, gt=0)
+    # How long the API waits for the broker and the database when it checks them (/health, writes).
+    dependency_timeout_s: float = Field(default=1.0, gt=0.0)
+    # `flapscope worker` on SIGTERM/SIGHUP: running tasks get this long to finish, then are
+    # given back to the broker, and the worker is gone within 10 s.
+    worker_stop_grace_s: float = Field(default=5.0, ge=0.0, le=8.0)
 
     @model_validator(mode="after")
     def _refuse_unsafe(self) -> Settings:
@@ -78,6 +96,16 @@ class Settings(BaseSettings):
             )
         if self.default_page_size > self.max_page_size:
             problems.append("FLAPSCOPE_DEFAULT_PAGE_SIZE must not exceed FLAPSCOPE_MAX_PAGE_SIZE")
+        if self.job_heartbeat_s * 2 > self.stalled_job_after_s:
+            problems.append(
+                "FLAPSCOPE_STALLED_JOB_AFTER_S must be at least twice FLAPSCOPE_JOB_HEARTBEAT_S, "
+                "or a live job could be taken for a dead one"
+            )
+        if self.visibility_timeout_s <= max(self.stalled_job_after_s, self.task_retry_backoff_max_s):
+            problems.append(
+                "FLAPSCOPE_VISIBILITY_TIMEOUT_S must exceed FLAPSCOPE_STALLED_JOB_AFTER_S and "
+                "FLAPSCOPE_TASK_RETRY_BACKOFF_MAX_S (a retry waiting its turn would be delivered twice)"
+            )
         if self.max_entry_bytes > self.max_uncompressed_bytes:
             problems.append("FLAPSCOPE_MAX_ENTRY_BYTES must not exceed FLAPSCOPE_MAX_UNCOMPRESSED_BYTES")
         if self.environment == "production" and db.startswith("sqlite"):
@@ -115,9 +143,9 @@ class Settings(BaseSettings):
         return self.var_dir / "broker"
 
     def broker_transport_options(self) -> dict[str, Any]:
-        """Kombu transport options: the folders of the filesystem broker, or nothing."""
+        """Kombu transport options: the folders of the filesystem broker, or the visibility timeout."""
         if not self.resolved_broker_url.startswith("filesystem"):
-            return {}
+            return {"visibility_timeout": self.visibility_timeout_s}
         queue = self.broker_folder / "queue"
         processed = self.broker_folder / "processed"
         # One folder both ways: what the API writes is what the worker reads.

@@ -127,6 +127,8 @@ class TaskName(StrEnum):
     START_SESSION = "flapscope.start_session"
     MEASURE_FRAMES = "flapscope.measure_frames"
     FIT_SESSION = "flapscope.fit_session"
+    # A failure that could not be recorded when it happened (the database away): recorded later.
+    RECORD_FAILURE = "flapscope.record_failure"
 
 
 __all__ = [

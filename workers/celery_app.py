@@ -31,6 +31,9 @@ def create_celery(settings: Settings) -> Celery:
         task_serializer="json",
         accept_content=["json"],
         broker_connection_retry_on_startup=True,
+        # A broker restart or outage never ends a worker: it reconnects, however long it takes.
+        broker_connection_retry=True,
+        broker_connection_max_retries=None,
         broker_transport_options=settings.broker_transport_options(),
         task_always_eager=False,
         worker_hijack_root_logger=False,

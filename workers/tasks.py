@@ -3,7 +3,11 @@ records a failure on the job when it gives up.
 
 Transient errors (the database or storage unreachable) are retried a bounded number of
 times with exponential backoff; a task whose job was deleted ends quietly; any other error
-fails the job with the reason and what to do next.
+fails the job with the reason and what to do next. While a task runs it touches its job
+(:func:`backend.services.reconcile.heartbeat`), so that the workers' sweep never takes it for
+a lost one. A failure that cannot be recorded because the database is away is sent on as a
+``record_failure`` task, retried until the database is back; a transient one is not recorded
+at all: the job is then not heard from, and the sweep sends it again once the database is back.
 """
 
 from __future__ import annotations
@@ -16,7 +20,8 @@ from celery import Task
 from sqlalchemy.exc import DBAPIError, OperationalError
 
 from backend.db import Database, TaskMessage
-from backend.services import processing
+from backend.errors import DB_UNAVAILABLE
+from backend.services import processing, reconcile
 from backend.services.processing import Context, JobGone
 from backend.settings import get_settings
 from backend.states import TaskName
@@ -72,9 +77,15 @@ class FlapscopeTask(Task):  # type: ignore[misc]
     max_retries = _settings.task_max_retries
     retry_backoff = True
     retry_backoff_max = _settings.task_retry_backoff_max_s
-    retry_jitter = True
+    # No jitter: the retries must span an outage (1, 2, 4, ... s up to the cap), not end in seconds.
+    retry_jitter = False
     acks_late = True
     reject_on_worker_lost = True
+
+    def __call__(self, *args: Any, **kwargs: Any) -> Any:
+        job_id = args[0] if args else kwargs.get("job_id")
+        with reconcile.heartbeat(context(), job_id if isinstance(job_id, str) else None):
+            return super().__call__(*args, **kwargs)
 
     def on_failure(self, exc: BaseException, task_id: str, args: Any, kwargs: Any, einfo: Any) -> None:
         job_id = args[0] if args else kwargs.get("job_id")
@@ -84,8 +95,24 @@ class FlapscopeTask(Task):  # type: ignore[misc]
         reason = failure_reason(self.name, exc, task_id=task_id, job_id=job_id, retries=self.request.retries)
         try:
             processing.fail_job(context(), job_id, reason)
+        except DB_UNAVAILABLE:
+            if isinstance(exc, TRANSIENT):
+                # The outage outlasted the retries: nothing failed but the database. The job is not
+                # heard from any more; once the database is back the sweep sends it again.
+                log.warning("job %s: the database is away; the sweep resumes it once it is back", job_id)
+                return
+            defer_failure(job_id, reason)
         except Exception:
             log.exception("could not record the failure of job %s", job_id)
+
+
+def defer_failure(job_id: str, reason: str) -> None:
+    """Record a job's failure once the database is back: a task retried until it is."""
+    try:
+        send(_settings, TaskMessage(TaskName.RECORD_FAILURE.value, (job_id, reason), countdown=1.0))
+        log.warning("the failure of job %s is recorded once the database is back", job_id)
+    except Exception:
+        log.exception("could not record the failure of job %s, nor send it on: %s", job_id, reason)
 
 
 def _run(step: Callable[..., None], *args: Any) -> None:
@@ -117,3 +144,18 @@ def measure_frames(job_id: str, frame_ids: list[str]) -> None:
 def fit_session(job_id: str, final: bool) -> None:
     """Stage 2 of a session: flap, fits and points (provisional while a stream runs)."""
     _run(processing.fit_session, job_id, final)
+
+
+@app.task(
+    name=TaskName.RECORD_FAILURE.value,
+    autoretry_for=TRANSIENT,
+    max_retries=None,  # until the database is back
+    retry_backoff=True,
+    retry_backoff_max=_settings.task_retry_backoff_max_s,
+    retry_jitter=False,
+    acks_late=True,
+)
+def record_failure(job_id: str, reason: str) -> None:
+    """Record a failure that happened while the database was away (a job finished since, or gone,
+    is left as it is)."""
+    processing.fail_job(context(), job_id, reason)

@@ -25,7 +25,7 @@ from backend.api.common import (
     zip_response,
     zip_upload,
 )
-from backend.deps import Platform, PlatformDep, ReadToken, WriteToken
+from backend.deps import Platform, PlatformDep, QueueReady, ReadToken, WriteToken
 from backend.result_schemas import (
     CampaignKind,
     CyclicFitRow,
@@ -53,8 +53,9 @@ router = APIRouter(prefix="/api/v1/campaigns", tags=["campaigns"])
     "",
     status_code=status.HTTP_201_CREATED,
     response_model=CampaignCreated,
-    responses=errors(400, 401, 413, 415, 422),
+    responses=errors(400, 401, 413, 415, 422, 503),
     openapi_extra=ZIP_BODY,
+    dependencies=[QueueReady],
     summary="Upload a campaign (a zip of a campaign folder; sessions/ optional)",
 )
 async def create_campaign(request: Request, platform: PlatformDep, _token: WriteToken) -> CampaignCreated:
@@ -127,8 +128,9 @@ def delete_campaign(campaign_id: CampaignId, platform: PlatformDep, _token: Writ
     "/{campaign_id}/sessions",
     status_code=status.HTTP_202_ACCEPTED,
     response_model=SessionCreated,
-    responses=errors(400, 401, 404, 409, 413, 415, 422),
+    responses=errors(400, 401, 404, 409, 413, 415, 422, 503),
     openapi_extra=ZIP_BODY,
+    dependencies=[QueueReady],
     summary="Upload one session bundle (session.json and its images, zipped)",
 )
 async def create_session(

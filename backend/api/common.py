@@ -135,6 +135,7 @@ _REASONS = {
     413: "the body is larger than the configured limit",
     415: "unsupported Content-Type",
     422: "invalid parameters, or content that fails the interchange formats or their checks",
+    503: "the database or the broker cannot be reached just now (Retry-After says when to try again); nothing was changed",
 }
 
 

@@ -7,7 +7,7 @@ from typing import Annotated
 from fastapi import APIRouter, Query, status
 
 from backend.api.common import CampaignFilter, JobId, PageDep, SessionFilter, errors
-from backend.deps import PlatformDep, ReadToken, WriteToken
+from backend.deps import PlatformDep, QueueReady, ReadToken, WriteToken
 from backend.schemas import JobOut, JobPage
 from backend.services import manage, results
 from backend.states import JobKind, JobStatus, ReasonCode, Stage
@@ -68,7 +68,8 @@ def get_job(job_id: JobId, platform: PlatformDep, _token: ReadToken) -> JobOut:
     "/{job_id}/retry",
     status_code=status.HTTP_202_ACCEPTED,
     response_model=JobOut,
-    responses=errors(401, 404, 409),
+    responses=errors(401, 404, 409, 503),
+    dependencies=[QueueReady],
     summary="Run a failed (or stalled running) job again (failed frames are measured again)",
 )
 def retry_job(job_id: JobId, platform: PlatformDep, _token: WriteToken) -> JobOut:

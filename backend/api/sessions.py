@@ -24,7 +24,7 @@ from backend.api.common import (
     total_header,
     zip_response,
 )
-from backend.deps import Platform, PlatformDep, ReadToken, WriteToken
+from backend.deps import Platform, PlatformDep, QueueReady, ReadToken, WriteToken
 from backend.errors import BadUpload, UnsupportedMediaType
 from backend.result_schemas import (
     FlapFullRow,
@@ -90,8 +90,9 @@ def delete_session(session_id: SessionId, platform: PlatformDep, _token: WriteTo
     "/{session_id}/frames/{revolution}/{azimuth_index}",
     status_code=status.HTTP_202_ACCEPTED,
     response_model=FrameAccepted,
-    responses=errors(400, 401, 404, 409, 413, 415, 422),
+    responses=errors(400, 401, 404, 409, 413, 415, 422, 503),
     openapi_extra=PAIR_BODY,
+    dependencies=[QueueReady],
     summary="One frame pair of a streamed session, as the rig takes it (a repeat replaces it)",
 )
 async def put_frame(
@@ -150,7 +151,8 @@ async def put_frame(
     "/{session_id}/close",
     status_code=status.HTTP_202_ACCEPTED,
     response_model=JobRef,
-    responses=errors(401, 404, 409),
+    responses=errors(401, 404, 409, 503),
+    dependencies=[QueueReady],
     summary="No more frames: finish a streamed session",
 )
 def close_session(session_id: SessionId, platform: PlatformDep, _token: WriteToken) -> JobRef:
@@ -162,7 +164,8 @@ def close_session(session_id: SessionId, platform: PlatformDep, _token: WriteTok
     "/{session_id}/reprocess",
     status_code=status.HTTP_202_ACCEPTED,
     response_model=JobRef,
-    responses=errors(401, 404, 409),
+    responses=errors(401, 404, 409, 503),
+    dependencies=[QueueReady],
     summary="Measure and fit the session again from its stored images",
 )
 def reprocess_session(session_id: SessionId, platform: PlatformDep, _token: WriteToken) -> JobRef:

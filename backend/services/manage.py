@@ -91,7 +91,7 @@ def reprocess_session(db: DB, session_id: str) -> Job:
 
 
 def _stalled_for(job: Job) -> float:
-    """Seconds since the job's row last changed (its stage or progress)."""
+    """Seconds since the job was last heard from (its row changed, or a worker's heartbeat)."""
     updated = job.updated_at if job.updated_at.tzinfo else job.updated_at.replace(tzinfo=UTC)
     return (utcnow() - updated).total_seconds()
 
@@ -99,8 +99,8 @@ def _stalled_for(job: Job) -> float:
 def retry_job(db: DB, job_id: str, *, stalled_after_s: float = 600.0) -> Job:
     """Run a failed job again (a queued one is sent again); failed frames are measured again.
 
-    A running job whose row has not changed for ``stalled_after_s`` is retried too: its
-    messages may have been lost, and measured frames are kept.
+    A running job not heard from for ``stalled_after_s`` (no change, no worker's heartbeat) is
+    retried too: its messages were lost, and measured frames are kept.
     """
     job = repo.get_job(db, job_id)
     if job is None:
@@ -113,8 +113,9 @@ def retry_job(db: DB, job_id: str, *, stalled_after_s: float = 600.0) -> Job:
         idle = _stalled_for(job)
         if idle < stalled_after_s:
             raise Conflict(
-                f"job {job.id} is running (stage {job.stage.value!r}, last moved {idle:.0f} s ago); a running job "
-                f"can be retried once it has not moved for {stalled_after_s:g} s (FLAPSCOPE_STALLED_JOB_AFTER_S)"
+                f"job {job.id} is running (stage {job.stage.value!r}, last heard from {idle:.0f} s ago); a "
+                f"running job can be retried once no worker has been heard from on it for {stalled_after_s:g} s "
+                "(FLAPSCOPE_STALLED_JOB_AFTER_S; the workers' sweep sends it on by itself then)"
             )
     elif job.status not in (JobStatus.FAILED, JobStatus.QUEUED):
         raise Conflict(

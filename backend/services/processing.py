@@ -239,24 +239,28 @@ def measure_frames(ctx: Context, job_id: str, frame_ids: list[str]) -> None:
             raise JobGone(f"campaign {job.campaign_id} no longer exists")
         if calibration.solved is None:
             return
+        # Only the frames still pending: a chunk delivered again (a message sent again by the
+        # sweep, then given back by the broker too) measures nothing twice.
         frames = [
             (f.id, f.revolution, f.azimuth_index, f.left_key, f.left_sha256, f.right_key, f.right_sha256)
             for f in repo.frames_by_ids(db, frame_ids)
+            if f.status == FrameStatus.PENDING
         ]
         campaign_spec, solved = campaign.spec, calibration.solved
         own = repo.get_session(db, job.session_id) if job.session_id else None
         is_reference = own is not None and own.role == Role.REFERENCE
     results: list[tuple[str, str, dict[str, Any] | None, int | None, str | None]] = []
-    try:
-        scene: dict[str, Any] | None = ensure_scene(ctx, job_id)
-    except (SceneWait, SceneUnmeasured) as exc:
-        if not is_reference:
-            hold_for_scene(ctx, job_id, frame_ids)
-            return
-        # The reference's own frames show nothing to measure the scene from: reported and
-        # skipped, frame by frame, so that the job ends by the usual path (its fit says why).
-        scene = None
-        results = [(f[0], f[4] + f[6], None, None, str(exc)) for f in frames]
+    scene: dict[str, Any] | None = None
+    if frames:
+        try:
+            scene = ensure_scene(ctx, job_id)
+        except (SceneWait, SceneUnmeasured) as exc:
+            if not is_reference:
+                hold_for_scene(ctx, job_id, frame_ids)
+                return
+            # The reference's own frames show nothing to measure the scene from: reported and
+            # skipped, frame by frame, so that the job ends by the usual path (its fit says why).
+            results = [(f[0], f[4] + f[6], None, None, str(exc)) for f in frames]
     if scene is not None:
         measurer = _measurer(campaign_spec, solved, scene)
         for fid, rev, az, lkey, lsha, rkey, rsha in frames:

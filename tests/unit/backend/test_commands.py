@@ -55,14 +55,20 @@ def test_the_celery_app_acks_late_one_task_at_a_time_and_is_never_eager(tmp_path
     assert conf.task_default_queue == "q-test"
     assert conf.broker_url == "filesystem://"
     assert conf.broker_transport_options["data_folder_in"] == str((tmp_path / "var/broker/queue").resolve())
-    redis_app = create_celery(settings_for(tmp_path, broker_url="redis://127.0.0.1:6379/9"))
-    assert redis_app.conf.broker_transport_options == {} and redis_app.conf.worker_enable_remote_control
+    redis_app = create_celery(
+        settings_for(tmp_path, broker_url="redis://127.0.0.1:6379/9", visibility_timeout_s=120)
+    )
+    # Redis gives an unacknowledged message to another worker after the visibility timeout, a setting.
+    assert redis_app.conf.broker_transport_options == {"visibility_timeout": 120}
+    assert redis_app.conf.worker_enable_remote_control
+    assert redis_app.conf.broker_connection_max_retries is None  # a broker restart never stops a worker
 
 
 def test_the_tasks_retry_with_backoff_a_bounded_number_of_times() -> None:
     from workers import tasks
 
     for task in (tasks.start_session, tasks.measure_frames, tasks.fit_session, tasks.solve_calibration):
-        assert task.max_retries == 3 and task.retry_backoff and task.acks_late
+        # 1, 2, 4, ... 60 s without jitter: eight retries span about three minutes of outage.
+        assert task.max_retries == 8 and task.retry_backoff and not task.retry_jitter and task.acks_late
         assert task.name.startswith("flapscope.")
     assert TaskMessage("flapscope.start_session", ("j",)).countdown is None

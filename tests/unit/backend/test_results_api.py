@@ -333,6 +333,8 @@ def test_defaults_live_under_var_of_the_home_folder(tmp_path: Path) -> None:
         ({"environment": "production"}, "production with SQLite"),
         ({"max_entry_bytes": 10, "max_uncompressed_bytes": 5}, "MAX_ENTRY_BYTES must not exceed"),
         ({"chunk_frames": 0}, "greater than 0"),
+        ({"job_heartbeat_s": 30, "stalled_job_after_s": 40}, "at least twice FLAPSCOPE_JOB_HEARTBEAT_S"),
+        ({"visibility_timeout_s": 40}, "VISIBILITY_TIMEOUT_S must exceed"),
     ],
 )
 def test_unsafe_settings_are_refused(tmp_path: Path, overrides: dict[str, Any], message: str) -> None:
@@ -350,7 +352,7 @@ def test_settings_come_from_the_environment(tmp_path: Path, monkeypatch: pytest.
         True,
         12,
     )
-    assert s.broker_transport_options() == {}
+    assert s.broker_transport_options() == {"visibility_timeout": 900}
 
 
 def test_the_pages_are_served(api: Api) -> None:
