@@ -16,6 +16,7 @@ from backend.errors import DB_UNAVAILABLE, RETRY_AFTER_S, install_handlers
 from backend.requestid import RequestIdMiddleware
 from backend.schemas import Health
 from backend.settings import Settings, get_settings
+from backend.spool import clean_spool
 from backend.storage import Storage
 
 DESCRIPTION = """Stereo-vision measurement of rotor blade flap, as a service.
@@ -51,6 +52,7 @@ def create_app(settings: Settings | None = None, *, sender: Sender | None = None
     platform = Platform(settings=settings, database=database, storage=Storage(settings.resolved_storage_url))
     if sender is None:
         platform.broker_probe = celery_probe(settings)
+    clean_spool(settings.resolved_spool_dir)  # what a process killed mid-upload left behind
     # A bound on every body (JSON included); uploads and pairs have their own, finer limits.
     max_body = max(settings.max_upload_bytes, settings.max_frame_bytes)
     app = FastAPI(

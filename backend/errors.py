@@ -16,8 +16,10 @@ from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
 from sqlalchemy import exc as sa_exc
 from starlette.exceptions import HTTPException as StarletteHTTPException
+from starlette.requests import ClientDisconnect
 
 from backend import requestid
+from backend.cancel import Cancelled
 
 log = logging.getLogger(__name__)
 
@@ -170,6 +172,16 @@ def install_handlers(app: FastAPI) -> None:
             409,
             "the request conflicts with a change made at the same time; read the current state and try again",
         )
+
+    async def _gone(request: Request, exc: Exception) -> JSONResponse:
+        # Nobody reads this answer: the client left (or the server is stopping) and the work was given up.
+        log.info("%s %s: given up: %s", request.method, request.url.path, exc or "the client left")
+        return JSONResponse(
+            _body(request, "the request was given up: the client left or the server is stopping"), status_code=499
+        )
+
+    app.add_exception_handler(Cancelled, _gone)
+    app.add_exception_handler(ClientDisconnect, _gone)
 
     @app.exception_handler(Exception)
     async def _unexpected(request: Request, exc: Exception) -> JSONResponse:

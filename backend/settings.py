@@ -47,6 +47,14 @@ class Settings(BaseSettings):
     ratio_check_min_bytes: int = Field(default=1 * MiB, ge=0)
     max_frame_bytes: int = Field(default=256 * MiB, gt=0)
     max_revolution: int = Field(default=1_000_000, gt=0)
+    # Memory bounded by settings, not by input: an image's header is read before it is decoded,
+    # and one with more pixels than this is refused (16 MP: 4096 x 4096; 32 MB decoded at 16 bits).
+    max_image_pixels: int = Field(default=16 * 1024 * 1024, gt=0)
+    max_image_bytes: int = Field(default=64 * MiB, gt=0, description="one image file, as stored")
+    max_json_bytes: int = Field(default=32 * MiB, gt=0, description="one JSON file or body (session.json ...)")
+    max_session_frames: int = Field(default=100_000, gt=0, description="frames one session may have")
+    # Upload bodies are written here as they arrive, checked from here, and removed after.
+    spool_dir: Path | None = Field(default=None, description="default var/spool")
 
     # Lists: a page without `limit` has the default size; a `limit` above the maximum is a 422.
     default_page_size: int = Field(default=100, gt=0, description="items a list route gives without ?limit=")
@@ -137,6 +145,10 @@ class Settings(BaseSettings):
     @property
     def resolved_storage_url(self) -> str:
         return self.storage_url or str(self.var_dir / "storage")
+
+    @property
+    def resolved_spool_dir(self) -> Path:
+        return (self.spool_dir or self.var_dir / "spool").resolve()
 
     @property
     def broker_folder(self) -> Path:

@@ -10,6 +10,8 @@ from __future__ import annotations
 import hashlib
 import posixpath
 from collections.abc import Iterator
+from pathlib import Path
+from typing import IO
 
 import fsspec
 from fsspec.implementations.local import LocalFileSystem
@@ -48,6 +50,24 @@ class Storage:
             self.fs.makedirs(posixpath.dirname(path), exist_ok=True)
         self.fs.pipe_file(path, data)
         return sha256(data)
+
+    def put_stream(self, key: str, source: IO[bytes], *, chunk: int = 1 << 20) -> str:
+        """Write what ``source`` reads at ``key``, a chunk at a time (never whole in memory);
+        return its SHA-256."""
+        path = self._path(key)
+        if isinstance(self.fs, LocalFileSystem):
+            self.fs.makedirs(posixpath.dirname(path), exist_ok=True)
+        h = hashlib.sha256()
+        with self.fs.open(path, "wb") as out:
+            while block := source.read(chunk):
+                h.update(block)
+                out.write(block)
+        return h.hexdigest()
+
+    def put_file(self, key: str, local: Path) -> str:
+        """Copy the local file ``local`` to ``key``, streamed; return its SHA-256."""
+        with local.open("rb") as fh:
+            return self.put_stream(key, fh)
 
     def get(self, key: str, *, sha: str | None = None) -> bytes:
         """The bytes at ``key``; StorageError if missing or if they do not match ``sha``."""

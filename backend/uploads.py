@@ -1,9 +1,12 @@
-"""Reading upload bodies safely: the raw or multipart body, zip archives, and image pairs.
+"""Checking uploads safely: zip archives and image pairs, read from a spooled file.
 
-Nothing here writes to disk: bodies are read into memory up to their limit, archives are
-opened from memory, and every entry is checked (path, type, declared size, compression
-ratio, count and total) before any of it is read; reading then counts the bytes again, so
-an archive whose headers lie is stopped at the limit all the same.
+Bodies arrive on disk (:mod:`backend.spool`); archives are opened from there, and every entry
+is checked (path, type, declared size, compression ratio, count and total; a JSON file's
+size) before any of it is read; reading then counts the bytes again, so an archive whose
+headers lie is stopped at the limit all the same. The entry count is read from the archive's
+end record before the central directory is parsed, so that 300 000 entries cost nothing.
+Images are checked by their header before they are decoded (``FLAPSCOPE_MAX_IMAGE_PIXELS``),
+each distinct image once, two at a time: memory is bounded by the settings, not the input.
 """
 
 from __future__ import annotations
@@ -12,20 +15,20 @@ import io
 import stat
 import zipfile
 import zlib
-from collections.abc import AsyncIterator, Callable
+from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
+from pathlib import Path
 from typing import IO, Literal, cast
 
-from python_multipart.multipart import Field, File, FormParser, parse_options_header
-
-from backend.errors import BadUpload, InvalidContent, UnsupportedMediaType, UploadTooLarge
+from backend.cancel import NEVER, CancelToken
+from backend.errors import BadUpload, InvalidContent, UploadTooLarge, capped
 from backend.settings import Settings
 from flapscope.formats import check_relative_path
-from flapscope.formats.images import Image, ImageError, decode_image
+from flapscope.formats.images import ImageError, ImageTooLarge, decode_image
 
-ZIP_TYPES = ("application/zip", "application/x-zip-compressed", "application/octet-stream")
 _READ_CHUNK = 1024 * 1024
+CHECK_THREADS = 2  # images decoded at once while an upload is checked (OpenCV frees the GIL)
 
 
 @dataclass(frozen=True)
@@ -35,6 +38,7 @@ class ZipLimits:
     max_total_bytes: int
     max_ratio: float
     ratio_min_bytes: int
+    max_json_bytes: int = 32 * 1024 * 1024
 
     @classmethod
     def from_settings(cls, s: Settings) -> ZipLimits:
@@ -44,67 +48,8 @@ class ZipLimits:
             s.max_uncompressed_bytes,
             s.max_compression_ratio,
             s.ratio_check_min_bytes,
+            s.max_json_bytes,
         )
-
-
-async def read_limited(stream: AsyncIterator[bytes], limit: int, what: str, *, setting: str) -> bytes:
-    """The whole body, refused (413, naming the ``setting`` that sets it) once it passes ``limit`` bytes."""
-    buf = bytearray()
-    async for chunk in stream:
-        buf.extend(chunk)
-        if len(buf) > limit:
-            raise UploadTooLarge(f"{what} is larger than the limit of {limit} bytes ({setting})")
-    return bytes(buf)
-
-
-def multipart_parts(body: bytes, content_type: str, limit: int) -> dict[str, bytes]:
-    """The parts of a multipart/form-data body by name (files and fields alike), in memory."""
-    _, params = parse_options_header(content_type)
-    boundary = params.get(b"boundary")
-    if not boundary:
-        raise BadUpload("multipart body without a boundary in its Content-Type")
-    parts: dict[str, bytes] = {}
-
-    def on_field(f: Field) -> None:
-        if f.field_name is not None:
-            parts[f.field_name.decode("utf-8", "replace")] = f.value or b""
-
-    def on_file(f: File) -> None:
-        if f.field_name is not None:
-            fo = f.file_object
-            fo.seek(0)
-            parts[f.field_name.decode("utf-8", "replace")] = fo.read()
-
-    parser = FormParser(
-        "multipart/form-data",
-        on_field,
-        on_file,
-        boundary=boundary,
-        config={"MAX_MEMORY_FILE_SIZE": limit + 1, "MAX_BODY_SIZE": limit},
-    )
-    try:
-        parser.write(body)
-        parser.finalize()
-    except Exception as exc:  # python-multipart raises its own FormParserError family
-        raise BadUpload(f"the multipart body cannot be parsed: {exc}") from exc
-    return parts
-
-
-def zip_from_body(body: bytes, content_type: str, limit: int) -> bytes:
-    """The zip bytes of an upload: the raw body, or the multipart part named ``file``."""
-    media = content_type.split(";", 1)[0].strip().lower()
-    if media == "multipart/form-data":
-        parts = multipart_parts(body, content_type, limit)
-        if "file" not in parts:
-            names = ", ".join(sorted(parts)) or "none"
-            raise BadUpload(f"the multipart body has no part named 'file' (parts: {names})")
-        return parts["file"]
-    if media in ZIP_TYPES or media == "":
-        return body
-    raise UnsupportedMediaType(
-        f"Content-Type {media!r} is not accepted: send the zip as application/zip "
-        "(or application/octet-stream), or as multipart/form-data with a part named 'file'"
-    )
 
 
 _CORRUPT = (zipfile.BadZipFile, zlib.error, NotImplementedError, RuntimeError, EOFError)
@@ -181,16 +126,39 @@ class CheckedZip(zipfile.ZipFile):
         return bytes(out)
 
 
-def open_checked_zip(data: bytes, limits: ZipLimits, what: str = "the upload") -> CheckedZip:
-    """The archive in ``data``, every entry checked; BadUpload saying what is wrong."""
-    if not data:
-        raise BadUpload(f"{what} is empty; send a zip archive")
-    if not zipfile.is_zipfile(io.BytesIO(data)):
-        raise BadUpload(f"{what} is not a zip archive")
+def _declared_entries(source: Path | bytes) -> int | None:
+    """The entry count of the archive's end record (zip64 included), read without parsing the
+    central directory; None if there is no readable end record."""
+    fp: IO[bytes] = io.BytesIO(source) if isinstance(source, bytes) else source.open("rb")
     try:
-        zf = CheckedZip(io.BytesIO(data))
+        end = zipfile._EndRecData(fp)  # type: ignore[attr-defined]
+    except (OSError, ValueError, zipfile.BadZipFile):
+        return None
+    finally:
+        fp.close()
+    return None if end is None else int(end[zipfile._ECD_ENTRIES_TOTAL])  # type: ignore[attr-defined]
+
+
+def open_checked_zip(source: Path | bytes, limits: ZipLimits, what: str = "the upload") -> CheckedZip:
+    """The archive in ``source`` (a spooled file, or bytes), every entry checked; BadUpload saying
+    what is wrong."""
+    empty = len(source) == 0 if isinstance(source, bytes) else source.stat().st_size == 0
+    if empty:
+        raise BadUpload(f"{what} is empty; send a zip archive")
+    if not zipfile.is_zipfile(io.BytesIO(source) if isinstance(source, bytes) else source):
+        raise BadUpload(f"{what} is not a zip archive")
+    declared = _declared_entries(source)
+    if declared is not None and declared > limits.max_entries:
+        raise BadUpload(
+            f"{what} has {declared} entries; at most {limits.max_entries} are accepted "
+            "(FLAPSCOPE_MAX_ZIP_ENTRIES)"
+        )
+    try:
+        zf = CheckedZip(io.BytesIO(source) if isinstance(source, bytes) else source)
     except (zipfile.BadZipFile, zipfile.LargeZipFile, ValueError, EOFError) as exc:
         raise BadUpload(f"{what} is not a readable zip archive: {exc}") from exc
+    except OSError as exc:
+        raise BadUpload(f"{what} is not a readable zip archive") from exc
     zf.limits = limits
     infos = zf.infolist()
     if len(infos) > limits.max_entries:
@@ -225,6 +193,11 @@ def open_checked_zip(data: bytes, limits: ZipLimits, what: str = "the upload") -
                     f"{what}: entry {name!r} inflates {ratio:.0f} times; at most "
                     f"{limits.max_ratio:g} (FLAPSCOPE_MAX_COMPRESSION_RATIO): refused as a zip bomb"
                 )
+        if name.lower().endswith(".json") and info.file_size > limits.max_json_bytes:
+            raise UploadTooLarge(
+                f"{what}: entry {name!r} is {info.file_size} bytes; a JSON file may be at most "
+                f"{limits.max_json_bytes} (FLAPSCOPE_MAX_JSON_BYTES)"
+            )
         total += info.file_size
         if total > limits.max_total_bytes:
             raise BadUpload(
@@ -236,20 +209,37 @@ def open_checked_zip(data: bytes, limits: ZipLimits, what: str = "the upload") -
 
 @dataclass(frozen=True)
 class PairCheck:
-    """What to check of each image pair: the size the calibration expects, (width, height)."""
+    """What to check of each image pair: the size the calibration expects, (width, height), and
+    the most pixels an image may have (its header is read first)."""
 
     image_size: tuple[int, int] | None
+    max_pixels: int | None = None
 
 
-def check_pair(left: bytes, right: bytes, where: str, check: PairCheck) -> str | None:
-    """Why the pair cannot be used (undecodable, sizes differ), or None if it can."""
+def _problem(exc: ImageError, name: str) -> str:
+    """The error's text without the image's name in front; a size limit names its setting."""
+    text = str(exc)
+    text = text[len(name) + 2 :] if text.startswith(f"{name}: ") else text
+    return text + " (FLAPSCOPE_MAX_IMAGE_PIXELS)" if isinstance(exc, ImageTooLarge) else text
+
+
+def image_size(data: bytes, check: PairCheck) -> tuple[tuple[int, int] | None, str | None]:
+    """An image's (width, height) once decoded, or why it cannot be used (no name in front)."""
     try:
-        a: Image = decode_image(left, f"{where} left")
-        b: Image = decode_image(right, f"{where} right")
+        img = decode_image(data, "image", max_pixels=check.max_pixels)
     except ImageError as exc:
-        return str(exc)
-    sa = (int(a.shape[1]), int(a.shape[0]))
-    sb = (int(b.shape[1]), int(b.shape[0]))
+        return None, _problem(exc, "image")
+    return (int(img.shape[1]), int(img.shape[0])), None
+
+
+def _pair_reason(
+    where: str, left: tuple[tuple[int, int] | None, str | None], right: tuple[tuple[int, int] | None, str | None], check: PairCheck
+) -> str | None:
+    for side, (_size, problem) in (("left", left), ("right", right)):
+        if problem is not None:
+            return f"{where} {side}: {problem}"
+    sa, sb = left[0], right[0]
+    assert sa is not None and sb is not None
     if sa != sb:
         return f"{where}: left is {sa[0]}x{sa[1]} but right is {sb[0]}x{sb[1]} pixels; a pair has one size"
     if check.image_size is not None and sa != tuple(check.image_size):
@@ -258,26 +248,51 @@ def check_pair(left: bytes, right: bytes, where: str, check: PairCheck) -> str |
     return None
 
 
-PairLoader = Callable[[], tuple[bytes, bytes]]
+def check_pair(left: bytes, right: bytes, where: str, check: PairCheck) -> str | None:
+    """Why the pair cannot be used (undecodable, too large, sizes differ), or None if it can."""
+    return _pair_reason(where, image_size(left, check), image_size(right, check), check)
 
 
-def check_pairs(pairs: list[tuple[str, PairLoader]], check: PairCheck, *, max_issues: int = 20) -> None:
-    """Decode every pair (in threads: OpenCV decodes without the GIL); InvalidContent listing failures.
+ImageLoader = Callable[[str], bytes]  # an image's bytes by its path; ImageError if it cannot be read
 
-    Each pair is loaded when it is checked, so memory holds a few pairs, never a session.
+
+def check_pairs(
+    pairs: list[tuple[str, str, str]],
+    load: ImageLoader,
+    check: PairCheck,
+    *,
+    cancel: CancelToken = NEVER,
+    max_issues: int = 20,
+) -> None:
+    """Decode every image the pairs ``(where, left path, right path)`` name; InvalidContent
+    listing the pairs that cannot be used.
+
+    Each distinct image is loaded and decoded once (a session whose frames all name one pair
+    costs one pair), CHECK_THREADS at a time, so that memory holds a few images, never a
+    session; the work stops (:class:`backend.cancel.Cancelled`) once ``cancel`` is.
     """
+    paths = list(dict.fromkeys(p for _w, left, right in pairs for p in (left, right)))
 
-    def one(item: tuple[str, PairLoader]) -> str | None:
-        where, load = item
-        left, right = load()
-        return check_pair(left, right, where, check)
+    def one(path: str) -> tuple[tuple[int, int] | None, str | None]:
+        cancel.check()
+        try:
+            data = load(path)
+        except ImageError as exc:
+            return None, _problem(exc, path)
+        return image_size(data, check)
 
-    with ThreadPoolExecutor(max_workers=4) as pool:
-        reasons = list(pool.map(one, pairs))
-    issues = [r for r in reasons if r is not None]
+    with ThreadPoolExecutor(max_workers=CHECK_THREADS) as pool:
+        futures = [pool.submit(one, p) for p in paths]
+        try:
+            found = dict(zip(paths, (f.result() for f in futures), strict=True))
+        except BaseException:
+            for f in futures:
+                f.cancel()
+            raise
+    issues = [r for where, left, right in pairs if (r := _pair_reason(where, found[left], found[right], check))]
     if issues:
         shown = issues[:max_issues]
         more = f" (and {len(issues) - len(shown)} more)" if len(issues) > len(shown) else ""
         raise InvalidContent(
-            f"{len(issues)} image pair(s) cannot be used{more}: " + "; ".join(shown), issues=shown
+            f"{len(issues)} image pair(s) cannot be used{more}: " + "; ".join(shown), issues=capped(issues)
         )

@@ -4,10 +4,11 @@ from __future__ import annotations
 
 from typing import Annotated, Any
 
-from fastapi import APIRouter, Body, Path, Query, Request, Response, status
+from fastapi import APIRouter, Path, Query, Request, Response, status
 
 from backend.api.common import (
     CSV_RESPONSE,
+    JSON_BODY,
     NO_NUL,
     ZIP_BODY,
     ZIP_RESPONSE,
@@ -21,10 +22,12 @@ from backend.api.common import (
     errors,
     in_transaction,
     listed,
+    read_json,
     total_header,
     zip_response,
     zip_upload,
 )
+from backend.cancel import watch_disconnect
 from backend.deps import Platform, PlatformDep, QueueReady, ReadToken, WriteToken
 from backend.result_schemas import (
     CampaignKind,
@@ -59,10 +62,11 @@ router = APIRouter(prefix="/api/v1/campaigns", tags=["campaigns"])
     summary="Upload a campaign (a zip of a campaign folder; sessions/ optional)",
 )
 async def create_campaign(request: Request, platform: PlatformDep, _token: WriteToken) -> CampaignCreated:
-    data = await zip_upload(request, platform)
-    created = await in_transaction(
-        platform, lambda db: ingest.register_campaign(db, platform.storage, platform.settings, data)
-    )
+    async with zip_upload(request, platform) as upload, watch_disconnect(request) as cancel:
+        created = await in_transaction(
+            platform,
+            lambda db: ingest.register_campaign(db, platform.storage, platform.settings, upload.path, cancel=cancel),
+        )
     return CampaignCreated(
         id=created.id,
         name=created.name,
@@ -136,19 +140,19 @@ def delete_campaign(campaign_id: CampaignId, platform: PlatformDep, _token: Writ
 async def create_session(
     campaign_id: CampaignId, request: Request, platform: PlatformDep, _token: WriteToken
 ) -> SessionCreated:
-    data = await zip_upload(request, platform)
-    # Decoded first in a read-only transaction (no write lock), then kept in the write one.
-    await in_transaction(
-        platform,
-        lambda db: ingest.check_session_upload(db, platform.settings, campaign_id, data),
-        read_only=True,
-    )
-    created = await in_transaction(
-        platform,
-        lambda db: ingest.register_session(
-            db, platform.storage, platform.settings, campaign_id, data, images_checked=True
-        ),
-    )
+    async with zip_upload(request, platform) as upload, watch_disconnect(request) as cancel:
+        # Decoded first in a read-only transaction (no write lock), then kept in the write one.
+        await in_transaction(
+            platform,
+            lambda db: ingest.check_session_upload(db, platform.settings, campaign_id, upload.path, cancel=cancel),
+            read_only=True,
+        )
+        created = await in_transaction(
+            platform,
+            lambda db: ingest.register_session(
+                db, platform.storage, platform.settings, campaign_id, upload.path, images_checked=True, cancel=cancel
+            ),
+        )
     return SessionCreated(id=created.id, label=created.label, job_id=created.job_id)
 
 
@@ -184,18 +188,21 @@ def list_campaign_sessions(
                 "still pending (try again when it is solved) or failed (a stream cannot be measured)"
             ),
         },
+        **errors(413, 415),
     },
+    openapi_extra=JSON_BODY,
     summary="Open a session for streaming: a session.json whose frames is empty",
 )
-def open_stream(
-    campaign_id: CampaignId,
-    platform: PlatformDep,
-    _token: WriteToken,
-    session_json: Annotated[dict[str, Any], Body(description='session.json (formats.md) with "frames": []')],
+async def open_stream(
+    campaign_id: CampaignId, request: Request, platform: PlatformDep, _token: WriteToken
 ) -> StreamOpened:
-    with platform.database.transaction() as db:
+    session_json = await read_json(request, platform, "session.json")
+
+    def work(db: Any) -> StreamOpened:
         session, _job = streaming.open_stream(db, platform.storage, campaign_id, session_json)
         return StreamOpened(id=session.id, label=session.label)
+
+    return await in_transaction(platform, work)
 
 
 def _json(platform: Platform, campaign_id: str, kind: str) -> Any:

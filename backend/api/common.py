@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+import json
 import tempfile
 from collections.abc import Callable, Iterator, Sequence
+from contextlib import AbstractAsyncContextManager
 from typing import IO, Annotated, Any, TypeVar
 
 from fastapi import Depends, Path, Query, Request
@@ -12,11 +14,11 @@ from sqlalchemy.orm import Session as DB
 from starlette.concurrency import run_in_threadpool
 
 from backend.deps import Platform, PlatformDep
-from backend.errors import InvalidContent
+from backend.errors import InvalidContent, UnsupportedMediaType
 from backend.repository import PageRequest
 from backend.schemas import ErrorOut
+from backend.spool import SpooledZip, media_type, receive_body, spooled_zip
 from backend.states import Role, SessionStatus
-from backend.uploads import read_limited, zip_from_body
 
 T = TypeVar("T")
 
@@ -169,6 +171,13 @@ ZIP_BODY: dict[str, Any] = {
         },
     }
 }
+JSON_BODY: dict[str, Any] = {
+    "requestBody": {
+        "required": True,
+        "description": 'session.json (formats.md) with "frames": [] (at most FLAPSCOPE_MAX_JSON_BYTES)',
+        "content": {"application/json": {"schema": {"type": "object", "additionalProperties": True}}},
+    }
+}
 PAIR_BODY: dict[str, Any] = {
     "requestBody": {
         "required": True,
@@ -189,11 +198,28 @@ PAIR_BODY: dict[str, Any] = {
 }
 
 
-async def zip_upload(request: Request, platform: Platform) -> bytes:
-    """The zip of an upload, raw or multipart, read into memory up to the upload limit."""
-    limit = platform.settings.max_upload_bytes
-    body = await read_limited(request.stream(), limit, "the upload", setting="FLAPSCOPE_MAX_UPLOAD_BYTES")
-    return zip_from_body(body, request.headers.get("content-type", ""), limit)
+def zip_upload(request: Request, platform: Platform) -> AbstractAsyncContextManager[SpooledZip]:
+    """The zip of an upload, raw or multipart, spooled to disk as it arrives up to the upload
+    limit; removed when the block ends."""
+    s = platform.settings
+    return spooled_zip(request, s.resolved_spool_dir, s.max_upload_bytes)
+
+
+async def read_json(request: Request, platform: Platform, what: str) -> Any:
+    """A JSON body, refused past FLAPSCOPE_MAX_JSON_BYTES (before it is parsed)."""
+    limit = platform.settings.max_json_bytes
+    chunks: list[bytes] = []
+
+    def keep(data: bytes) -> None:
+        chunks.append(data)
+
+    if media_type(request) not in ("application/json", ""):
+        raise UnsupportedMediaType(f"send {what} as application/json")
+    await receive_body(request, limit, what, "FLAPSCOPE_MAX_JSON_BYTES", keep)
+    try:
+        return json.loads(b"".join(chunks))
+    except ValueError as exc:
+        raise InvalidContent(f"{what} is not valid JSON: {exc}") from exc
 
 
 async def in_transaction(platform: Platform, work: Callable[[DB], T], *, read_only: bool = False) -> T:

@@ -41,8 +41,8 @@ from backend.result_schemas import (
 )
 from backend.schemas import FlapRow, FrameAccepted, FrameOut, JobRef, SessionOut, SessionPage
 from backend.services import kinds, manage, results, streaming
+from backend.spool import media_type, multipart_in_memory
 from backend.states import FrameStatus
-from backend.uploads import multipart_parts, read_limited
 
 router = APIRouter(prefix="/api/v1/sessions", tags=["sessions"])
 
@@ -107,11 +107,11 @@ async def put_frame(
     ] = None,
 ) -> FrameAccepted:
     limit = platform.settings.max_frame_bytes
-    content_type = request.headers.get("content-type", "")
-    if content_type.split(";", 1)[0].strip().lower() != "multipart/form-data":
+    if media_type(request) != "multipart/form-data":
         raise UnsupportedMediaType("send the pair as multipart/form-data with parts 'left' and 'right'")
-    body = await read_limited(request.stream(), limit, "the frame pair", setting="FLAPSCOPE_MAX_FRAME_BYTES")
-    parts = multipart_parts(body, content_type, limit)
+    parts = await multipart_in_memory(
+        request, ("left", "right"), limit, "the frame pair", "FLAPSCOPE_MAX_FRAME_BYTES"
+    )
     missing = [p for p in ("left", "right") if p not in parts]
     if missing:
         raise BadUpload(f"the multipart body lacks the part(s) {', '.join(repr(m) for m in missing)}")

@@ -1,20 +1,29 @@
 """Registering uploads: a whole campaign archive, or one session archive of a campaign.
 
 Each upload is checked whole before anything is kept: the archive's entries
-(:mod:`backend.uploads`), the interchange formats (``flapscope.formats``), and every
-image pair decoded. Only then are the raw archive and each file written to storage and
-the rows added; a rollback removes what was written (:func:`backend.db.on_rollback`).
-The first tasks are queued to run after the commit.
+(:mod:`backend.uploads`), the frames a session.json lists (``FLAPSCOPE_MAX_SESSION_FRAMES``,
+counted before the file is validated), the interchange formats (``flapscope.formats``), and
+every image decoded (each distinct one once, its header first). Only then are the raw archive
+and each file written to storage, streamed from the spooled upload, and the rows added; a
+rollback removes what was written (:func:`backend.db.on_rollback`). The first tasks are queued
+to run after the commit.
+
+Every function takes the upload as a zip file on disk (``source``, :mod:`backend.spool`), so
+that any route that spools an archive (a whole body, or one assembled from chunks) checks and
+keeps it alike; ``cancel`` gives the work up once the client has left or the server stops.
 """
 
 from __future__ import annotations
 
+import json
 import zipfile
 from dataclasses import dataclass
+from pathlib import Path
 
 from sqlalchemy.orm import Session as DB
 
 from backend import repository as repo
+from backend.cancel import NEVER, CancelToken
 from backend.db import enqueue_after_commit, on_rollback
 from backend.errors import BadUpload, Conflict, InvalidContent, NotFound, capped
 from backend.models import Calibration, Campaign, Job, Session, new_id
@@ -32,7 +41,7 @@ from backend.states import (
     TaskName,
 )
 from backend.storage import Storage
-from backend.uploads import CheckedZip, PairCheck, PairLoader, ZipLimits, check_pairs, open_checked_zip
+from backend.uploads import CheckedZip, ImageLoader, PairCheck, ZipLimits, check_pairs, open_checked_zip
 from flapscope.formats import (
     Bundle,
     CalibrationImages,
@@ -43,6 +52,7 @@ from flapscope.formats import (
 )
 from flapscope.formats import Session as SessionSpec
 from flapscope.formats.bundle import enter_single_root
+from flapscope.formats.images import ImageError
 
 
 @dataclass(frozen=True)
@@ -66,33 +76,92 @@ def _format_error(what: str, exc: FormatError) -> InvalidContent:
     )
 
 
-def _bundle(data: bytes, settings: Settings, what: str) -> tuple[CheckedZip, ZipBundle]:
-    zf = open_checked_zip(data, ZipLimits.from_settings(settings), what)
+def _check_frame_counts(zf: CheckedZip, limit: int, what: str) -> None:
+    """Refuse a session.json listing more than ``limit`` frames, before it is validated (which
+    would take a minute and list a problem for each of a million frames)."""
+    for info in zf.infolist():
+        if info.filename.rsplit("/", 1)[-1] != "session.json":
+            continue
+        try:
+            frames = json.loads(zf.read(info)).get("frames")
+        except (ValueError, AttributeError):
+            continue  # not JSON, or not an object: validation says so
+        if isinstance(frames, list) and len(frames) > limit:
+            raise InvalidContent(
+                f"{what}: {info.filename}: frames: lists {len(frames)} frames; a session may have at "
+                f"most {limit} (FLAPSCOPE_MAX_SESSION_FRAMES): split it into several sessions"
+            )
+
+
+def _bundle(source: Path | bytes, settings: Settings, what: str) -> tuple[CheckedZip, ZipBundle]:
+    zf = open_checked_zip(source, ZipLimits.from_settings(settings), what)
+    try:
+        _check_frame_counts(zf, settings.max_session_frames, what)
+    except BaseException:
+        zf.close()
+        raise
     return zf, enter_single_root(ZipBundle(zf, ""))
 
 
-def _pair_loader(bundle: Bundle, left: str, right: str) -> PairLoader:
-    return lambda: (bundle.read_bytes(left), bundle.read_bytes(right))
+def _entry_size(bundle: Bundle, path: str) -> int | None:
+    if isinstance(bundle, ZipBundle):
+        try:
+            return bundle.archive.getinfo(bundle.prefix + path).file_size
+        except KeyError:
+            return None
+    return None
 
 
-def _check_session_images(bundle: Bundle, spec: SessionSpec, image_size: tuple[int, int], where: str) -> None:
+def image_loader(bundle: Bundle, max_bytes: int) -> ImageLoader:
+    """Read an image of ``bundle`` by its path; ImageError for one larger than ``max_bytes``."""
+
+    def load(path: str) -> bytes:
+        size = _entry_size(bundle, path)
+        if size is not None and size > max_bytes:
+            raise ImageError(f"{path}: is {size} bytes; an image may be at most {max_bytes} (FLAPSCOPE_MAX_IMAGE_BYTES)")
+        return bundle.read_bytes(path)
+
+    return load
+
+
+def _pair_check(settings: Settings, image_size: tuple[int, int]) -> PairCheck:
+    return PairCheck(image_size, max_pixels=settings.max_image_pixels)
+
+
+def _check_session_images(
+    bundle: Bundle,
+    spec: SessionSpec,
+    image_size: tuple[int, int],
+    where: str,
+    settings: Settings,
+    cancel: CancelToken,
+) -> None:
     if not spec.frames:
         raise InvalidContent(
             f"{where}: has no frames; to send frames one by one, open a stream "
             "(POST /api/v1/campaigns/{id}/streams)"
         )
-    pairs = [
-        (
-            f"{where}: revolution {f.revolution}, azimuth {f.azimuth_index}",
-            _pair_loader(bundle, f.left, f.right),
-        )
-        for f in spec.frames
-    ]
-    check_pairs(pairs, PairCheck(image_size))
+    pairs = [(f"{where}: revolution {f.revolution}, azimuth {f.azimuth_index}", f.left, f.right) for f in spec.frames]
+    check_pairs(pairs, image_loader(bundle, settings.max_image_bytes), _pair_check(settings, image_size), cancel=cancel)
+
+
+def _put_entry(storage: Storage, key: str, bundle: Bundle, path: str) -> str:
+    """Copy one file of the bundle to storage, streamed (an archive's entry is never read whole)."""
+    if isinstance(bundle, ZipBundle):
+        with bundle.archive.open(bundle.prefix + path) as fh:
+            return storage.put_stream(key, fh)
+    return storage.put(key, bundle.read_bytes(path))
 
 
 def _store_session(
-    db: DB, storage: Storage, campaign_id: str, spec: SessionSpec, bundle: Bundle, *, status: SessionStatus
+    db: DB,
+    storage: Storage,
+    campaign_id: str,
+    spec: SessionSpec,
+    bundle: Bundle,
+    *,
+    status: SessionStatus,
+    cancel: CancelToken = NEVER,
 ) -> Session:
     """Write a session's images to storage and add its row and its frame rows (in bulk)."""
     sid = new_id()
@@ -101,11 +170,15 @@ def _store_session(
     row = _session_row(sid, campaign_id, spec, status=status)
     repo.add(db, row)
     frames = []
+    stored: dict[str, tuple[str, str]] = {}  # each file once, however many frames name it
     for f in spec.frames:
+        cancel.check()
         keys = {}
         for side, path in (("left", f.left), ("right", f.right)):
-            key = f"{prefix}/files/{path}"
-            keys[side] = (key, storage.put(key, bundle.read_bytes(path)))
+            if path not in stored:
+                key = f"{prefix}/files/{path}"
+                stored[path] = (key, _put_entry(storage, key, bundle, path))
+            keys[side] = stored[path]
         frames.append(
             {
                 "id": new_id(),
@@ -153,9 +226,21 @@ def _queue_session(db: DB, session: Session, calibration: Calibration) -> Job:
     return job
 
 
-def register_campaign(db: DB, storage: Storage, settings: Settings, data: bytes) -> CampaignCreated:
-    """Check and keep a campaign archive (formats.md Exports layout; sessions/ optional)."""
-    zf, bundle = _bundle(data, settings, "the campaign archive")
+def register_campaign(
+    db: DB, storage: Storage, settings: Settings, source: Path, *, cancel: CancelToken = NEVER
+) -> CampaignCreated:
+    """Check and keep a campaign archive (formats.md Exports layout; sessions/ optional), a zip
+    file on disk."""
+    zf, bundle = _bundle(source, settings, "the campaign archive")
+    try:
+        return _register_campaign(db, storage, settings, source, bundle, cancel)
+    finally:
+        zf.close()
+
+
+def _register_campaign(
+    db: DB, storage: Storage, settings: Settings, source: Path, bundle: ZipBundle, cancel: CancelToken
+) -> CampaignCreated:
     try:
         cb = read_campaign(bundle)
     except FormatError as exc:
@@ -169,17 +254,13 @@ def register_campaign(db: DB, storage: Storage, settings: Settings, data: bytes)
     size = (int(cal.image_size[0]), int(cal.image_size[1]))
     if isinstance(cal, CalibrationImages):
         check_pairs(
-            [
-                (
-                    f"{cb.campaign.calibration}: pairs[{i}]",
-                    _pair_loader(cb.calibration_bundle, p.left, p.right),
-                )
-                for i, p in enumerate(cal.pairs)
-            ],
-            PairCheck(size),
+            [(f"{cb.campaign.calibration}: pairs[{i}]", p.left, p.right) for i, p in enumerate(cal.pairs)],
+            image_loader(cb.calibration_bundle, settings.max_image_bytes),
+            _pair_check(settings, size),
+            cancel=cancel,
         )
     for entry in cb.sessions:
-        _check_session_images(entry.bundle, entry.session, size, f"{entry.folder}")
+        _check_session_images(entry.bundle, entry.session, size, f"{entry.folder}", settings, cancel)
 
     cid = new_id()
     prefix = f"campaigns/{cid}"
@@ -190,20 +271,14 @@ def register_campaign(db: DB, storage: Storage, settings: Settings, data: bytes)
         name=cb.campaign.name,
         spec=cb.campaign.to_dict(),
         archive_key=archive_key,
-        archive_sha256=storage.put(archive_key, data),
+        archive_sha256=storage.put_file(archive_key, source),
     )
     files = []
     if isinstance(cal, CalibrationImages):
         for p in cal.pairs:
             for path in (p.left, p.right):
                 key = f"{prefix}/calibration/{path}"
-                files.append(
-                    {
-                        "path": path,
-                        "key": key,
-                        "sha256": storage.put(key, cb.calibration_bundle.read_bytes(path)),
-                    }
-                )
+                files.append({"path": path, "key": key, "sha256": _put_entry(storage, key, cb.calibration_bundle, path)})
     calibration = Calibration(
         campaign_id=cid,
         kind=CalibrationKind.IMAGES if isinstance(cal, CalibrationImages) else CalibrationKind.SOLVED,
@@ -224,10 +299,11 @@ def register_campaign(db: DB, storage: Storage, settings: Settings, data: bytes)
         enqueue_after_commit(db, TaskName.SOLVE_CALIBRATION, cal_job.id)
     created = []
     for entry in cb.sessions:
-        row = _store_session(db, storage, cid, entry.session, entry.bundle, status=SessionStatus.PENDING)
+        row = _store_session(
+            db, storage, cid, entry.session, entry.bundle, status=SessionStatus.PENDING, cancel=cancel
+        )
         job = _queue_session(db, row, calibration)
         created.append(SessionCreated(row.id, row.label, job.id))
-    zf.close()
     return CampaignCreated(cid, campaign.name, created)
 
 
@@ -272,10 +348,10 @@ def campaign_calibration(db: DB, campaign_id: str, *, lock: bool = True) -> tupl
 
 
 def _read_session_upload(
-    db: DB, settings: Settings, campaign_id: str, data: bytes, *, lock: bool
+    db: DB, settings: Settings, campaign_id: str, source: Path, *, lock: bool
 ) -> tuple[Campaign, Calibration, CheckedZip, Bundle, SessionSpec]:
     campaign, calibration = campaign_calibration(db, campaign_id, lock=lock)
-    zf, bundle = _bundle(data, settings, "the session archive")
+    zf, bundle = _bundle(source, settings, "the session archive")
     try:
         spec = read_session(bundle, display="session.json")
     except FormatError as exc:
@@ -288,14 +364,19 @@ def _read_session_upload(
     return campaign, calibration, zf, bundle, spec
 
 
-def check_session_upload(db: DB, settings: Settings, campaign_id: str, data: bytes) -> None:
+def check_session_upload(
+    db: DB, settings: Settings, campaign_id: str, source: Path, *, cancel: CancelToken = NEVER
+) -> None:
     """The checks of :func:`register_session`, images decoded, taking no lock: run it in a
     read-only transaction before the write, so that decoding holds up no writer."""
     _campaign, calibration, zf, bundle, spec = _read_session_upload(
-        db, settings, campaign_id, data, lock=False
+        db, settings, campaign_id, source, lock=False
     )
-    _check_session_images(bundle, spec, (calibration.image_width, calibration.image_height), "session.json")
-    zf.close()
+    try:
+        size = (calibration.image_width, calibration.image_height)
+        _check_session_images(bundle, spec, size, "session.json", settings, cancel)
+    finally:
+        zf.close()
 
 
 def register_session(
@@ -303,35 +384,38 @@ def register_session(
     storage: Storage,
     settings: Settings,
     campaign_id: str,
-    data: bytes,
+    source: Path,
     *,
     images_checked: bool = False,
+    cancel: CancelToken = NEVER,
 ) -> SessionCreated:
-    """Check and keep one session archive (session.json and its images) of a campaign.
+    """Check and keep one session archive (session.json and its images) of a campaign, a zip
+    file on disk.
 
     ``images_checked``: :func:`check_session_upload` decoded the images already (against the
     calibration's image size, which never changes); the rest is checked again here.
     """
     campaign, calibration, zf, bundle, spec = _read_session_upload(
-        db, settings, campaign_id, data, lock=False
+        db, settings, campaign_id, source, lock=False
     )
-    if Role(spec.role) is Role.REFERENCE:
-        # A new reference replaces a failed one and restarts the sessions that failed because
-        # of it. Their sessions and jobs are locked before the calibration (the one order); a
-        # refusal below rolls it all back with the rest.
-        reference.replace_failed(db, storage, campaign.id)
-    # The calibration's lock serialises the campaign's uploads (one reference at a time) and
-    # its solving; under it, check again what was checked without it.
-    campaign, calibration = campaign_calibration(db, campaign.id, lock=True)
-    check_new_session(db, campaign, spec, "session.json")
-    if not images_checked:
-        _check_session_images(
-            bundle, spec, (calibration.image_width, calibration.image_height), "session.json"
-        )
-    row = _store_session(db, storage, campaign.id, spec, bundle, status=SessionStatus.PENDING)
-    key = f"campaigns/{campaign.id}/sessions/{row.id}/archive.zip"
-    row.archive_key = key
-    row.archive_sha256 = storage.put(key, data)
-    job = _queue_session(db, row, calibration)
-    zf.close()
+    try:
+        if Role(spec.role) is Role.REFERENCE:
+            # A new reference replaces a failed one and restarts the sessions that failed because
+            # of it. Their sessions and jobs are locked before the calibration (the one order); a
+            # refusal below rolls it all back with the rest.
+            reference.replace_failed(db, storage, campaign.id)
+        # The calibration's lock serialises the campaign's uploads (one reference at a time) and
+        # its solving; under it, check again what was checked without it.
+        campaign, calibration = campaign_calibration(db, campaign.id, lock=True)
+        check_new_session(db, campaign, spec, "session.json")
+        if not images_checked:
+            size = (calibration.image_width, calibration.image_height)
+            _check_session_images(bundle, spec, size, "session.json", settings, cancel)
+        row = _store_session(db, storage, campaign.id, spec, bundle, status=SessionStatus.PENDING, cancel=cancel)
+        key = f"campaigns/{campaign.id}/sessions/{row.id}/archive.zip"
+        row.archive_key = key
+        row.archive_sha256 = storage.put_file(key, source)
+        job = _queue_session(db, row, calibration)
+    finally:
+        zf.close()
     return SessionCreated(row.id, row.label, job.id)

@@ -131,9 +131,21 @@ def _stream_checks(
 
 
 def _decode_check(
-    left: bytes, right: bytes, revolution: int, azimuth_index: int, size: tuple[int, int] | None
+    settings: Settings,
+    left: bytes,
+    right: bytes,
+    revolution: int,
+    azimuth_index: int,
+    size: tuple[int, int] | None,
 ) -> None:
-    reason = check_pair(left, right, f"revolution {revolution}, azimuth {azimuth_index}", PairCheck(size))
+    for side, data in (("left", left), ("right", right)):
+        if len(data) > settings.max_image_bytes:
+            raise InvalidContent(
+                f"revolution {revolution}, azimuth {azimuth_index} {side}: is {len(data)} bytes; an image "
+                f"may be at most {settings.max_image_bytes} (FLAPSCOPE_MAX_IMAGE_BYTES)"
+            )
+    check = PairCheck(size, max_pixels=settings.max_image_pixels)
+    reason = check_pair(left, right, f"revolution {revolution}, azimuth {azimuth_index}", check)
     if reason is not None:
         raise InvalidContent(reason)
 
@@ -150,7 +162,7 @@ def check_frame(
     """The checks of :func:`put_frame`, the pair decoded, taking no lock: run it in a read-only
     transaction before the write, so that decoding holds up no writer."""
     _session, size = _stream_checks(db, settings, session_id, revolution, azimuth_index, lock=False)
-    _decode_check(left, right, revolution, azimuth_index, size)
+    _decode_check(settings, left, right, revolution, azimuth_index, size)
 
 
 def put_frame(
@@ -173,7 +185,7 @@ def put_frame(
     """
     session, size = _stream_checks(db, settings, session_id, revolution, azimuth_index, lock=True)
     if not pair_checked:
-        _decode_check(left, right, revolution, azimuth_index, size)
+        _decode_check(settings, left, right, revolution, azimuth_index, size)
     frame = repo.get_frame(db, session.id, revolution, azimuth_index)
     shas = {"left": sha256(left), "right": sha256(right)}
     if frame is not None and (frame.left_sha256, frame.right_sha256) == (shas["left"], shas["right"]):

@@ -2,12 +2,18 @@
 
 A colour image is read as grayscale (formats.md). Undecodable bytes raise
 :class:`ImageError`, naming the image, so that a bad frame can be reported and skipped.
+
+:func:`image_header` reads an image's size from its header alone (PNG's IHDR, TIFF's first
+IFD, classic or BigTIFF, JPEG's frame header), so that a caller can refuse an image too large
+to decode before a single pixel is allocated: ``decode_image(..., max_pixels=N)``.
 """
 
 from __future__ import annotations
 
+import struct
 import zipfile
 import zlib
+from dataclasses import dataclass
 
 import cv2
 import numpy as np
@@ -22,10 +28,123 @@ class ImageError(ValueError):
     """An image that is missing or cannot be decoded; the message names it."""
 
 
-def decode_image(data: bytes, name: str) -> Image:
-    """The grayscale image in ``data`` (uint8 or uint16, shape (height, width))."""
+class ImageTooLarge(ImageError):
+    """An image whose header gives more pixels than the caller accepts."""
+
+
+@dataclass(frozen=True)
+class ImageHeader:
+    """What an image's header says: its format, width and height in pixels."""
+
+    format: str  # "png", "tiff" or "jpeg"
+    width: int
+    height: int
+
+    @property
+    def pixels(self) -> int:
+        return self.width * self.height
+
+
+def _png_header(data: bytes) -> ImageHeader | None:
+    # Signature, then the IHDR chunk first of all: length, "IHDR", width, height (big-endian).
+    if len(data) < 24 or data[12:16] != b"IHDR":
+        return None
+    width, height = struct.unpack(">II", data[16:24])
+    return ImageHeader("png", width, height)
+
+
+_TIFF_SIZES = {1: 1, 2: 1, 3: 2, 4: 4, 5: 8, 6: 1, 7: 1, 8: 2, 9: 4, 10: 8, 11: 4, 12: 8, 16: 8, 17: 8, 18: 8}
+
+
+def _tiff_header(data: bytes) -> ImageHeader | None:
+    """Width and height from the first IFD (the page a decoder reads), classic or BigTIFF."""
+    order = "<" if data[:2] == b"II" else ">"
+    (magic,) = struct.unpack(order + "H", data[2:4])
+    if magic == 42:
+        (offset,) = struct.unpack(order + "I", data[4:8])
+        count_fmt, entry_size, head = "H", 12, 2
+        entry_fmt = order + "HHI4s"
+    elif magic == 43:
+        (offset,) = struct.unpack(order + "Q", data[8:16])
+        count_fmt, entry_size, head = "Q", 20, 8
+        entry_fmt = order + "HHQ8s"
+    else:
+        return None
+    if offset + head > len(data):
+        return None
+    (n,) = struct.unpack(order + count_fmt, data[offset : offset + head])
+    found: dict[int, int] = {}
+    for i in range(min(n, 4096)):
+        start = offset + head + i * entry_size
+        if start + entry_size > len(data):
+            return None
+        tag, kind, count, value = struct.unpack(entry_fmt, data[start : start + entry_size])
+        if tag in (256, 257) and count >= 1 and kind in (3, 4, 16):  # SHORT, LONG, LONG8
+            fmt = {3: "H", 4: "I", 16: "Q"}[kind]
+            found[tag] = struct.unpack(order + fmt, value[: struct.calcsize(fmt)])[0]
+    if 256 not in found or 257 not in found:
+        return None
+    return ImageHeader("tiff", found[256], found[257])
+
+
+_SOF = {0xC0, 0xC1, 0xC2, 0xC3, 0xC5, 0xC6, 0xC7, 0xC9, 0xCA, 0xCB, 0xCD, 0xCE, 0xCF}
+
+
+def _jpeg_header(data: bytes) -> ImageHeader | None:
+    i = 2
+    while i + 9 <= len(data):
+        if data[i] != 0xFF:
+            return None
+        marker = data[i + 1]
+        if marker == 0xFF:
+            i += 1
+            continue
+        if marker in (0xD8, 0x01) or 0xD0 <= marker <= 0xD7:
+            i += 2
+            continue
+        (length,) = struct.unpack(">H", data[i + 2 : i + 4])
+        if marker in _SOF:
+            height, width = struct.unpack(">HH", data[i + 5 : i + 9])
+            return ImageHeader("jpeg", width, height)
+        i += 2 + length
+    return None
+
+
+def image_header(data: bytes, name: str) -> ImageHeader:
+    """The size an image's header gives, read without decoding any pixel; ImageError if ``data``
+    is not a PNG, TIFF or JPEG image or its header cannot be read."""
+    header: ImageHeader | None = None
+    try:
+        if data.startswith(b"\x89PNG\r\n\x1a\n"):
+            header = _png_header(data)
+        elif data[:4] in (b"II*\x00", b"MM\x00*", b"II+\x00", b"MM\x00+"):
+            header = _tiff_header(data)
+        elif data.startswith(b"\xff\xd8"):
+            header = _jpeg_header(data)
+        else:
+            raise ImageError(f"{name}: cannot be decoded as a PNG or TIFF image")
+    except struct.error:
+        header = None
+    if header is None:
+        raise ImageError(f"{name}: cannot be decoded as a PNG or TIFF image: its header cannot be read")
+    return header
+
+
+def decode_image(data: bytes, name: str, *, max_pixels: int | None = None) -> Image:
+    """The grayscale image in ``data`` (uint8 or uint16, shape (height, width)).
+
+    ``max_pixels``: refuse (:class:`ImageTooLarge`) an image whose header gives more pixels,
+    before it is decoded; only PNG, TIFF and JPEG are decoded then (their headers are read).
+    """
     if not data:
         raise ImageError(f"{name}: is empty")
+    if max_pixels is not None:
+        header = image_header(data, name)
+        if header.pixels > max_pixels:
+            raise ImageTooLarge(
+                f"{name}: is {header.width} x {header.height} pixels ({header.pixels} in all, by its "
+                f"header); at most {max_pixels} pixels are accepted"
+            )
     buf = np.frombuffer(data, dtype=np.uint8)
     # Pixel coordinates must be the sensor's: never turn an image by its EXIF orientation.
     img = cv2.imdecode(buf, cv2.IMREAD_ANYDEPTH | cv2.IMREAD_GRAYSCALE | cv2.IMREAD_IGNORE_ORIENTATION)

@@ -358,10 +358,10 @@ def test_a_session_upload_is_decoded_while_no_write_lock_is_held(
     cid = api.post_zip("/api/v1/campaigns", zip_folder(write_campaign_folder(tmp_path / "c"))).json()["id"]
     path = api.platform.database.engine.url.database or ""
     locks: list[str] = []  # could another writer take the lock while each pair was decoded?
-    real = backend.uploads.check_pair
-    one_probe = threading.Lock()  # pairs are decoded in threads: one probe at a time
+    real = backend.uploads.image_size
+    one_probe = threading.Lock()  # images are decoded in threads: one probe at a time
 
-    def probing(*args: Any) -> str | None:
+    def probing(*args: Any) -> Any:
         with one_probe:
             other = sqlite3.connect(path, timeout=0, isolation_level=None)
             try:
@@ -374,8 +374,9 @@ def test_a_session_upload_is_decoded_while_no_write_lock_is_held(
                 other.close()
         return real(*args)
 
-    monkeypatch.setattr(backend.uploads, "check_pair", probing)
+    monkeypatch.setattr(backend.uploads, "image_size", probing)
     folder = write_campaign_folder(tmp_path / "s", sessions={"m1": labelled("m1")}) / "sessions" / "m1"
     r = api.post_zip(f"/api/v1/campaigns/{cid}/sessions", zip_folder(folder))
     assert r.status_code == 202, r.text
-    assert locks == ["free"] * 6  # six pairs, each decoded once, before the write transaction began
+    # Six pairs, twelve images, each decoded once, before the write transaction began.
+    assert locks == ["free"] * 12

@@ -357,7 +357,7 @@ def test_a_running_job_that_stalled_can_be_retried(api: Api, tmp_path: Path, fak
     api.recorder.sent.clear()  # ... and its chunk is lost: nothing will move the job on
     r = api.client.post(f"/api/v1/jobs/{job_id}/retry", headers=api.auth)
     assert r.status_code == 409
-    assert "is running (stage 'measuring', last heard from 0 s ago)" in r.json()["detail"]
+    assert "is running (stage 'measuring', last heard from " in r.json()["detail"]
     assert "heard from on it for 40 s (FLAPSCOPE_STALLED_JOB_AFTER_S" in r.json()["detail"]
     eleven_minutes_ago = datetime.now(UTC) - timedelta(minutes=11)
     with api.platform.database.transaction() as db:

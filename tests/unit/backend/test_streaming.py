@@ -201,8 +201,11 @@ def test_a_pair_over_the_frame_limit_names_its_setting(tmp_path: Path) -> None:
         noise = np.random.default_rng(0).integers(0, 256, (48, 64), dtype=np.uint8)
         r = put(small, sid, 0, 0, encode_png(noise))  # two ~3 kB PNGs: over 2000 bytes
         assert r.status_code == 413
+        # Refused by its Content-Length, before a byte of it is read.
+        declared = int(r.request.headers["content-length"])
+        assert declared > 2000
         assert r.json()["detail"] == (
-            "the frame pair is larger than the limit of 2000 bytes (FLAPSCOPE_MAX_FRAME_BYTES)"
+            f"the frame pair is {declared} bytes, larger than the limit of 2000 bytes (FLAPSCOPE_MAX_FRAME_BYTES)"
         )
 
 
