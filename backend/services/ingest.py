@@ -55,6 +55,9 @@ from flapscope.formats.bundle import enter_single_root
 from flapscope.formats.images import ImageError
 
 
+INSERT_BATCH = 2000  # frame rows inserted at a time
+
+
 @dataclass(frozen=True)
 class SessionCreated:
     id: str
@@ -195,6 +198,9 @@ def _store_session(
                 "status": FrameStatus.PENDING,
             }
         )
+        if len(frames) >= INSERT_BATCH:  # rows go in batches: a session's rows are never all in memory
+            repo.insert_frames(db, frames)
+            frames = []
     repo.insert_frames(db, frames)
     return row
 

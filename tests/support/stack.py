@@ -76,15 +76,18 @@ class Stack:
                 start_new_session=True,
             )
 
-    def start(self, *, concurrency: int = 2) -> Stack:
+    def start(self, *, concurrency: int = 2, worker: bool = True, api_log_level: str = "warning") -> Stack:
         self.home.mkdir(parents=True, exist_ok=True)
         self.token = flapscope(self.env, "token", "create", "integration-tests").strip()  # also migrates
         port = free_port()
         self.base_url = f"http://127.0.0.1:{port}"
-        self._spawn("worker", "worker", "--concurrency", str(concurrency), "--loglevel", "info")
-        self._spawn("api", "serve", "--port", str(port), "--no-migrate", "--log-level", "warning")
+        if worker:
+            self._spawn("worker", "worker", "--concurrency", str(concurrency), "--loglevel", "info")
+        else:
+            Path(self.home, "var", "broker", "queue").mkdir(parents=True, exist_ok=True)
+        self._spawn("api", "serve", "--port", str(port), "--no-migrate", "--log-level", api_log_level)
         deadline = time.monotonic() + 60.0
-        api_up = worker_up = False
+        api_up, worker_up = False, not worker
         while time.monotonic() < deadline and not (api_up and worker_up):
             self.check_alive()
             with contextlib.suppress(httpx.TransportError):
