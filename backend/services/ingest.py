@@ -54,7 +54,6 @@ from flapscope.formats import Session as SessionSpec
 from flapscope.formats.bundle import enter_single_root
 from flapscope.formats.images import ImageError
 
-
 INSERT_BATCH = 2000  # frame rows inserted at a time
 
 
@@ -121,7 +120,9 @@ def image_loader(bundle: Bundle, max_bytes: int) -> ImageLoader:
     def load(path: str) -> bytes:
         size = _entry_size(bundle, path)
         if size is not None and size > max_bytes:
-            raise ImageError(f"{path}: is {size} bytes; an image may be at most {max_bytes} (FLAPSCOPE_MAX_IMAGE_BYTES)")
+            raise ImageError(
+                f"{path}: is {size} bytes; an image may be at most {max_bytes} (FLAPSCOPE_MAX_IMAGE_BYTES)"
+            )
         return bundle.read_bytes(path)
 
     return load
@@ -144,8 +145,16 @@ def _check_session_images(
             f"{where}: has no frames; to send frames one by one, open a stream "
             "(POST /api/v1/campaigns/{id}/streams)"
         )
-    pairs = [(f"{where}: revolution {f.revolution}, azimuth {f.azimuth_index}", f.left, f.right) for f in spec.frames]
-    check_pairs(pairs, image_loader(bundle, settings.max_image_bytes), _pair_check(settings, image_size), cancel=cancel)
+    pairs = [
+        (f"{where}: revolution {f.revolution}, azimuth {f.azimuth_index}", f.left, f.right)
+        for f in spec.frames
+    ]
+    check_pairs(
+        pairs,
+        image_loader(bundle, settings.max_image_bytes),
+        _pair_check(settings, image_size),
+        cancel=cancel,
+    )
 
 
 def _put_entry(storage: Storage, key: str, bundle: Bundle, path: str) -> str:
@@ -284,7 +293,13 @@ def _register_campaign(
         for p in cal.pairs:
             for path in (p.left, p.right):
                 key = f"{prefix}/calibration/{path}"
-                files.append({"path": path, "key": key, "sha256": _put_entry(storage, key, cb.calibration_bundle, path)})
+                files.append(
+                    {
+                        "path": path,
+                        "key": key,
+                        "sha256": _put_entry(storage, key, cb.calibration_bundle, path),
+                    }
+                )
     calibration = Calibration(
         campaign_id=cid,
         kind=CalibrationKind.IMAGES if isinstance(cal, CalibrationImages) else CalibrationKind.SOLVED,
@@ -417,7 +432,9 @@ def register_session(
         if not images_checked:
             size = (calibration.image_width, calibration.image_height)
             _check_session_images(bundle, spec, size, "session.json", settings, cancel)
-        row = _store_session(db, storage, campaign.id, spec, bundle, status=SessionStatus.PENDING, cancel=cancel)
+        row = _store_session(
+            db, storage, campaign.id, spec, bundle, status=SessionStatus.PENDING, cancel=cancel
+        )
         key = f"campaigns/{campaign.id}/sessions/{row.id}/archive.zip"
         row.archive_key = key
         row.archive_sha256 = storage.put_file(key, source)
