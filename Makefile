@@ -14,8 +14,11 @@ $(STAMP): requirements.lock pyproject.toml
 	$(BIN)/pip install --quiet --disable-pip-version-check --no-deps --no-build-isolation -e .
 	touch $(STAMP)
 
+# make demo DEMO_ARGS="--port 8001 --no-wait" passes options to backend.demo.
+DEMO_ARGS ?=
+
 demo: venv
-	$(BIN)/python -m backend.demo
+	$(BIN)/python -m backend.demo $(DEMO_ARGS)
 
 lint: venv
 	$(BIN)/ruff check flapscope backend workers tests bench migrations

@@ -85,7 +85,7 @@ class Settings(BaseSettings):
     dependency_timeout_s: float = Field(default=1.0, gt=0.0)
     # `flapscope worker` on SIGTERM/SIGHUP: running tasks get this long to finish, then are
     # given back to the broker, and the worker is gone within 10 s.
-    worker_stop_grace_s: float = Field(default=5.0, ge=0.0, le=8.0)
+    worker_stop_grace_s: float = Field(default=3.0, ge=0.0, le=7.0)
 
     @model_validator(mode="after")
     def _refuse_unsafe(self) -> Settings:
