@@ -46,3 +46,31 @@ def test_a_frame_whose_stored_file_is_gone_says_so_without_the_storage_root(
     assert [(f["revolution"], f["azimuth_index"]) for f in failed] == [(0, 1)]
     assert failed[0]["error"] == f"stored file {gone!r} is missing from storage; re-upload it"
     assert api.platform.storage.root not in failed[0]["error"]
+
+
+def test_a_failure_the_database_cannot_take_is_sent_on_to_be_recorded_and_a_transient_one_is_not(
+    monkeypatch: Any,
+) -> None:
+    """A real failure (any error but a transient one) met by a database outage goes to the broker
+    as a record_failure task (tests/integration/test_faults_database.py runs that task for real);
+    an outage that outlasted a task's retries records nothing: the sweep resumes the job."""
+    from backend.db import TaskMessage
+    from workers import tasks
+
+    def db_down(*_a: Any) -> None:
+        raise OperationalError("UPDATE jobs", {}, ConnectionRefusedError("refused"))
+
+    sent: list[TaskMessage] = []
+    monkeypatch.setattr(tasks, "context", lambda: None)  # fail_job, which would use it, is the outage
+    monkeypatch.setattr(tasks.processing, "fail_job", db_down)
+    monkeypatch.setattr(tasks, "send", lambda _settings, message: sent.append(message))
+    tasks.fit_session.on_failure(ValueError("a bug"), "t-9", ("j1", True), {}, None)
+    assert [(m.name, m.args[0]) for m in sent] == [("flapscope.record_failure", "j1")]
+    assert "failed unexpectedly (worker log reference t-9" in sent[0].args[1]
+    sent.clear()
+    tasks.fit_session.on_failure(db_down_error(), "t-10", ("j2", True), {}, None)
+    assert sent == []
+
+
+def db_down_error() -> OperationalError:
+    return OperationalError("SELECT 1", {}, ConnectionRefusedError("refused"))
