@@ -25,7 +25,13 @@ T = TypeVar("T")
 
 class ErrorOut(BaseModel):
     detail: str = Field(description="what is wrong, and what to do about it")
-    issues: list[str] | None = Field(default=None, description="every problem, when there are several")
+    issues: list[str] | None = Field(
+        default=None,
+        description="every problem, when there are several (at most 50, then one saying how many more)",
+    )
+    request_id: str | None = Field(
+        default=None, description="this request's id (also in the X-Request-ID header and the server's log)"
+    )
 
 
 class SessionCreated(BaseModel):
@@ -199,6 +205,8 @@ class TokenInfo(BaseModel):
 
 
 class Health(BaseModel):
-    status: Literal["ok"]
-    database: str
-    broker: str
+    status: Literal["ok", "unavailable"] = Field(description="ok, or unavailable (answered with 503)")
+    database: str = Field(description="the database's kind (sqlite, postgresql)")
+    broker: str = Field(description="the broker's kind (filesystem, redis)")
+    down: list[str] = Field(default_factory=list, description="which of database, broker cannot be reached")
+    detail: str | None = Field(default=None, description="what cannot be reached, in words")

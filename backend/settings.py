@@ -47,6 +47,14 @@ class Settings(BaseSettings):
     ratio_check_min_bytes: int = Field(default=1 * MiB, ge=0)
     max_frame_bytes: int = Field(default=256 * MiB, gt=0)
     max_revolution: int = Field(default=1_000_000, gt=0)
+    # Memory bounded by settings, not by input: an image's header is read before it is decoded,
+    # and one with more pixels than this is refused (16 MP: 4096 x 4096; 32 MB decoded at 16 bits).
+    max_image_pixels: int = Field(default=16 * 1024 * 1024, gt=0)
+    max_image_bytes: int = Field(default=64 * MiB, gt=0, description="one image file, as stored")
+    max_json_bytes: int = Field(default=32 * MiB, gt=0, description="one JSON file or body (session.json ...)")
+    max_session_frames: int = Field(default=100_000, gt=0, description="frames one session may have")
+    # Upload bodies are written here as they arrive, checked from here, and removed after.
+    spool_dir: Path | None = Field(default=None, description="default var/spool")
 
     # Lists: a page without `limit` has the default size; a `limit` above the maximum is a 422.
     default_page_size: int = Field(default=100, gt=0, description="items a list route gives without ?limit=")
@@ -55,11 +63,29 @@ class Settings(BaseSettings):
     # Processing.
     chunk_frames: int = Field(default=50, gt=0, description="frames per detection task")
     provisional_every_revolutions: int = Field(default=1, gt=0)
-    task_max_retries: int = Field(default=3, ge=0)
+    # Transient errors (database or storage unreachable) are retried with a backoff doubling from
+    # 1 s up to its cap: 8 retries span about three minutes of outage.
+    task_max_retries: int = Field(default=8, ge=0)
     task_retry_backoff_max_s: int = Field(default=60, gt=0)
     broker_polling_interval_s: float = Field(default=0.2, gt=0.0)
-    # A running job whose row has not changed for this long may be retried (its messages lost).
-    stalled_job_after_s: float = Field(default=600.0, gt=0.0)
+
+    # Faults: nothing in flight is lost for good (docs/platform.md, "Faults and recovery").
+    # A task in progress touches its job this often, so that a job not heard from is known dead.
+    job_heartbeat_s: float = Field(default=10.0, gt=0.0)
+    # A queued or running job not heard from for this long is stalled: the workers' sweep sends
+    # again what its state implies unless the broker still holds a message of it, and
+    # POST /api/v1/jobs/{id}/retry restarts it.
+    stalled_job_after_s: float = Field(default=40.0, gt=0.0)
+    # How often each `flapscope worker` sweeps for stalled jobs.
+    reconcile_every_s: float = Field(default=10.0, gt=0.0)
+    # How long Redis keeps a message delivered to a worker that never acknowledged it before it
+    # gives it to another: longer than the longest task (a calibration solve, a session's fit).
+    visibility_timeout_s: int = Field(default=900, gt=0)
+    # How long the API waits for the broker and the database when it checks them (/health, writes).
+    dependency_timeout_s: float = Field(default=1.0, gt=0.0)
+    # `flapscope worker` on SIGTERM/SIGHUP: running tasks get this long to finish, then are
+    # given back to the broker, and the worker is gone within 10 s.
+    worker_stop_grace_s: float = Field(default=3.0, ge=0.0, le=7.0)
 
     @model_validator(mode="after")
     def _refuse_unsafe(self) -> Settings:
@@ -78,6 +104,16 @@ class Settings(BaseSettings):
             )
         if self.default_page_size > self.max_page_size:
             problems.append("FLAPSCOPE_DEFAULT_PAGE_SIZE must not exceed FLAPSCOPE_MAX_PAGE_SIZE")
+        if self.job_heartbeat_s * 2 > self.stalled_job_after_s:
+            problems.append(
+                "FLAPSCOPE_STALLED_JOB_AFTER_S must be at least twice FLAPSCOPE_JOB_HEARTBEAT_S, "
+                "or a live job could be taken for a dead one"
+            )
+        if self.visibility_timeout_s <= max(self.stalled_job_after_s, self.task_retry_backoff_max_s):
+            problems.append(
+                "FLAPSCOPE_VISIBILITY_TIMEOUT_S must exceed FLAPSCOPE_STALLED_JOB_AFTER_S and "
+                "FLAPSCOPE_TASK_RETRY_BACKOFF_MAX_S (a retry waiting its turn would be delivered twice)"
+            )
         if self.max_entry_bytes > self.max_uncompressed_bytes:
             problems.append("FLAPSCOPE_MAX_ENTRY_BYTES must not exceed FLAPSCOPE_MAX_UNCOMPRESSED_BYTES")
         if self.environment == "production" and db.startswith("sqlite"):
@@ -111,13 +147,17 @@ class Settings(BaseSettings):
         return self.storage_url or str(self.var_dir / "storage")
 
     @property
+    def resolved_spool_dir(self) -> Path:
+        return (self.spool_dir or self.var_dir / "spool").resolve()
+
+    @property
     def broker_folder(self) -> Path:
         return self.var_dir / "broker"
 
     def broker_transport_options(self) -> dict[str, Any]:
-        """Kombu transport options: the folders of the filesystem broker, or nothing."""
+        """Kombu transport options: the folders of the filesystem broker, or the visibility timeout."""
         if not self.resolved_broker_url.startswith("filesystem"):
-            return {}
+            return {"visibility_timeout": self.visibility_timeout_s}
         queue = self.broker_folder / "queue"
         processed = self.broker_folder / "processed"
         # One folder both ways: what the API writes is what the worker reads.

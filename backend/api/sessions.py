@@ -24,7 +24,7 @@ from backend.api.common import (
     total_header,
     zip_response,
 )
-from backend.deps import Platform, PlatformDep, ReadToken, WriteToken
+from backend.deps import Platform, PlatformDep, QueueReady, ReadToken, WriteToken
 from backend.errors import BadUpload, UnsupportedMediaType
 from backend.result_schemas import (
     FlapFullRow,
@@ -42,8 +42,8 @@ from backend.result_schemas import (
 )
 from backend.schemas import FlapRow, FrameAccepted, FrameOut, JobRef, SessionOut, SessionPage
 from backend.services import kinds, manage, results, streaming
+from backend.spool import media_type, multipart_in_memory
 from backend.states import FrameStatus
-from backend.uploads import multipart_parts, read_limited
 
 router = APIRouter(prefix="/api/v1/sessions", tags=["sessions"])
 
@@ -91,8 +91,9 @@ def delete_session(session_id: SessionId, platform: PlatformDep, _token: WriteTo
     "/{session_id}/frames/{revolution}/{azimuth_index}",
     status_code=status.HTTP_202_ACCEPTED,
     response_model=FrameAccepted,
-    responses=errors(400, 401, 404, 409, 413, 415, 422),
+    responses=errors(400, 401, 404, 409, 413, 415, 422, 503),
     openapi_extra=PAIR_BODY,
+    dependencies=[QueueReady],
     summary="One frame pair of a streamed session, as the rig takes it (a repeat replaces it)",
 )
 async def put_frame(
@@ -107,11 +108,11 @@ async def put_frame(
     ] = None,
 ) -> FrameAccepted:
     limit = platform.settings.max_frame_bytes
-    content_type = request.headers.get("content-type", "")
-    if content_type.split(";", 1)[0].strip().lower() != "multipart/form-data":
+    if media_type(request) != "multipart/form-data":
         raise UnsupportedMediaType("send the pair as multipart/form-data with parts 'left' and 'right'")
-    body = await read_limited(request.stream(), limit, "the frame pair", setting="FLAPSCOPE_MAX_FRAME_BYTES")
-    parts = multipart_parts(body, content_type, limit)
+    parts = await multipart_in_memory(
+        request, ("left", "right"), limit, "the frame pair", "FLAPSCOPE_MAX_FRAME_BYTES"
+    )
     missing = [p for p in ("left", "right") if p not in parts]
     if missing:
         raise BadUpload(f"the multipart body lacks the part(s) {', '.join(repr(m) for m in missing)}")
@@ -151,7 +152,8 @@ async def put_frame(
     "/{session_id}/close",
     status_code=status.HTTP_202_ACCEPTED,
     response_model=JobRef,
-    responses=errors(401, 404, 409),
+    responses=errors(401, 404, 409, 503),
+    dependencies=[QueueReady],
     summary="No more frames: finish a streamed session",
 )
 def close_session(session_id: SessionId, platform: PlatformDep, _token: WriteToken) -> JobRef:
@@ -163,7 +165,8 @@ def close_session(session_id: SessionId, platform: PlatformDep, _token: WriteTok
     "/{session_id}/reprocess",
     status_code=status.HTTP_202_ACCEPTED,
     response_model=JobRef,
-    responses=errors(401, 404, 409),
+    responses=errors(401, 404, 409, 503),
+    dependencies=[QueueReady],
     summary="Measure and fit the session again from its stored images",
 )
 def reprocess_session(session_id: SessionId, platform: PlatformDep, _token: WriteToken) -> JobRef:

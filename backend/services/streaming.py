@@ -11,7 +11,6 @@ final fit once every pair is measured.
 from __future__ import annotations
 
 import functools
-import json
 from dataclasses import dataclass
 from typing import Any
 
@@ -23,7 +22,7 @@ from backend.errors import Conflict, InvalidContent, NotFound
 from backend.models import Frame, Job, Session, new_id, utcnow
 from backend.services import reference
 from backend.services.ingest import _format_error, _session_row, campaign_calibration, check_new_session
-from backend.services.textcheck import check_session_text
+from backend.services.textcheck import check_json_text, check_session_text
 from backend.settings import Settings
 from backend.states import (
     CalibrationStatus,
@@ -64,8 +63,7 @@ def open_stream(db: DB, storage: Storage, campaign_id: str, obj: Any) -> tuple[S
         )
     if not isinstance(obj, dict):
         raise InvalidContent("the body must be a session.json object")
-    if "\\u0000" in json.dumps(obj):
-        raise InvalidContent("session.json contains a NUL character")
+    check_json_text(obj, "session.json")  # before any of it is used
     try:
         spec = parse_session(obj, "session.json")
     except FormatError as exc:
@@ -75,8 +73,8 @@ def open_stream(db: DB, storage: Storage, campaign_id: str, obj: Any) -> tuple[S
             f"session.json: frames: has {len(spec.frames)} frame(s); a stream opens with none: "
             "PUT each pair to /api/v1/sessions/{id}/frames/{revolution}/{azimuth_index}"
         )
-    check_new_session(db, campaign, spec, "session.json")
     check_session_text(spec, "session.json")
+    check_new_session(db, campaign, spec, "session.json")
     if Role(spec.role) is Role.REFERENCE:
         reference.replace_failed(db, storage, campaign.id)
     row = _session_row(new_id(), campaign.id, spec, status=SessionStatus.PROCESSING)
@@ -133,9 +131,21 @@ def _stream_checks(
 
 
 def _decode_check(
-    left: bytes, right: bytes, revolution: int, azimuth_index: int, size: tuple[int, int] | None
+    settings: Settings,
+    left: bytes,
+    right: bytes,
+    revolution: int,
+    azimuth_index: int,
+    size: tuple[int, int] | None,
 ) -> None:
-    reason = check_pair(left, right, f"revolution {revolution}, azimuth {azimuth_index}", PairCheck(size))
+    for side, data in (("left", left), ("right", right)):
+        if len(data) > settings.max_image_bytes:
+            raise InvalidContent(
+                f"revolution {revolution}, azimuth {azimuth_index} {side}: is {len(data)} bytes; an image "
+                f"may be at most {settings.max_image_bytes} (FLAPSCOPE_MAX_IMAGE_BYTES)"
+            )
+    check = PairCheck(size, max_pixels=settings.max_image_pixels)
+    reason = check_pair(left, right, f"revolution {revolution}, azimuth {azimuth_index}", check)
     if reason is not None:
         raise InvalidContent(reason)
 
@@ -152,7 +162,7 @@ def check_frame(
     """The checks of :func:`put_frame`, the pair decoded, taking no lock: run it in a read-only
     transaction before the write, so that decoding holds up no writer."""
     _session, size = _stream_checks(db, settings, session_id, revolution, azimuth_index, lock=False)
-    _decode_check(left, right, revolution, azimuth_index, size)
+    _decode_check(settings, left, right, revolution, azimuth_index, size)
 
 
 def put_frame(
@@ -175,7 +185,7 @@ def put_frame(
     """
     session, size = _stream_checks(db, settings, session_id, revolution, azimuth_index, lock=True)
     if not pair_checked:
-        _decode_check(left, right, revolution, azimuth_index, size)
+        _decode_check(settings, left, right, revolution, azimuth_index, size)
     frame = repo.get_frame(db, session.id, revolution, azimuth_index)
     shas = {"left": sha256(left), "right": sha256(right)}
     if frame is not None and (frame.left_sha256, frame.right_sha256) == (shas["left"], shas["right"]):

@@ -76,15 +76,18 @@ class Stack:
                 start_new_session=True,
             )
 
-    def start(self, *, concurrency: int = 2) -> Stack:
+    def start(self, *, concurrency: int = 2, worker: bool = True, api_log_level: str = "warning") -> Stack:
         self.home.mkdir(parents=True, exist_ok=True)
         self.token = flapscope(self.env, "token", "create", "integration-tests").strip()  # also migrates
         port = free_port()
         self.base_url = f"http://127.0.0.1:{port}"
-        self._spawn("worker", "worker", "--concurrency", str(concurrency), "--loglevel", "info")
-        self._spawn("api", "serve", "--port", str(port), "--no-migrate", "--log-level", "warning")
+        if worker:
+            self._spawn("worker", "worker", "--concurrency", str(concurrency), "--loglevel", "info")
+        else:
+            Path(self.home, "var", "broker", "queue").mkdir(parents=True, exist_ok=True)
+        self._spawn("api", "serve", "--port", str(port), "--no-migrate", "--log-level", api_log_level)
         deadline = time.monotonic() + 60.0
-        api_up = worker_up = False
+        api_up, worker_up = False, not worker
         while time.monotonic() < deadline and not (api_up and worker_up):
             self.check_alive()
             with contextlib.suppress(httpx.TransportError):
@@ -135,3 +138,31 @@ class Stack:
                         f"jobs still running after {timeout_s:.0f} s: {jobs}\n{self.tails()}"
                     )
                 time.sleep(0.5)
+
+
+def descendants(pid: int) -> set[int]:
+    """Every process below ``pid`` (children, theirs, ...), from /proc."""
+    children: dict[int, list[int]] = {}
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            fields = stat.read_text().rsplit(")", 1)[1].split()
+        except OSError:
+            continue
+        children.setdefault(int(fields[1]), []).append(int(stat.parent.name))
+    found: set[int] = set()
+    todo = [pid]
+    while todo:
+        for child in children.get(todo.pop(), []):
+            if child not in found:
+                found.add(child)
+                todo.append(child)
+    return found
+
+
+def alive(pid: int) -> bool:
+    """Whether ``pid`` is a running process (a zombie, dead but not reaped, is not)."""
+    try:
+        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+    except OSError:
+        return False
+    return state != "Z"
