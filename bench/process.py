@@ -1,62 +1,112 @@
-"""`flapscope process` on the paper preset: wall time, frames a second, peak memory.
+"""`flapscope process` against the decode rate, PNG and uncompressed TIFF, 1 and 2 workers; the
+paper's 27 000-pair campaign extrapolated from a sample; the platform's workers beside it.
 
-Renders the paper campaign (15 states of Table 1, 2048 x 2048) at 10 revolutions once into
-var/bench/ (kept for later runs; FLAPSCOPE_BENCH_REVOLUTIONS changes the count), then
-processes it with one worker process (the baseline) and with every core, in this run.
-Peak memory is the largest resident set of the parent and of any pool worker.
+The sample is the paper campaign (15 states of Table 1, 2048 x 2048, 8-bit) at
+FLAPSCOPE_BENCH_REVOLUTIONS revolutions (default 3: 810 pairs), rendered once into var/bench/
+and copied once as uncompressed TIFF (the same pixels), with the rig's true calibration so
+that processing, not the calibration solve, is timed. In one run, for each format and worker
+count: the decode-only rate (every frame read and decoded by the same pool, every pixel read
+once, nothing measured) beside `flapscope process`'s rate, and their ratio. Wall time is what
+a user waits; CPU time (every process, children included) is what the work costs, and is
+what to compare when the machine is shared: the load average is printed with each row.
+
+Then the 27 000 pairs (15 states x 100 revolutions x 18 azimuths) from uncompressed TIFF on
+this machine's cores, extrapolated and said so: stage 1's CPU a pair measured in the
+sample's run, stage 2 measured at full size (the sample's measured frames repeated to 100
+revolutions), spread over the cores with only the last fit alone. FLAPSCOPE_BENCH_PLATFORM=0
+leaves out the platform's part (bench/_platform.py).
 """
 
 from __future__ import annotations
 
 import os
-import resource
-import shutil
 import sys
-import tempfile
-import time
-from pathlib import Path
 
-from flapscope.process import process_campaign
-from flapscope.synth.campaign import write_campaign
+from bench import _campaigns, _rates
 
-
-def _campaign(revolutions: int) -> Path:
-    root = Path("var/bench") / f"paper-r{revolutions}"
-    if (root / "campaign.json").is_file():
-        return root
-    if root.exists():
-        shutil.rmtree(root)
-    print(f"rendering the paper campaign at {revolutions} revolutions into {root} (once) ...", flush=True)
-    t0 = time.perf_counter()
-    write_campaign(root, preset="paper", revolutions=revolutions, seed=0, workers=None, progress=True)
-    print(f"  rendered in {time.perf_counter() - t0:.0f} s", flush=True)
-    return root
+FULL_SESSIONS = 15
+FULL_REVOLUTIONS = 100
+AZIMUTHS = 18
 
 
-def _run(campaign: Path, workers: int) -> tuple[float, int, float]:
-    with tempfile.TemporaryDirectory() as out:
-        t0 = time.perf_counter()
-        summary = process_campaign(campaign, Path(out), workers=workers, progress=False)
-        wall = time.perf_counter() - t0
-    frames = sum(s["frames_used"] + len(s["frames_skipped"]) for s in summary["sessions"])
-    # ru_maxrss is in KiB on Linux; children covers the pool's workers (the largest one).
-    peak = max(
-        resource.getrusage(resource.RUSAGE_SELF).ru_maxrss,
-        resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss,
+def _row(fmt: str, workers: int, dec: _rates.Run, proc: _rates.Run, load: str) -> None:
+    print(
+        f"{fmt:>5} {workers:>7} {dec.rate:>10.1f} {proc.rate:>10.1f} {proc.rate / dec.rate:>6.0%}"
+        f" {dec.cpu_ms:>9.1f} {proc.cpu_ms:>9.1f} {dec.cpu_ms / proc.cpu_ms:>8.0%}   {load}",
+        flush=True,
     )
-    return wall, frames, peak / 1024.0
+
+
+def _extrapolate(tiff_runs: dict[int, _rates.Run], sessions: int, revs: int, costs: _rates.Costs) -> None:
+    cores = max(tiff_runs)
+    run = tiff_runs[cores]
+    ref_s, ses_s = costs.fits[revs]
+    stage2_sample = ref_s + (sessions - 1) * ses_s
+    stage1_ms = (run.cpu_s - stage2_sample) * 1e3 / run.pairs
+    full_ref, full_ses = costs.fits[FULL_REVOLUTIONS]
+    pairs = FULL_SESSIONS * FULL_REVOLUTIONS * AZIMUTHS
+    stage2 = full_ref + (FULL_SESSIONS - 1) * full_ses
+    cpu = pairs * stage1_ms / 1e3 + stage2
+    wall = (cpu - full_ses) / cores + full_ses  # the last session's fit runs alone
+    print(
+        f"\nthe paper's campaign, {pairs} pairs from uncompressed TIFF on {cores} cores "
+        f"(EXTRAPOLATED from the {run.pairs}-pair sample, not run):"
+    )
+    print(
+        f"  stage 1 {stage1_ms:.1f} ms CPU a pair (the sample's run, its fits taken out) x {pairs}"
+        f" = {pairs * stage1_ms / 1e3:.0f} s CPU"
+    )
+    print(
+        f"  stage 2 at {FULL_REVOLUTIONS} revolutions (measured): reference {full_ref:.1f} s,"
+        f" a measurement session {full_ses:.1f} s; x {FULL_SESSIONS - 1} sessions: {stage2:.0f} s CPU"
+    )
+    print(
+        f"  {cpu:.0f} s CPU over {cores} cores, the pool never idle but for the last fit:"
+        f" {wall:.0f} s = {wall / 60:.1f} min, {pairs / wall:.0f} pairs/s on idle cores"
+    )
+    print(
+        f"  at the rate measured now ({run.rate:.1f} pairs/s, under the load above):"
+        f" {pairs / run.rate / 60:.1f} min"
+    )
 
 
 def main() -> None:
-    revolutions = int(os.environ.get("FLAPSCOPE_BENCH_REVOLUTIONS", "10"))
-    campaign = _campaign(revolutions)
+    revs = _campaigns.revolutions()
     cores = os.cpu_count() or 1
-    print(f"flapscope process, paper preset, {revolutions} revolutions, {cores} cores")
-    print(f"{'workers':>8} {'wall s':>8} {'pairs':>6} {'pairs/s':>8} {'peak MiB':>9}")
-    for workers in sorted({1, cores}):
-        wall, frames, peak = _run(campaign, workers)
-        print(f"{workers:>8} {wall:>8.1f} {frames:>6} {frames / wall:>8.1f} {peak:>9.0f}", flush=True)
-    print("rig rate for comparison: 225 pairs/s (750 r/min, 18 azimuths)")
+    png = _campaigns.paper_png(revs)
+    tiff = _campaigns.tiff_copy(png)
+    pairs = _rates.pairs_of(png)
+    sessions = len(list((png / "sessions").iterdir()))
+    print(
+        f"paper campaign sample: {sessions} states x {revs} revolutions = {pairs} pairs of 2048 x 2048,"
+        f" {cores} cores, load {_rates.load()} at the start"
+    )
+    print("decode-only: the same pool reads and decodes every frame, nothing measured; CPU: all processes")
+    print(
+        f"{'fmt':>5} {'workers':>7} {'decode/s':>10} {'process/s':>10} {'ratio':>6}"
+        f" {'dec ms':>9} {'proc ms':>9} {'cpu ratio':>8}   load (1, 5, 15 min)"
+    )
+    tiff_runs: dict[int, _rates.Run] = {}
+    for fmt, campaign in (("PNG", png), ("TIFF", tiff)):
+        for workers in sorted({1, cores}):
+            dec = _rates.decode_only(campaign, workers)
+            proc, _summary = _rates.process(campaign, workers)
+            _row(fmt, workers, dec, proc, _rates.load())
+            if fmt == "TIFF":
+                tiff_runs[workers] = proc
+    costs = _rates.costs(tiff, revolutions=(revs, FULL_REVOLUTIONS))
+    print(
+        f"\none core, TIFF: decode {costs.decode_ms:.1f} ms a pair (read, decode, every pixel once),"
+        f" measure {costs.measure_ms:.1f} ms a pair with the frames in memory"
+        f" ({1e3 / costs.measure_ms:.0f} pairs/s)"
+    )
+    _extrapolate(tiff_runs, sessions, revs, costs)
+    print(f"peak resident memory of a process: {_rates.peak_mib():.0f} MiB")
+    if os.environ.get("FLAPSCOPE_BENCH_PLATFORM", "1") != "0":
+        from bench import _platform
+
+        _platform.compare(tiff, _rates.load)
+    print(f"load at the end: {_rates.load()}")
 
 
 if __name__ == "__main__":

@@ -1,7 +1,10 @@
 """`flapscope process`: a whole campaign folder through the pipeline, with its exports.
 
-Frames are measured by a process pool (every core by default); each worker opens the
-campaign once and reads its own frames, so memory stays at a few frames per process.
+Frames are measured by a process pool (every core by default), started once for the
+campaign: each worker opens the campaign once, reads its own frames (a folder's mapped, the
+next ones read while one is measured), decodes and measures them, so memory stays at a few
+frames per process. The pool measures the next sessions' frames while this process fits
+each session (stage 2), so it never waits for a fit.
 Results are written as formats.md's Exports say, plus the tables docs/results.md documents:
 every CSV from its result's table (``rows()`` under its columns) through one writer,
 :func:`flapscope.formats.exports.csv_text`.
@@ -13,8 +16,8 @@ import multiprocessing
 import os
 import sys
 import time
-from collections.abc import Iterator
-from concurrent.futures import ProcessPoolExecutor
+from collections import deque
+from concurrent.futures import Future, ProcessPoolExecutor
 from pathlib import Path
 from typing import Any
 
@@ -23,7 +26,14 @@ from tqdm import tqdm
 from flapscope.formats import Calibration, CalibrationImages, Campaign, FormatError, read_campaign, write_json
 from flapscope.formats.bundle import Bundle, open_bundle
 from flapscope.formats.exports import FLAP_COLUMNS, write_table
-from flapscope.formats.images import ImageError, read_image
+from flapscope.formats.images import (
+    Buffer,
+    ImageError,
+    decode_image,
+    image_name,
+    read_image,
+    read_image_bytes,
+)
 from flapscope.formats.io import CampaignBundle, SessionEntry
 from flapscope.pipeline import (
     FrameError,
@@ -45,6 +55,7 @@ from flapscope.pipeline import (
     solve_calibration,
 )
 from flapscope.pipeline.kinds import TABLE_KINDS
+from flapscope.pipeline.prefetch import prefetched
 
 #: What `flapscope process` writes in each session's folder (measurement sessions all of them).
 SESSION_FILES: tuple[str, ...] = (
@@ -54,6 +65,15 @@ SESSION_FILES: tuple[str, ...] = (
 
 
 # ---- the process pool ---------------------------------------------------------------------
+
+#: Frames one pool task measures: its messages' cost is spread over them.
+CHUNK_FRAMES = 16
+#: Frames the pool measures ahead of the session being collected (and then fitted): it stays
+#: busy while the parent fits a session, and at most this many frames' results wait in memory.
+LOOKAHEAD_FRAMES = 4096
+
+Task = tuple[str, int, int, str, str]  # session folder, revolution, azimuth index, left, right
+Result = FramePoints | SkippedFrame
 
 _WORKER: dict[str, Any] = {}
 
@@ -83,14 +103,23 @@ def _session_bundle(folder: str) -> Bundle:
     return subs[folder]
 
 
-def _measure_task(task: tuple[str, int, int, str, str]) -> FramePoints | SkippedFrame:
+def _load(task: Task) -> tuple[Buffer, Buffer]:
+    """A frame's two encoded images (a folder's mapped, and read ahead by the kernel)."""
+    folder, _, _, left, right = task
+    bundle = _session_bundle(folder)
+    return read_image_bytes(bundle, left), read_image_bytes(bundle, right)
+
+
+def _measure_loaded(task: Task, loaded: tuple[Buffer, Buffer] | Exception) -> Result:
     folder, revolution, azimuth, left, right = task
     bundle = _session_bundle(folder)
     measurer: Measurer = _WORKER["measurer"]
     name = f"{folder}/{left}"
     try:
-        li = read_image(bundle, left)
-        ri = read_image(bundle, right)
+        if isinstance(loaded, Exception):
+            raise loaded
+        li = decode_image(loaded[0], image_name(bundle, left))
+        ri = decode_image(loaded[1], image_name(bundle, right))
         return measurer.measure(li, ri, revolution=revolution, azimuth_index=azimuth, name=name)
     except ImageError as exc:
         return SkippedFrame(name, f"unreadable: {exc}")
@@ -100,30 +129,76 @@ def _measure_task(task: tuple[str, int, int, str, str]) -> FramePoints | Skipped
         return SkippedFrame(name, f"failed: {type(exc).__name__}: {exc}")
 
 
-def _tasks(entry: SessionEntry) -> list[tuple[str, int, int, str, str]]:
+def _measure_chunk(tasks: list[Task]) -> list[Result]:
+    """Stage 1 of a few frames in this process, the next frames read while one is measured."""
+    return [_measure_loaded(task, loaded) for task, loaded in prefetched(tasks, _load)]
+
+
+def _tasks(entry: SessionEntry) -> list[Task]:
     return [(entry.folder, f.revolution, f.azimuth_index, f.left, f.right) for f in entry.session.frames]
+
+
+def _chunks(tasks: list[Task]) -> list[list[Task]]:
+    return [tasks[i : i + CHUNK_FRAMES] for i in range(0, len(tasks), CHUNK_FRAMES)]
+
+
+class _Frames:
+    """Every session's frames, measured in the order they will be collected: by the pool
+    (kept :data:`LOOKAHEAD_FRAMES` ahead of the collecting, so that it never waits for a
+    fit), or here in this process when there is no pool."""
+
+    def __init__(self, entries: list[SessionEntry], pool: ProcessPoolExecutor | None, bar: Any) -> None:
+        self.pool = pool
+        self.bar = bar
+        self.todo: deque[tuple[int, list[Task]]] = deque(
+            (i, chunk) for i, e in enumerate(entries) for chunk in _chunks(_tasks(e))
+        )
+        self.running: deque[tuple[int, int, Future[list[Result]]]] = deque()
+        self.ahead = 0  # frames submitted to the pool and not collected yet
+
+    def _top_up(self) -> None:
+        assert self.pool is not None
+        while self.todo and self.ahead < LOOKAHEAD_FRAMES:
+            i, chunk = self.todo.popleft()
+            self.running.append((i, len(chunk), self.pool.submit(_measure_chunk, chunk)))
+            self.ahead += len(chunk)
+
+    def _next_chunk(self, i: int) -> list[Result] | None:
+        if self.pool is None:
+            if not self.todo or self.todo[0][0] != i:
+                return None
+            return _measure_chunk(self.todo.popleft()[1])
+        self._top_up()
+        if not self.running or self.running[0][0] != i:
+            return None
+        _, n, fut = self.running.popleft()
+        self.ahead -= n
+        out = fut.result()
+        self._top_up()
+        return out
+
+    def collect(self, i: int, label: str) -> tuple[list[FramePoints], list[SkippedFrame]]:
+        """The ``i``-th session's measured frames and the frames skipped (sessions in order)."""
+        frames: list[FramePoints] = []
+        skipped: list[SkippedFrame] = []
+        self.bar.set_postfix_str(label, refresh=False)
+        while (chunk := self._next_chunk(i)) is not None:
+            for r in chunk:
+                (frames if isinstance(r, FramePoints) else skipped).append(r)  # type: ignore[arg-type]
+            self.bar.update(len(chunk))
+        return frames, skipped
 
 
 def measure_session(
     entry: SessionEntry, pool: ProcessPoolExecutor | None, *, progress: bool
 ) -> tuple[list[FramePoints], list[SkippedFrame]]:
-    """Stage 1 over every frame of a session: its frames' points and the frames skipped."""
-    tasks = _tasks(entry)
-    results: Iterator[FramePoints | SkippedFrame]
-    results = map(_measure_task, tasks) if pool is None else pool.map(_measure_task, tasks, chunksize=8)
-    bar = tqdm(
-        results,
-        total=len(tasks),
-        desc=entry.session.label,
-        unit="pair",
-        disable=not progress,
-        file=sys.stderr,
-    )
-    frames: list[FramePoints] = []
-    skipped: list[SkippedFrame] = []
-    for r in bar:
-        (frames if isinstance(r, FramePoints) else skipped).append(r)  # type: ignore[arg-type]
-    return frames, skipped
+    """Stage 1 over every frame of one session: its frames' points and the frames skipped."""
+    with _bar(len(entry.session.frames), entry.session.label, progress) as bar:
+        return _Frames([entry], pool, bar).collect(0, entry.session.label)
+
+
+def _bar(total: int, desc: str, progress: bool) -> Any:
+    return tqdm(total=total, desc=desc, unit="pair", disable=not progress, file=sys.stderr)
 
 
 # ---- the campaign ----------------------------------------------------------------------------
@@ -204,38 +279,44 @@ def process_campaign(
     rig = Measurer(campaign, calibration, scene).rig
     sessions_out: list[SessionSummary] = []
     measured: list[tuple[Any, SessionResult]] = []
+    # The reference first (every measurement session is fitted against it), then the others;
+    # the pool measures on while each is fitted here.
+    order = [ref_entry, *(e for e in cb.sessions if e is not ref_entry)]
+    total = sum(len(e.session.frames) for e in order)
     try:
-        for entry in cb.sessions:
-            _clear_session(out_dir / entry.session.label)
-        frames, skipped = measure_session(ref_entry, pool, progress=progress)
-        reference = reference_result(campaign, ref_entry.session, frames, rig=rig)
-        _write_session(out_dir / ref_entry.session.label, reference)
-        write_json(out_dir / "hub_frame.json", reference.hub.to_dict())
-        write_table(out_dir / "hub_residuals.csv", reference.hub)
-        sessions_out.append(
-            session_summary(ref_entry.session, reference, frames_used=len(frames), skipped=skipped)
-        )
-        for entry in cb.sessions:
-            if entry is ref_entry:
-                continue
-            frames, skipped = measure_session(entry, pool, progress=progress)
-            try:
-                result = session_result(campaign, entry.session, frames, reference, rig=rig, order=mode_order)
-            except ProcessingError as exc:
-                sessions_out.append(
-                    session_summary(
-                        entry.session, None, frames_used=len(frames), skipped=skipped, error=str(exc)
-                    )
-                )
-                continue
-            _write_session(out_dir / entry.session.label, result)
-            measured.append((entry.session, result))
+        with _bar(total, campaign.name, progress) as bar:
+            source = _Frames(order, pool, bar)
+            for entry in cb.sessions:
+                _clear_session(out_dir / entry.session.label)
+            frames, skipped = source.collect(0, ref_entry.session.label)
+            reference = reference_result(campaign, ref_entry.session, frames, rig=rig)
+            _write_session(out_dir / ref_entry.session.label, reference)
+            write_json(out_dir / "hub_frame.json", reference.hub.to_dict())
+            write_table(out_dir / "hub_residuals.csv", reference.hub)
             sessions_out.append(
-                session_summary(entry.session, result, frames_used=len(frames), skipped=skipped)
+                session_summary(ref_entry.session, reference, frames_used=len(frames), skipped=skipped)
             )
+            for i, entry in enumerate(order[1:], start=1):
+                frames, skipped = source.collect(i, entry.session.label)
+                try:
+                    result = session_result(
+                        campaign, entry.session, frames, reference, rig=rig, order=mode_order
+                    )
+                except ProcessingError as exc:
+                    sessions_out.append(
+                        session_summary(
+                            entry.session, None, frames_used=len(frames), skipped=skipped, error=str(exc)
+                        )
+                    )
+                    continue
+                _write_session(out_dir / entry.session.label, result)
+                measured.append((entry.session, result))
+                sessions_out.append(
+                    session_summary(entry.session, result, frames_used=len(frames), skipped=skipped)
+                )
     finally:
         if pool is not None:
-            pool.shutdown()
+            pool.shutdown(cancel_futures=True)
     cyclic = cyclic_deltas(campaign, measured)
     for table in (cyclic, cyclic.fits(), cyclic.marker_fits(), cyclic.marker_deltas()):
         write_table(out_dir / f"{table.KIND}.csv", table)

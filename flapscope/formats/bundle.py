@@ -7,6 +7,7 @@ leave it; :func:`check_relative_path` says why a path is refused.
 from __future__ import annotations
 
 import io
+import mmap
 import posixpath
 import zipfile
 from collections.abc import Iterator
@@ -78,6 +79,22 @@ class FolderBundle:
         if not self.exists(path):
             raise FileNotFoundError(f"{self.name}: {path!r} is not a file inside the folder")
         return self._path(path).read_bytes()
+
+    def read_mapped(self, path: str) -> mmap.mmap | bytes:
+        """The file's bytes mapped into memory, read-only (``b""`` for an empty file): no copy
+        is made, the pages are read as they are touched. For image files written once (a
+        file shrunk while it is mapped would fault its reader)."""
+        if not self.exists(path):
+            raise FileNotFoundError(f"{self.name}: {path!r} is not a file inside the folder")
+        with self._path(path).open("rb") as fh:
+            try:
+                mapped = mmap.mmap(fh.fileno(), 0, access=mmap.ACCESS_READ)
+            except ValueError:  # an empty file cannot be mapped
+                return b""
+        if hasattr(mmap, "MADV_WILLNEED"):
+            # Start reading it now, in the background: it is about to be decoded.
+            mapped.madvise(mmap.MADV_WILLNEED)
+        return mapped
 
     def read_head(self, path: str, n: int) -> bytes:
         """The first ``n`` bytes of a file, without reading the rest."""
