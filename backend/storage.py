@@ -8,6 +8,7 @@ file can be checked before it is used again.
 from __future__ import annotations
 
 import hashlib
+import mmap
 import posixpath
 from collections.abc import Iterator
 
@@ -56,6 +57,22 @@ class Storage:
         except FileNotFoundError as exc:
             raise StorageError(f"stored file {key!r} is missing from {self.url}") from exc
         if sha is not None and sha256(data) != sha:
+            raise StorageError(f"stored file {key!r} does not match its recorded SHA-256; re-upload it")
+        return data
+
+    def get_buffer(self, key: str, *, sha: str | None = None) -> bytes | mmap.mmap:
+        """As :meth:`get`, but a local file is mapped rather than copied (an uncompressed TIFF is
+        then measured straight from the page cache); checked against ``sha`` all the same."""
+        if not isinstance(self.fs, LocalFileSystem):
+            return self.get(key, sha=sha)
+        try:
+            with open(self._path(key), "rb") as fh:
+                data: bytes | mmap.mmap = mmap.mmap(fh.fileno(), 0, access=mmap.ACCESS_READ)
+        except FileNotFoundError as exc:
+            raise StorageError(f"stored file {key!r} is missing from {self.url}") from exc
+        except ValueError:  # an empty file cannot be mapped
+            data = b""
+        if sha is not None and hashlib.sha256(data).hexdigest() != sha:
             raise StorageError(f"stored file {key!r} does not match its recorded SHA-256; re-upload it")
         return data
 

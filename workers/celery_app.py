@@ -12,6 +12,7 @@ from celery import Celery
 
 from backend.db import TaskMessage
 from backend.settings import Settings, get_settings
+from backend.states import TaskName
 from workers.broker import install as install_atomic_filesystem
 
 install_atomic_filesystem()
@@ -53,10 +54,21 @@ def _app_for(settings: Settings) -> Celery:
     return _APPS[key]
 
 
+#: Redis reads a queue's priority levels in order, 0 first: a chunk of frames to measure waits
+#: behind every other task (a session's start, its fit), so that a fit never waits for the
+#: frames of every session queued before it, and the workers measure on while it runs. The
+#: filesystem broker has no priorities (its order is first in, first out).
+PRIORITY = {TaskName.MEASURE_FRAMES.value: 6}
+
+
 def send(settings: Settings, message: TaskMessage) -> None:
     """Send one task message to the queue of ``settings``."""
     _app_for(settings).send_task(
-        message.name, args=list(message.args), queue=settings.queue, countdown=message.countdown
+        message.name,
+        args=list(message.args),
+        queue=settings.queue,
+        countdown=message.countdown,
+        priority=PRIORITY.get(message.name, 0),
     )
 
 

@@ -52,6 +52,7 @@ from flapscope.formats import (
     parse_campaign,
 )
 from flapscope.pipeline.kinds import table_kind
+from flapscope.pipeline.prefetch import prefetched
 
 log = logging.getLogger(__name__)
 
@@ -259,12 +260,17 @@ def measure_frames(ctx: Context, job_id: str, frame_ids: list[str]) -> None:
         results = [(f[0], f[4] + f[6], None, None, str(exc)) for f in frames]
     if scene is not None:
         measurer = _measurer(campaign_spec, solved, scene)
-        for fid, rev, az, lkey, lsha, rkey, rsha in frames:
+
+        def load(f: tuple[str, int, int, str, str, str, str]) -> tuple[Any, Any]:
+            return ctx.storage.get_buffer(f[3], sha=f[4]), ctx.storage.get_buffer(f[5], sha=f[6])
+
+        # The next frames are read (and checked) while one is measured.
+        for (fid, rev, az, _lk, lsha, _rk, rsha), loaded in prefetched(frames, load):
             name = f"revolution {rev}, azimuth {az}"
             try:
-                left = ctx.storage.get(lkey, sha=lsha)
-                right = ctx.storage.get(rkey, sha=rsha)
-                fp = measurer.measure_bytes(left, right, revolution=rev, azimuth_index=az, name=name)
+                if isinstance(loaded, Exception):
+                    raise loaded  # a StorageError is the frame's; anything else is the task's
+                fp = measurer.measure_bytes(*loaded, revolution=rev, azimuth_index=az, name=name)
                 results.append((fid, lsha + rsha, fp.to_dict(), int(fp.n_points), None))
             except (FrameError, StorageError) as exc:
                 results.append((fid, lsha + rsha, None, None, str(exc)))

@@ -15,7 +15,7 @@ import numpy as np
 
 from flapscope.formats import Calibration, CalibrationImages, Campaign, Frame
 from flapscope.formats.bundle import Bundle
-from flapscope.formats.images import Image, ImageError, decode_image
+from flapscope.formats.images import Buffer, Image, ImageError, decode_image
 from flapscope.pipeline.errors import ProcessingError
 from flapscope.vision.calibration import calibrate_stereo_images
 from flapscope.vision.measure import FrameError, FrameMeasurement, MeasureOptions, StereoRig, measure_pair
@@ -145,9 +145,10 @@ class Measurer:
         return FramePoints(revolution, azimuth_index, m)
 
     def measure_bytes(
-        self, left: bytes, right: bytes, *, revolution: int, azimuth_index: int, name: str = ""
+        self, left: Buffer, right: Buffer, *, revolution: int, azimuth_index: int, name: str = ""
     ) -> FramePoints:
-        """As :meth:`measure` from encoded PNG or TIFF bytes; undecodable images are a FrameError."""
+        """As :meth:`measure` from encoded PNG or TIFF bytes (or a buffer over them, such as a
+        mapped file); undecodable images are a FrameError."""
         where = name or f"revolution {revolution}, azimuth {azimuth_index}"
         try:
             li = decode_image(left, f"{where} (left)")
