@@ -37,7 +37,11 @@ def create_app(settings: Settings | None = None, *, sender: Sender | None = None
     """The API; ``sender`` replaces the Celery broker (tests record what would be sent)."""
     settings = settings or get_settings()
     database = Database.from_url(settings.resolved_database_url, sender or celery_sender(settings))
-    platform = Platform(settings=settings, database=database, storage=Storage(settings.resolved_storage_url))
+    platform = Platform(
+        settings=settings,
+        database=database,
+        storage=Storage(settings.resolved_storage_url, settings.storage_options),
+    )
     # A bound on every body (JSON included); uploads and pairs have their own, finer limits.
     max_body = max(settings.max_upload_bytes, settings.max_frame_bytes)
     app = FastAPI(

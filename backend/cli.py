@@ -16,10 +16,16 @@ def _serve(args: argparse.Namespace) -> int:
     from backend.app import create_app
     from backend.migrate import upgrade
     from backend.settings import get_settings
+    from backend.storage import Storage
 
     settings = get_settings()
     if not args.no_migrate:
         upgrade(settings.resolved_database_url)
+    try:
+        Storage(settings.resolved_storage_url, settings.storage_options).prepare()
+    except OSError as exc:
+        print(f"error: FLAPSCOPE_STORAGE_URL {settings.resolved_storage_url}: {exc}", file=sys.stderr)
+        return 2
     uvicorn.run(create_app(settings), host=args.host, port=args.port, log_level=args.log_level)
     return 0
 
@@ -30,8 +36,9 @@ def register_serve(subparsers: SubParsers) -> None:
         "serve",
         help="serve the REST API and the dashboard",
         description=(
-            "Apply the database migrations, then serve the REST API (/api/v1, documented at /docs) "
-            "and the dashboard on HOST:PORT. Settings come from FLAPSCOPE_* variables and .env."
+            "Apply the database migrations, make the storage's folder or bucket if it is missing, "
+            "then serve the REST API (/api/v1, documented at /docs) and the dashboard on HOST:PORT. "
+            "Settings come from FLAPSCOPE_* variables and .env."
         ),
     )
     p.add_argument("--host", default="127.0.0.1", help="address to listen on (default 127.0.0.1)")

@@ -33,6 +33,12 @@ class Settings(BaseSettings):
         default="", description="Celery broker URL; default: filesystem broker under var/"
     )
     storage_url: str = Field(default="", description="fsspec URL or folder; default var/storage")
+    storage_options: dict[str, Any] = Field(
+        default_factory=dict,
+        description="options of the storage URL's fsspec filesystem, as JSON: for s3:// "
+        '{"endpoint_url": "http://minio:9000"} (credentials from AWS_ACCESS_KEY_ID and '
+        'AWS_SECRET_ACCESS_KEY, or "key" and "secret" here)',
+    )
     queue: str = Field(default="flapscope", description="Celery queue the API sends to and workers read")
     reads_need_token: bool = False
 
@@ -75,6 +81,11 @@ class Settings(BaseSettings):
             problems.append(
                 "FLAPSCOPE_BROKER_URL: the memory transport does not cross processes, so no worker "
                 "would ever see a task. Use redis://... or leave it unset for the filesystem broker."
+            )
+        if self.storage_url.startswith("memory:"):
+            problems.append(
+                "FLAPSCOPE_STORAGE_URL: memory:// storage lives in one process; the workers could not "
+                "read what the API stored. Use a folder or an object store (s3://bucket/prefix)."
             )
         if self.default_page_size > self.max_page_size:
             problems.append("FLAPSCOPE_DEFAULT_PAGE_SIZE must not exceed FLAPSCOPE_MAX_PAGE_SIZE")

@@ -10,7 +10,9 @@ from __future__ import annotations
 import hashlib
 import mmap
 import posixpath
-from collections.abc import Iterator
+from collections.abc import Iterator, Mapping
+from typing import Any
+from urllib.parse import urlsplit
 
 import fsspec
 from fsspec.implementations.local import LocalFileSystem
@@ -27,14 +29,33 @@ class StorageError(RuntimeError):
 
 
 class Storage:
-    """Bytes by key under ``url`` (any fsspec URL; a plain path is a local folder)."""
+    """Bytes by key under ``url`` (any fsspec URL; a plain path is a local folder).
 
-    def __init__(self, url: str) -> None:
+    ``options`` go to the URL's fsspec filesystem (``FLAPSCOPE_STORAGE_OPTIONS``): for
+    ``s3://bucket/prefix`` (s3fs) an ``endpoint_url`` for an S3-compatible server (MinIO), and
+    ``key``/``secret`` unless the AWS variables give them. An object store's listings are never
+    cached: other processes, on other machines, write and delete under the same prefix.
+    """
+
+    def __init__(self, url: str, options: Mapping[str, Any] | None = None) -> None:
         self.url = url
-        self.fs, root = fsspec.core.url_to_fs(url)
+        opts = dict(options or {})
+        if urlsplit(url).scheme not in ("", "file", "local"):
+            opts.setdefault("use_listings_cache", False)
+        self.fs, root = fsspec.core.url_to_fs(url, **opts)
         self.root = root.rstrip("/")
         if isinstance(self.fs, LocalFileSystem):
             self.fs.makedirs(self.root, exist_ok=True)
+
+    def prepare(self) -> None:
+        """Make the root if it is missing: a local folder, or an object store's bucket (what a
+        fresh MinIO needs; an existing bucket is left as it is). OSError if it cannot be made."""
+        if isinstance(self.fs, LocalFileSystem):
+            self.fs.makedirs(self.root, exist_ok=True)
+            return
+        bucket = self.root.split("/", 1)[0]
+        if not self.fs.exists(bucket):
+            self.fs.makedirs(bucket, exist_ok=True)
 
     def _path(self, key: str) -> str:
         reason = check_relative_path(key)

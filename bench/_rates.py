@@ -116,6 +116,19 @@ def _specs(campaign: Path) -> tuple[dict[str, Any], dict[str, Any], dict[str, An
     return cb.calibration.to_dict(), cb.campaign.to_dict(), scene.to_dict()
 
 
+def fixed_costs(campaign: Path, workers: int) -> tuple[float, float]:
+    """CPU seconds `flapscope process` spends whatever the campaign's size: reading the campaign
+    and measuring its scene, and starting its pool of ``workers`` (none for 1)."""
+    c0 = cpu_s()
+    init = (str(campaign), *_specs(campaign))
+    c1 = cpu_s()
+    if workers > 1:
+        ctx = multiprocessing.get_context("spawn")
+        with ProcessPoolExecutor(workers, mp_context=ctx, initializer=fp._init_worker, initargs=init) as pool:
+            list(pool.map(len, [[]] * workers))
+    return c1 - c0, cpu_s() - c1
+
+
 def process(campaign: Path, workers: int) -> tuple[Run, dict[str, Any]]:
     """`flapscope process` on the campaign with ``workers`` processes (1: no pool)."""
     out: dict[str, Any] = {}

@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import os
 import sys
+from pathlib import Path
 
 from bench import _campaigns, _rates
 
@@ -37,35 +38,40 @@ def _row(fmt: str, workers: int, dec: _rates.Run, proc: _rates.Run, load: str) -
     )
 
 
-def _extrapolate(tiff_runs: dict[int, _rates.Run], sessions: int, revs: int, costs: _rates.Costs) -> None:
+def _extrapolate(
+    tiff_runs: dict[int, _rates.Run], tiff: Path, sessions: int, revs: int, costs: _rates.Costs
+) -> None:
     cores = max(tiff_runs)
     run = tiff_runs[cores]
+    scene_s, startup_s = _rates.fixed_costs(tiff, cores)
     ref_s, ses_s = costs.fits[revs]
     stage2_sample = ref_s + (sessions - 1) * ses_s
-    stage1_ms = (run.cpu_s - stage2_sample) * 1e3 / run.pairs
+    stage1_ms = (run.cpu_s - stage2_sample - scene_s - startup_s) * 1e3 / run.pairs
     full_ref, full_ses = costs.fits[FULL_REVOLUTIONS]
     pairs = FULL_SESSIONS * FULL_REVOLUTIONS * AZIMUTHS
     stage2 = full_ref + (FULL_SESSIONS - 1) * full_ses
     cpu = pairs * stage1_ms / 1e3 + stage2
-    wall = (cpu - full_ses) / cores + full_ses  # the last session's fit runs alone
+    # The scene is measured first, alone; then the pool never idles but for the last session's fit.
+    wall = scene_s + startup_s / cores + (cpu - full_ses) / cores + full_ses
     print(
         f"\nthe paper's campaign, {pairs} pairs from uncompressed TIFF on {cores} cores "
         f"(EXTRAPOLATED from the {run.pairs}-pair sample, not run):"
     )
     print(
-        f"  stage 1 {stage1_ms:.1f} ms CPU a pair (the sample's run, its fits taken out) x {pairs}"
-        f" = {pairs * stage1_ms / 1e3:.0f} s CPU"
+        f"  fixed: the scene {scene_s:.1f} s, the pool's start {startup_s:.1f} s CPU;"
+        f" stage 1 {stage1_ms:.1f} ms CPU a pair (the sample's run without its fits and fixed costs)"
+        f" x {pairs} = {pairs * stage1_ms / 1e3:.0f} s"
     )
     print(
         f"  stage 2 at {FULL_REVOLUTIONS} revolutions (measured): reference {full_ref:.1f} s,"
-        f" a measurement session {full_ses:.1f} s; x {FULL_SESSIONS - 1} sessions: {stage2:.0f} s CPU"
+        f" a measurement session {full_ses:.1f} s; with {FULL_SESSIONS - 1} sessions {stage2:.0f} s CPU"
     )
     print(
-        f"  {cpu:.0f} s CPU over {cores} cores, the pool never idle but for the last fit:"
-        f" {wall:.0f} s = {wall / 60:.1f} min, {pairs / wall:.0f} pairs/s on idle cores"
+        f"  {cpu:.0f} s CPU over {cores} cores, the pool idle only during the last fit:"
+        f" {wall:.0f} s = {wall / 60:.1f} min, {pairs / wall:.0f} pairs/s on cores of our own"
     )
     print(
-        f"  at the rate measured now ({run.rate:.1f} pairs/s, under the load above):"
+        f"  at the wall rate measured now ({run.rate:.1f} pairs/s, under the load above):"
         f" {pairs / run.rate / 60:.1f} min"
     )
 
@@ -100,7 +106,7 @@ def main() -> None:
         f" measure {costs.measure_ms:.1f} ms a pair with the frames in memory"
         f" ({1e3 / costs.measure_ms:.0f} pairs/s)"
     )
-    _extrapolate(tiff_runs, sessions, revs, costs)
+    _extrapolate(tiff_runs, tiff, sessions, revs, costs)
     print(f"peak resident memory of a process: {_rates.peak_mib():.0f} MiB")
     if os.environ.get("FLAPSCOPE_BENCH_PLATFORM", "1") != "0":
         from bench import _platform

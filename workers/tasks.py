@@ -41,7 +41,7 @@ def context() -> Context:
 
         _context = Context(
             Database.from_url(settings.resolved_database_url, sender),
-            Storage(settings.resolved_storage_url),
+            Storage(settings.resolved_storage_url, settings.storage_options),
             settings,
         )
     return _context

@@ -15,6 +15,7 @@ import pytest
 import redis
 from sqlalchemy import create_engine, text
 from support.flap_tables import zip_rendered
+from support.s3 import S3Server, moto_server
 from support.stack import Stack, platform_env
 from support.tiny import write_tiny_campaign
 
@@ -113,3 +114,10 @@ def processed(tiny_campaign: Path, tmp_path_factory: pytest.TempPathFactory) -> 
 @pytest.fixture(scope="session")
 def campaign_zip(tiny_campaign: Path) -> bytes:
     return zip_rendered(tiny_campaign)
+
+
+@pytest.fixture(scope="session")
+def s3_server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[S3Server]:
+    """moto's standalone S3 server, a real server process on a free port, for the run."""
+    with moto_server(tmp_path_factory.mktemp("moto")) as server:
+        yield server

@@ -20,6 +20,7 @@ import yaml
 from support.platform import make_api
 
 from backend.settings import Settings
+from backend.storage import Storage
 from flapscope.cli import build_parser
 from workers.celery_app import create_celery
 
@@ -88,14 +89,17 @@ def test_the_compose_file_keeps_to_the_compose_specification() -> None:
         assert volume is None or isinstance(volume, dict), name
 
 
-def test_compose_has_the_four_services_with_health_checks_and_volumes() -> None:
+def test_compose_has_the_five_services_with_health_checks_and_volumes() -> None:
     spec = compose()
-    assert set(spec["services"]) == {"api", "worker", "redis", "postgres"}
+    assert set(spec["services"]) == {"api", "worker", "minio", "redis", "postgres"}
     for name, service in spec["services"].items():
         assert service["healthcheck"]["test"], name
-    assert set(spec["volumes"]) == {"storage", "redis", "postgres"}
-    assert "storage:/data/storage" in spec["services"]["api"]["volumes"]
-    assert spec["services"]["api"]["volumes"] == spec["services"]["worker"]["volumes"]
+    assert set(spec["volumes"]) == {"minio", "redis", "postgres"}
+    assert spec["services"]["minio"]["volumes"] == ["minio:/data"]
+    # The API and the workers share the raw images through the object store, not a volume: a
+    # worker on another machine reads what the API stored.
+    assert "volumes" not in spec["services"]["api"] and "volumes" not in spec["services"]["worker"]
+    assert spec["services"]["api"]["depends_on"]["minio"]["condition"] == "service_healthy"
 
 
 def test_the_api_and_workers_run_on_one_valid_production_setting(monkeypatch: pytest.MonkeyPatch) -> None:
@@ -103,9 +107,11 @@ def test_the_api_and_workers_run_on_one_valid_production_setting(monkeypatch: py
     services = spec["services"]
     api_env, worker_env = services["api"]["environment"], services["worker"]["environment"]
     assert api_env == worker_env
-    # Every variable is one the settings read: a misspelt one would be ignored silently.
+    # Every variable is one the settings read (a misspelt one would be ignored silently), or the
+    # object store's credentials and region, which s3fs (botocore) reads.
     fields = {f"FLAPSCOPE_{name.upper()}" for name in Settings.model_fields}
-    assert set(api_env) <= fields, set(api_env) - fields
+    aws = {"AWS_ACCESS_KEY_ID", "AWS_SECRET_ACCESS_KEY", "AWS_DEFAULT_REGION"}
+    assert set(api_env) - aws <= fields, set(api_env) - aws - fields
     settings = settings_of_compose(monkeypatch, "api")  # production refuses SQLite and the filesystem broker
     assert settings.environment == "production"
     db = urlsplit(settings.resolved_database_url)
@@ -121,9 +127,17 @@ def test_the_api_and_workers_run_on_one_valid_production_setting(monkeypatch: py
     )
     broker = urlsplit(settings.resolved_broker_url)
     assert (broker.scheme, broker.hostname, broker.port) == ("redis", "redis", 6379)
-    # Uploads go to the volume the API and every worker mount.
-    (mount,) = {v.split(":", 1)[1] for v in services["api"]["volumes"] if v.startswith("storage:")}
-    assert settings.resolved_storage_url == mount
+    # Uploads go to the MinIO service's bucket, with the credentials it was started with.
+    storage = urlsplit(settings.resolved_storage_url)
+    assert storage.scheme == "s3" and storage.hostname and storage.path.strip("/")
+    minio = services["minio"]
+    address = minio["command"][minio["command"].index("--address") + 1]
+    endpoint = urlsplit(settings.storage_options["endpoint_url"])
+    assert (endpoint.hostname, endpoint.port) == ("minio", int(address.rsplit(":", 1)[1]))
+    assert api_env["AWS_ACCESS_KEY_ID"] == minio["environment"]["MINIO_ROOT_USER"]
+    assert api_env["AWS_SECRET_ACCESS_KEY"] == minio["environment"]["MINIO_ROOT_PASSWORD"]
+    fs = Storage(settings.resolved_storage_url, settings.storage_options).fs  # no request made yet
+    assert type(fs).__name__ == "S3FileSystem" and fs.endpoint_url == settings.storage_options["endpoint_url"]
 
 
 def test_the_api_serves_where_compose_publishes_and_checks_it(tmp_path: Path) -> None:
@@ -217,9 +231,9 @@ def test_every_mounted_path_is_created_for_the_app_user_before_it_runs() -> None
     mounts = {
         volume.split(":", 1)[1]
         for name in ("api", "worker")
-        for volume in compose()["services"][name]["volumes"]
+        for volume in compose()["services"][name].get("volumes", [])
     }
-    assert mounts == {"/data/storage"}
     home = dict(re.findall(r"(\w+)=(\S+)", " ".join(instruction("ENV"))))["FLAPSCOPE_HOME"]
+    assert home == "/data" and "/data/storage" in made  # var/ and a storage folder the app may write
     for mount in mounts:
         assert mount in made and mount.startswith(f"{home}/")
