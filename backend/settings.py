@@ -52,6 +52,13 @@ class Settings(BaseSettings):
     # compress 1000 to 1, and cannot blow up memory.
     ratio_check_min_bytes: int = Field(default=1 * MiB, ge=0)
     max_frame_bytes: int = Field(default=256 * MiB, gt=0)
+    # Resumable uploads (POST /api/v1/uploads): parts kept in the storage, never in memory.
+    resumable_part_bytes: int = Field(
+        default=16 * MiB, ge=1, description="the part size a resumable upload asks for"
+    )
+    max_resumable_upload_bytes: int = Field(
+        default=1024 * GiB, gt=0, description="the largest resumable upload"
+    )
     max_revolution: int = Field(default=1_000_000, gt=0)
 
     # Lists: a page without `limit` has the default size; a `limit` above the maximum is a 422.

@@ -11,7 +11,8 @@ import hashlib
 import mmap
 import posixpath
 from collections.abc import Iterator, Mapping
-from typing import Any
+from pathlib import Path
+from typing import IO, Any
 from urllib.parse import urlsplit
 
 import fsspec
@@ -71,6 +72,24 @@ class Storage:
         self.fs.pipe_file(path, data)
         return sha256(data)
 
+    def put_stream(self, key: str, source: IO[bytes], *, chunk: int = 1 << 20) -> str:
+        """Write what ``source`` reads at ``key``, a chunk at a time (never whole in memory);
+        return its SHA-256."""
+        path = self._path(key)
+        if isinstance(self.fs, LocalFileSystem):
+            self.fs.makedirs(posixpath.dirname(path), exist_ok=True)
+        h = hashlib.sha256()
+        with self.fs.open(path, "wb") as out:
+            while block := source.read(chunk):
+                h.update(block)
+                out.write(block)
+        return h.hexdigest()
+
+    def put_file(self, key: str, local: Path) -> str:
+        """Copy the local file ``local`` to ``key``, streamed; return its SHA-256."""
+        with local.open("rb") as fh:
+            return self.put_stream(key, fh)
+
     def get(self, key: str, *, sha: str | None = None) -> bytes:
         """The bytes at ``key``; StorageError if missing or if they do not match ``sha``."""
         try:
@@ -90,12 +109,36 @@ class Storage:
             with open(self._path(key), "rb") as fh:
                 data: bytes | mmap.mmap = mmap.mmap(fh.fileno(), 0, access=mmap.ACCESS_READ)
         except FileNotFoundError as exc:
-            raise StorageError(f"stored file {key!r} is missing from {self.url}") from exc
+            raise StorageError(f"stored file {key!r} is missing from storage; re-upload it") from exc
         except ValueError:  # an empty file cannot be mapped
             data = b""
         if sha is not None and hashlib.sha256(data).hexdigest() != sha:
             raise StorageError(f"stored file {key!r} does not match its recorded SHA-256; re-upload it")
         return data
+
+    def size(self, key: str) -> int:
+        return int(self.fs.size(self._path(key)))
+
+    def open_write(self, key: str) -> IO[bytes]:
+        """A file to write at ``key`` a piece at a time (an object store's is sent in blocks)."""
+        path = self._path(key)
+        if isinstance(self.fs, LocalFileSystem):
+            self.fs.makedirs(posixpath.dirname(path), exist_ok=True)
+        return self.fs.open(path, "wb")  # type: ignore[no-any-return]
+
+    def move(self, src: str, dst: str) -> None:
+        """Move one file to another key (a rename in a folder, a copy then delete in a bucket)."""
+        target = self._path(dst)
+        if isinstance(self.fs, LocalFileSystem):
+            self.fs.makedirs(posixpath.dirname(target), exist_ok=True)
+        self.fs.mv(self._path(src), target)
+
+    def copy_to(self, key: str, out: IO[bytes], digest: Any, *, chunk: int = 1 << 20) -> None:
+        """Append the file at ``key`` to ``out`` a chunk at a time, feeding ``digest`` (a hashlib hash)."""
+        with self.fs.open(self._path(key), "rb") as fh:
+            while block := fh.read(chunk):
+                digest.update(block)
+                out.write(block)
 
     def exists(self, key: str) -> bool:
         return bool(self.fs.exists(self._path(key)))

@@ -15,6 +15,7 @@ import zlib
 from collections.abc import AsyncIterator, Callable
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
+from pathlib import Path
 from typing import IO, Literal, cast
 
 from python_multipart.multipart import Field, File, FormParser, parse_options_header
@@ -181,14 +182,16 @@ class CheckedZip(zipfile.ZipFile):
         return bytes(out)
 
 
-def open_checked_zip(data: bytes, limits: ZipLimits, what: str = "the upload") -> CheckedZip:
-    """The archive in ``data``, every entry checked; BadUpload saying what is wrong."""
-    if not data:
+def open_checked_zip(data: bytes | Path, limits: ZipLimits, what: str = "the upload") -> CheckedZip:
+    """The archive in ``data`` (its bytes, or a zip file on disk), every entry checked;
+    BadUpload saying what is wrong."""
+    if not (data.stat().st_size if isinstance(data, Path) else data):
         raise BadUpload(f"{what} is empty; send a zip archive")
-    if not zipfile.is_zipfile(io.BytesIO(data)):
+    source: Path | io.BytesIO = data if isinstance(data, Path) else io.BytesIO(data)
+    if not zipfile.is_zipfile(source):
         raise BadUpload(f"{what} is not a zip archive")
     try:
-        zf = CheckedZip(io.BytesIO(data))
+        zf = CheckedZip(data if isinstance(data, Path) else io.BytesIO(data))
     except (zipfile.BadZipFile, zipfile.LargeZipFile, ValueError, EOFError) as exc:
         raise BadUpload(f"{what} is not a readable zip archive: {exc}") from exc
     zf.limits = limits

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import zipfile
 from dataclasses import dataclass
+from pathlib import Path
 
 from sqlalchemy.orm import Session as DB
 
@@ -66,9 +67,13 @@ def _format_error(what: str, exc: FormatError) -> InvalidContent:
     )
 
 
-def _bundle(data: bytes, settings: Settings, what: str) -> tuple[CheckedZip, ZipBundle]:
+def _bundle(data: bytes | Path, settings: Settings, what: str) -> tuple[CheckedZip, ZipBundle]:
     zf = open_checked_zip(data, ZipLimits.from_settings(settings), what)
     return zf, enter_single_root(ZipBundle(zf, ""))
+
+
+def _put_archive(storage: Storage, key: str, data: bytes | Path) -> str:
+    return storage.put_file(key, data) if isinstance(data, Path) else storage.put(key, data)
 
 
 def _pair_loader(bundle: Bundle, left: str, right: str) -> PairLoader:
@@ -153,8 +158,9 @@ def _queue_session(db: DB, session: Session, calibration: Calibration) -> Job:
     return job
 
 
-def register_campaign(db: DB, storage: Storage, settings: Settings, data: bytes) -> CampaignCreated:
-    """Check and keep a campaign archive (formats.md Exports layout; sessions/ optional)."""
+def register_campaign(db: DB, storage: Storage, settings: Settings, data: bytes | Path) -> CampaignCreated:
+    """Check and keep a campaign archive (formats.md Exports layout; sessions/ optional): its
+    bytes, or a zip file on disk."""
     zf, bundle = _bundle(data, settings, "the campaign archive")
     try:
         cb = read_campaign(bundle)
@@ -190,7 +196,7 @@ def register_campaign(db: DB, storage: Storage, settings: Settings, data: bytes)
         name=cb.campaign.name,
         spec=cb.campaign.to_dict(),
         archive_key=archive_key,
-        archive_sha256=storage.put(archive_key, data),
+        archive_sha256=_put_archive(storage, archive_key, data),
     )
     files = []
     if isinstance(cal, CalibrationImages):
@@ -272,7 +278,7 @@ def campaign_calibration(db: DB, campaign_id: str, *, lock: bool = True) -> tupl
 
 
 def _read_session_upload(
-    db: DB, settings: Settings, campaign_id: str, data: bytes, *, lock: bool
+    db: DB, settings: Settings, campaign_id: str, data: bytes | Path, *, lock: bool
 ) -> tuple[Campaign, Calibration, CheckedZip, Bundle, SessionSpec]:
     campaign, calibration = campaign_calibration(db, campaign_id, lock=lock)
     zf, bundle = _bundle(data, settings, "the session archive")
@@ -287,7 +293,7 @@ def _read_session_upload(
     return campaign, calibration, zf, bundle, spec
 
 
-def check_session_upload(db: DB, settings: Settings, campaign_id: str, data: bytes) -> None:
+def check_session_upload(db: DB, settings: Settings, campaign_id: str, data: bytes | Path) -> None:
     """The checks of :func:`register_session`, images decoded, taking no lock: run it in a
     read-only transaction before the write, so that decoding holds up no writer."""
     _campaign, calibration, zf, bundle, spec = _read_session_upload(
@@ -302,7 +308,7 @@ def register_session(
     storage: Storage,
     settings: Settings,
     campaign_id: str,
-    data: bytes,
+    data: bytes | Path,
     *,
     images_checked: bool = False,
 ) -> SessionCreated:
@@ -330,7 +336,7 @@ def register_session(
     row = _store_session(db, storage, campaign.id, spec, bundle, status=SessionStatus.PENDING)
     key = f"campaigns/{campaign.id}/sessions/{row.id}/archive.zip"
     row.archive_key = key
-    row.archive_sha256 = storage.put(key, data)
+    row.archive_sha256 = _put_archive(storage, key, data)
     job = _queue_session(db, row, calibration)
     zf.close()
     return SessionCreated(row.id, row.label, job.id)

@@ -40,7 +40,7 @@ def test_storage_keeps_bytes_by_key_in_a_bucket(s3_server: S3Server) -> None:
         other.get("campaigns/c2/archive.zip", sha=sha)
     storage.delete_prefix("campaigns/c1")
     assert list(other.keys()) == ["campaigns/c2/archive.zip"]
-    with pytest.raises(StorageError, match=r"'campaigns/c1/archive.zip' is missing from s3://"):
+    with pytest.raises(StorageError, match=r"'campaigns/c1/archive\.zip' is missing from"):
         other.get("campaigns/c1/archive.zip")
     # The objects are in the bucket under the prefix, as any S3 client sees them.
     assert s3_server.filesystem().find(f"{bucket}/root") == [f"{bucket}/root/campaigns/c2/archive.zip"]
