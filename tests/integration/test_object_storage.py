@@ -1,11 +1,14 @@
 """Raw images in an object store: FLAPSCOPE_STORAGE_URL=s3://bucket/prefix through fsspec and s3fs,
 against a real S3-compatible server process (moto's standalone server). A campaign uploaded over
-HTTP is stored in the bucket and nowhere else, processed by a real Celery worker reading it
+HTTP (`flapscope upload`: resumable, its parts kept in the bucket) is stored in the bucket and nowhere else, processed by a real Celery worker reading it
 back from the bucket, gives the bytes of `flapscope process`; deleting it empties its prefix."""
 
 from __future__ import annotations
 
 import hashlib
+import json
+import subprocess
+import sys
 from pathlib import Path
 from typing import Any
 
@@ -46,13 +49,28 @@ def test_storage_keeps_bytes_by_key_in_a_bucket(s3_server: S3Server) -> None:
     assert s3_server.filesystem().find(f"{bucket}/root") == [f"{bucket}/root/campaigns/c2/archive.zip"]
 
 
-def _upload(stack: Stack, data: bytes) -> dict[str, Any]:
-    with stack.client() as c:
-        r = c.post(
-            "/api/v1/campaigns", content=data, headers={"Content-Type": "application/zip", **stack.auth}
-        )
-    assert r.status_code == 201, r.text
-    created = dict(r.json())
+def _upload(stack: Stack, campaign: Path) -> dict[str, Any]:
+    """`flapscope upload` (resumable, in 1 MiB parts kept in the bucket) of the campaign folder."""
+    r = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "flapscope.cli",
+            "upload",
+            str(campaign),
+            "--server",
+            stack.base_url,
+            "--token",
+            stack.token,
+            "--json",
+            "--quiet",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+    assert r.returncode == 0, r.stderr
+    created = dict(json.loads(r.stdout.strip().splitlines()[-1]))
     stack.wait_jobs([s["job_id"] for s in created["sessions"]])
     return created
 
@@ -61,19 +79,17 @@ def test_a_campaign_kept_in_s3_gives_the_bytes_of_flapscope_process(
     s3_server: S3Server,
     fresh_pg_url: str,
     redis_url: str,
-    campaign_zip: bytes,
+    tiny_campaign: Path,
     processed: Path,
     tmp_path: Path,
 ) -> None:
     bucket = s3_server.new_bucket()
     home = tmp_path / "home"
-    stack = Stack(
-        home,
-        platform_env(home, database_url=fresh_pg_url, broker_url=redis_url, **s3_server.settings(bucket)),
-    )
+    settings = {**s3_server.settings(bucket), "resumable_part_bytes": str(1024 * 1024)}
+    stack = Stack(home, platform_env(home, database_url=fresh_pg_url, broker_url=redis_url, **settings))
     stack.start()
     try:
-        created = _upload(stack, campaign_zip)
+        created = _upload(stack, tiny_campaign)
         with stack.client() as c:
             check_every_csv_is_the_bytes_of_flapscope_process(c, created, processed)
             frames = {
@@ -91,6 +107,7 @@ def test_a_campaign_kept_in_s3_gives_the_bytes_of_flapscope_process(
             }
             assert {hashlib.sha256(fs.cat_file(o)).hexdigest() for o in images[:6]} <= recorded
         assert f"{prefix}/archive.zip" in objects
+        assert fs.find(f"{bucket}/flapscope/uploads") == []  # the parts were removed once kept
         local = home / "var" / "storage"
         assert not local.exists() or not any(p.is_file() for p in local.rglob("*")), (
             "images kept on local disk"
