@@ -8,7 +8,7 @@ from fastapi import FastAPI
 from fastapi.responses import JSONResponse
 from sqlalchemy import text
 
-from backend.api import campaigns, compare, docs, jobs, pages, sessions
+from backend.api import campaigns, compare, docs, jobs, pages, resumable, sessions
 from backend.api.common import bound_limits
 from backend.db import Database, Sender
 from backend.deps import NoUnknownQuery, Platform, PlatformDep, Probe
@@ -49,7 +49,11 @@ def create_app(settings: Settings | None = None, *, sender: Sender | None = None
     broker is always up)."""
     settings = settings or get_settings()
     database = Database.from_url(settings.resolved_database_url, sender or celery_sender(settings))
-    platform = Platform(settings=settings, database=database, storage=Storage(settings.resolved_storage_url))
+    platform = Platform(
+        settings=settings,
+        database=database,
+        storage=Storage(settings.resolved_storage_url, settings.storage_options),
+    )
     if sender is None:
         platform.broker_probe = celery_probe(settings)
     clean_spool(settings.resolved_spool_dir)  # what a process killed mid-upload left behind
@@ -67,7 +71,7 @@ def create_app(settings: Settings | None = None, *, sender: Sender | None = None
     app.add_middleware(RequestIdMiddleware)
     install_handlers(app)
     # Every API route refuses a query parameter it does not declare.
-    for module in (campaigns, sessions, jobs, compare):
+    for module in (campaigns, sessions, jobs, compare, resumable):
         app.include_router(module.router, dependencies=[NoUnknownQuery])
 
     @app.get(

@@ -8,10 +8,12 @@ file can be checked before it is used again.
 from __future__ import annotations
 
 import hashlib
+import mmap
 import posixpath
-from collections.abc import Iterator
+from collections.abc import Iterator, Mapping
 from pathlib import Path
-from typing import IO
+from typing import IO, Any
+from urllib.parse import urlsplit
 
 import fsspec
 from fsspec.implementations.local import LocalFileSystem
@@ -28,14 +30,33 @@ class StorageError(RuntimeError):
 
 
 class Storage:
-    """Bytes by key under ``url`` (any fsspec URL; a plain path is a local folder)."""
+    """Bytes by key under ``url`` (any fsspec URL; a plain path is a local folder).
 
-    def __init__(self, url: str) -> None:
+    ``options`` go to the URL's fsspec filesystem (``FLAPSCOPE_STORAGE_OPTIONS``): for
+    ``s3://bucket/prefix`` (s3fs) an ``endpoint_url`` for an S3-compatible server (MinIO), and
+    ``key``/``secret`` unless the AWS variables give them. An object store's listings are never
+    cached: other processes, on other machines, write and delete under the same prefix.
+    """
+
+    def __init__(self, url: str, options: Mapping[str, Any] | None = None) -> None:
         self.url = url
-        self.fs, root = fsspec.core.url_to_fs(url)
+        opts = dict(options or {})
+        if urlsplit(url).scheme not in ("", "file", "local"):
+            opts.setdefault("use_listings_cache", False)
+        self.fs, root = fsspec.core.url_to_fs(url, **opts)
         self.root = root.rstrip("/")
         if isinstance(self.fs, LocalFileSystem):
             self.fs.makedirs(self.root, exist_ok=True)
+
+    def prepare(self) -> None:
+        """Make the root if it is missing: a local folder, or an object store's bucket (what a
+        fresh MinIO needs; an existing bucket is left as it is). OSError if it cannot be made."""
+        if isinstance(self.fs, LocalFileSystem):
+            self.fs.makedirs(self.root, exist_ok=True)
+            return
+        bucket = self.root.split("/", 1)[0]
+        if not self.fs.exists(bucket):
+            self.fs.makedirs(bucket, exist_ok=True)
 
     def _path(self, key: str) -> str:
         reason = check_relative_path(key)
@@ -79,6 +100,46 @@ class Storage:
         if sha is not None and sha256(data) != sha:
             raise StorageError(f"stored file {key!r} does not match its recorded SHA-256; re-upload it")
         return data
+
+    def get_buffer(self, key: str, *, sha: str | None = None) -> bytes | mmap.mmap:
+        """As :meth:`get`, but a local file is mapped rather than copied (an uncompressed TIFF is
+        then measured straight from the page cache); checked against ``sha`` all the same."""
+        if not isinstance(self.fs, LocalFileSystem):
+            return self.get(key, sha=sha)
+        try:
+            with open(self._path(key), "rb") as fh:
+                data: bytes | mmap.mmap = mmap.mmap(fh.fileno(), 0, access=mmap.ACCESS_READ)
+        except FileNotFoundError as exc:
+            raise StorageError(f"stored file {key!r} is missing from storage; re-upload it") from exc
+        except ValueError:  # an empty file cannot be mapped
+            data = b""
+        if sha is not None and hashlib.sha256(data).hexdigest() != sha:
+            raise StorageError(f"stored file {key!r} does not match its recorded SHA-256; re-upload it")
+        return data
+
+    def size(self, key: str) -> int:
+        return int(self.fs.size(self._path(key)))
+
+    def open_write(self, key: str) -> IO[bytes]:
+        """A file to write at ``key`` a piece at a time (an object store's is sent in blocks)."""
+        path = self._path(key)
+        if isinstance(self.fs, LocalFileSystem):
+            self.fs.makedirs(posixpath.dirname(path), exist_ok=True)
+        return self.fs.open(path, "wb")  # type: ignore[no-any-return]
+
+    def move(self, src: str, dst: str) -> None:
+        """Move one file to another key (a rename in a folder, a copy then delete in a bucket)."""
+        target = self._path(dst)
+        if isinstance(self.fs, LocalFileSystem):
+            self.fs.makedirs(posixpath.dirname(target), exist_ok=True)
+        self.fs.mv(self._path(src), target)
+
+    def copy_to(self, key: str, out: IO[bytes], digest: Any, *, chunk: int = 1 << 20) -> None:
+        """Append the file at ``key`` to ``out`` a chunk at a time, feeding ``digest`` (a hashlib hash)."""
+        with self.fs.open(self._path(key), "rb") as fh:
+            while block := fh.read(chunk):
+                digest.update(block)
+                out.write(block)
 
     def exists(self, key: str) -> bool:
         return bool(self.fs.exists(self._path(key)))
