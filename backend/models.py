@@ -185,7 +185,8 @@ class FramePoints(Base):
 
 
 class FlapRow(Base):
-    """One row of a session's flap table: exactly the columns of formats.md flap.csv."""
+    """One row of a session's flap table: the columns of flap.csv (formats.md's, then the flap's
+    standard and expanded uncertainty, docs/formats.md; null for rows fitted before 0006)."""
 
     __tablename__ = "flap_rows"
 
@@ -200,6 +201,8 @@ class FlapRow(Base):
     flap_std_mm: Mapped[float] = mapped_column(Float)
     n_used: Mapped[int] = mapped_column(Integer)
     n_rejected: Mapped[int] = mapped_column(Integer)
+    flap_u_mm: Mapped[float | None] = mapped_column(Float, nullable=True)
+    flap_u95_mm: Mapped[float | None] = mapped_column(Float, nullable=True)
 
 
 class Fit(Base):

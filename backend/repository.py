@@ -43,6 +43,8 @@ FLAP_FIELDS = (
     "flap_std_mm",
     "n_used",
     "n_rejected",
+    "flap_u_mm",
+    "flap_u95_mm",
 )
 
 

@@ -29,8 +29,29 @@ class _Out(BaseModel):
 # Rows of the flap table and of the views ------------------------------------------------
 
 
+# The uncertainty of a result (flapscope.uncertainty, docs/uncertainty.md) -------------------
+
+
+class PartOut(_Out):
+    """One source of a vector's error: error = factor @ z, z ~ N(0, I)."""
+
+    name: str = Field(description="the part's identity: two results' parts of one name share their z")
+    kind: str = Field(description="A (from scatter) or B (from the calibration's covariance)")
+    source: str = Field(description="scatter, reference or calibration")
+    factor: list[list[float]] = Field(description="(n, q): one row an estimate, in its unit")
+    dof: list[float | None] = Field(description="each estimate's degrees of freedom; null: infinite")
+    unknown: list[bool] = Field(description="true where the part's size is unknown (one revolution)")
+
+
+class ErrorsOut(_Out):
+    """A vector's errors as named linear parts."""
+
+    n: int
+    parts: list[PartOut]
+
+
 class FlapRow(_Out):
-    """One row of flap.csv (formats.md): per azimuth and marker."""
+    """One row of flap.csv (formats.md, then the two columns docs/formats.md adds): per azimuth and marker."""
 
     azimuth_index: int
     azimuth_deg: float
@@ -41,6 +62,8 @@ class FlapRow(_Out):
     flap_std_mm: float
     n_used: int
     n_rejected: int
+    flap_u_mm: float | None = Field(default=None, description="standard uncertainty, mm; null: unknown")
+    flap_u95_mm: float | None = Field(default=None, description="expanded uncertainty at 95 %, mm; null: unknown")
 
 
 class FlapFullRow(_Out):
@@ -59,6 +82,16 @@ class FlapFullRow(_Out):
     flap_se_prop_mm: float | None = Field(
         description="the same propagated from the points' covariances, mm; null without covariances"
     )
+    flap_u_mm: float | None = Field(description="standard uncertainty, mm; null: unknown")
+    flap_u95_mm: float | None = Field(description="expanded uncertainty at 95 %, mm; null: unknown")
+    flap_u_scatter_mm: float | None = Field(description="type A: the session's scatter over revolutions")
+    flap_u_reference_mm: float | None = Field(description="type A: the reference's")
+    flap_u_calibration_mm: float | None = Field(description="type B: the calibration's; null without one")
+    flap_dof: float | None = Field(description="effective degrees of freedom; null: infinite or unknown")
+    flap_k95: float | None = Field(description="coverage factor")
+    flap_dominant: str | None = Field(description="the largest part")
+    flap_angle_deg: float | None = Field(description="the paper's flap angle, deg")
+    flap_angle_u95_deg: float | None = Field(description="its expanded uncertainty at 95 %, deg")
 
 
 class SpectrumRow(_Out):
@@ -118,6 +151,11 @@ class CyclicFitRow(_Out):
     n_points: int | None
     dof: int | None
     failure: str | None = Field(description="why the session has no fit; null when it has one")
+    amplitude_u95_mm: float | None = Field(description="d0's expanded uncertainty at 95 %, mm")
+    phase_u95_deg: float | None = Field(description="d2's, deg")
+    offset_u95_mm: float | None = Field(description="d3's, mm")
+    noise_floor_mm: float | None = Field(description="the amplitude noise alone exceeds 5 % of the time, mm")
+    significant: bool | None = Field(description="d0 above the noise floor; null: unknown")
 
 
 class CyclicMarkerFitRow(_Out):
@@ -136,6 +174,11 @@ class CyclicMarkerFitRow(_Out):
     offset_se_mm: float | None
     n_points: int | None
     dof: int | None
+    amplitude_u95_mm: float | None
+    phase_u95_deg: float | None
+    offset_u95_mm: float | None
+    noise_floor_mm: float | None
+    significant: bool | None
 
 
 class CyclicMarkerDeltaRow(_Out):
@@ -149,6 +192,7 @@ class CyclicMarkerDeltaRow(_Out):
     delta_mm: float
     delta_se_mm: float | None
     fit_mm: float | None = Field(description="the marker's fit at this azimuth; null when it has none")
+    delta_u95_mm: float | None = Field(description="the delta's expanded uncertainty at 95 %, mm")
 
 
 # points -------------------------------------------------------------------------------------
@@ -192,6 +236,14 @@ class ModeFitOut(_Out):
     flap_mm: list[float] = Field(description="the fitted points' flap, mm")
     residuals_mm: list[float]
     coef_cov: list[list[float]] = Field(description="(P+1, P+1) covariance of the coefficients, mm^2")
+    coef_u95: list[float | None] | None = Field(description="the coefficients' expanded uncertainty at 95 %")
+    u_cov: list[list[float]] | None = Field(
+        description="(P+1, P+1) the coefficients' combined covariance from the budget, mm^2"
+    )
+    u_k95: float | None = Field(
+        description="a coverage factor for the curve's band: u_k95 sqrt(v' u_cov v), v = (1, x, .., x^P)"
+    )
+    errors: ErrorsOut | None = Field(description="the coefficients' errors as parts")
 
 
 class ModeFailureOut(_Out):
@@ -205,6 +257,7 @@ class ModeSetOut(_Out):
     fits: list[ModeFitOut]
     failures: list[ModeFailureOut]
     order: int
+    stations: list[float] = Field(description="the r/R stations modes.csv gives the flap at")
 
 
 # laws ----------------------------------------------------------------------------------------
@@ -220,6 +273,14 @@ class HarmonicOut(_Out):
     b_sin_se_mm: float
     amplitude_se_mm: float
     phase_se_deg: float
+    a_cos_u95_mm: float | None = None
+    b_sin_u95_mm: float | None = None
+    amplitude_u95_mm: float | None = None
+    phase_u95_deg: float | None = None
+    noise_floor_mm: float | None = Field(default=None, description="the amplitude noise exceeds 5 % of the time")
+    significant: bool | None = Field(default=None, description="above the noise floor; null: unknown")
+    dof: float | None = None
+    dominant: str | None = None
 
 
 class HarmonicFitOut(_Out):
@@ -233,6 +294,10 @@ class HarmonicFitOut(_Out):
     n_rejected: int
     dof: int
     cond: float
+    offset_u95_mm: float | None = None
+    order: int | None = Field(default=None, description="the law's order chosen from the data")
+    order_rule: str | None = Field(default=None, description="how the order was chosen")
+    errors: ErrorsOut | None = None
 
 
 class SeriesOut(_Out):
@@ -307,6 +372,8 @@ class LeadLagOut(_Out):
     n_rejected: list[int]
     samples: LeadLagSamplesOut
     relative_to_reference: bool
+    lag_u95_deg: list[float | None] = Field(default_factory=list, description="expanded uncertainty, deg")
+    errors: ErrorsOut | None = None
 
 
 # hub_residuals -------------------------------------------------------------------------------
@@ -366,6 +433,12 @@ class SineFitOut(_Out):
     n_points: int
     dof: int
     weighted: bool
+    amplitude_u95_mm: float | None = None
+    phase_u95_deg: float | None = None
+    offset_u95_mm: float | None = None
+    noise_floor_mm: float | None = None
+    significant: bool | None = None
+    errors: ErrorsOut | None = None
 
 
 class CyclicDeltaOut(_Out):
@@ -374,6 +447,7 @@ class CyclicDeltaOut(_Out):
     delta_mm: float
     delta_se_mm: float
     fit_mm: float
+    delta_u95_mm: float | None = None
 
 
 class DeltaSeriesOut(_Out):
@@ -383,6 +457,8 @@ class DeltaSeriesOut(_Out):
     azimuth_deg: list[float]
     delta_mm: list[float]
     delta_se_mm: list[float]
+    delta_u95_mm: list[float | None] = Field(default_factory=list)
+    errors: ErrorsOut | None = None
 
 
 class MarkerCyclicOut(_Out):
@@ -400,6 +476,7 @@ class CyclicResultOut(_Out):
     r_over_R: float | None = None
     fit: SineFitOut | None
     deltas: list[CyclicDeltaOut] = Field(default_factory=list)
+    delta_errors: ErrorsOut | None = None
     failure: str | None = None
     per_marker: list[MarkerCyclicOut] = Field(default_factory=list)
 

@@ -29,6 +29,7 @@ from flapscope.analysis.cyclic import (
 from flapscope.formats.tables import Column, FixedColumns, Row
 from flapscope.rotor.errors import FitError
 from flapscope.rotor.flap import FlapTable
+from flapscope.uncertainty import Errors
 
 DEFAULT_R_OVER_R = 0.7
 
@@ -98,6 +99,9 @@ class CyclicResult:
             "r_over_R": self.r_over_R,
             "fit": None if self.fit is None else self.fit.to_dict(),
             "deltas": self.delta_rows(),
+            "delta_errors": None
+            if self.deltas is None or self.deltas.errors is None or self.fit is None
+            else self.deltas.errors.to_dict(),
         }
         if self.failure is not None:
             out["failure"] = self.failure
@@ -105,11 +109,12 @@ class CyclicResult:
         return out
 
     def delta_rows(self) -> list[dict[str, Any]]:
-        """The deltas at r/R, one dict per azimuth: index, psi, delta, its se and the fit there."""
+        """The deltas at r/R, one dict per azimuth: index, psi, delta, its se, the fit there, its U95."""
         d, fit = self.deltas, self.fit
         if d is None or fit is None:
             return []
         fitted = fit.evaluate(d.azimuth_deg)
+        u95 = d.u95()
         return [
             {
                 "azimuth_index": int(d.azimuth_index[i]),
@@ -117,6 +122,7 @@ class CyclicResult:
                 "delta_mm": float(d.delta_mm[i]),
                 "delta_se_mm": float(d.delta_se_mm[i]),
                 "fit_mm": float(fitted[i]),
+                "delta_u95_mm": float(u95[i]) if np.isfinite(u95[i]) else None,
             }
             for i in range(d.azimuth_index.size)
         ]
@@ -139,6 +145,7 @@ class CyclicResult:
         fit = data.get("fit")
         rows = data.get("deltas")
         x = float(data["r_over_R"])
+        err = data.get("delta_errors")
         # No deltas key (summary.json leaves them out) or no fit: no deltas.
         deltas = (
             DeltaSeries(
@@ -147,6 +154,7 @@ class CyclicResult:
                 delta_mm=np.array([r["delta_mm"] for r in rows], dtype=np.float64),
                 delta_se_mm=np.array([r["delta_se_mm"] for r in rows], dtype=np.float64),
                 r_over_R=x,
+                errors=None if err is None else Errors.from_dict(err),
             )
             if fit is not None and rows is not None
             else None
@@ -182,10 +190,37 @@ _FIT_SE = (
     Column("n_points", "", "deltas fitted"),
     Column("dof", "", "residual degrees of freedom, n_points - 3"),
 )
+_FIT_U95 = (
+    Column(
+        "amplitude_u95_mm",
+        "mm",
+        "d0's expanded uncertainty at 95 %: both sessions' scatter over their revolutions (correlated across "
+        "azimuths), and their reference's and calibration's, which they share and which cancel in the "
+        "difference; empty when unknown",
+    ),
+    Column("phase_u95_deg", "deg", "d2's expanded uncertainty at 95 % (at most 180); empty when unknown"),
+    Column("offset_u95_mm", "mm", "d3's expanded uncertainty at 95 %; empty when unknown"),
+)
+_FIT_FLOOR = (
+    Column("noise_floor_mm", "mm", "the amplitude that noise alone would exceed with 5 % probability"),
+    Column("significant", "", "true when d0 stands above the noise floor; empty when unknown"),
+)
+_DELTA_U95 = Column(
+    "delta_u95_mm",
+    "mm",
+    "the delta's expanded uncertainty at 95 % (what the two sessions share cancels); empty when unknown",
+)
 
 
 def _fit_cells(fit: SineFit | None, *, se: bool) -> Row:
     names = [c.name for c in (*_FIT, *(_FIT_SE if se else ()))]
+    if fit is None:
+        return {n: None for n in names}
+    return {n: getattr(fit, n) for n in names}
+
+
+def _u95_cells(fit: SineFit | None, *, floor: bool) -> Row:
+    names = [c.name for c in (*_FIT_U95, *(_FIT_FLOOR if floor else ()))]
     if fit is None:
         return {n: None for n in names}
     return {n: getattr(fit, n) for n in names}
@@ -222,12 +257,15 @@ class CyclicResults(_Cyclic):
         Column("fit_mm", "mm", "the fit's value at this azimuth"),
         *_FIT,
         Column("delta_se_mm", "mm", "delta_mm's standard error, from the mode fits' covariances"),
+        _DELTA_U95,
+        *_FIT_U95,
     )
 
     def rows(self) -> list[Row]:
         out: list[Row] = []
         for r in self.results:
             cells = _fit_cells(r.fit, se=False)
+            u95 = _u95_cells(r.fit, floor=False)
             for d in r.delta_rows():
                 out.append(
                     {
@@ -241,6 +279,8 @@ class CyclicResults(_Cyclic):
                         "fit_mm": d["fit_mm"],
                         **cells,
                         "delta_se_mm": d["delta_se_mm"],
+                        "delta_u95_mm": d["delta_u95_mm"],
+                        **u95,
                     }
                 )
         return out
@@ -268,6 +308,8 @@ class CyclicFits(_Cyclic):
         *_FIT,
         *_FIT_SE,
         Column("failure", "", "why the session has no fit; empty when it has one"),
+        *_FIT_U95,
+        *_FIT_FLOOR,
     )
 
     def rows(self) -> list[Row]:
@@ -279,6 +321,7 @@ class CyclicFits(_Cyclic):
                 "r_over_R": r.r_over_R,
                 **_fit_cells(r.fit, se=True),
                 "failure": r.failure,
+                **_u95_cells(r.fit, floor=True),
             }
             for r in self.results
         ]
@@ -296,6 +339,8 @@ class CyclicMarkerFits(_Cyclic):
         Column("marker_id", "", "the marker"),
         *_FIT,
         *_FIT_SE,
+        *_FIT_U95,
+        *_FIT_FLOOR,
     )
 
     def rows(self) -> list[Row]:
@@ -306,6 +351,7 @@ class CyclicMarkerFits(_Cyclic):
                 "cyclic_deg": r.cyclic_deg,
                 "marker_id": m.marker_id,
                 **_fit_cells(m.fit, se=True),
+                **_u95_cells(m.fit, floor=True),
             }
             for r in self.results
             for m in r.per_marker
@@ -328,6 +374,7 @@ class CyclicMarkerDeltas(_Cyclic):
         ),
         Column("delta_se_mm", "mm", "delta_mm's standard error, from the two rows' flap_se_mm"),
         Column("fit_mm", "mm", "the marker's fit at this azimuth; empty when it has none"),
+        _DELTA_U95,
     )
 
     def rows(self) -> list[Row]:
@@ -336,6 +383,7 @@ class CyclicMarkerDeltas(_Cyclic):
             for m in r.per_marker:
                 s = m.series
                 fitted = None if m.fit is None else m.fit.evaluate(s.azimuth_deg)
+                u95 = s.u95()
                 for i in range(s.azimuth_index.size):
                     out.append(
                         {
@@ -347,6 +395,7 @@ class CyclicMarkerDeltas(_Cyclic):
                             "delta_mm": float(s.delta_mm[i]),
                             "delta_se_mm": float(s.delta_se_mm[i]),
                             "fit_mm": None if fitted is None else float(fitted[i]),
+                            "delta_u95_mm": float(u95[i]) if np.isfinite(u95[i]) else None,
                         }
                     )
         return out
@@ -376,7 +425,7 @@ def cyclic_campaign(
         failure: str | None = None
         try:
             series = cyclic_delta_at(cyc, base, hinge_offset_mm=hinge_offset_mm, r_over_R=r_over_R)
-            fit = fit_cyclic_sine(series.azimuth_deg, series.delta_mm)
+            fit = fit_cyclic_sine(series.azimuth_deg, series.delta_mm, errors=series.errors)
             deltas = series
         except FitError as exc:
             failure = str(exc)
@@ -387,7 +436,7 @@ def cyclic_campaign(
             marker_series = []
         for mid, ds in marker_series:
             try:
-                mfit: SineFit | None = fit_cyclic_sine(ds.azimuth_deg, ds.delta_mm)
+                mfit: SineFit | None = fit_cyclic_sine(ds.azimuth_deg, ds.delta_mm, errors=ds.errors)
             except FitError:
                 mfit = None
             per_marker.append(MarkerCyclic(int(mid), mfit, ds))

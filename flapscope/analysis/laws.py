@@ -131,6 +131,32 @@ class TimeLaws(_Laws):
         Column("n_rejected", "", "samples dropped as gross outliers (beyond 4 robust sigmas)"),
         Column("dof", "", "residual degrees of freedom"),
         Column("cond", "1", "condition number of the design matrix"),
+        Column(
+            "amplitude_u95_mm",
+            "mm",
+            "A_k's expanded uncertainty at 95 %: the scatter over revolutions (cluster-robust: what one "
+            "revolution's samples share counts once), the reference's and the calibration's; empty when unknown",
+        ),
+        Column(
+            "phase_u95_deg", "deg", "phi_k's expanded uncertainty at 95 % (at most 180); empty when unknown"
+        ),
+        Column("a_cos_u95_mm", "mm", "a_k's expanded uncertainty at 95 %"),
+        Column("b_sin_u95_mm", "mm", "b_k's expanded uncertainty at 95 %"),
+        Column("offset_u95_mm", "mm", "a0's expanded uncertainty at 95 %"),
+        Column(
+            "noise_floor_mm",
+            "mm",
+            "the amplitude noise alone would exceed with 5 % probability, from (a_k, b_k)'s uncertainty",
+        ),
+        Column("significant", "", "true when A_k stands above the noise floor; false: within the noise"),
+        Column(
+            "order",
+            "",
+            "the law's order chosen from the data: its highest harmonic above the noise floor (the same on "
+            "every row of the marker; every k is still listed)",
+        ),
+        Column("u_dof", "", "effective degrees of freedom of (a_k, b_k)'s uncertainty"),
+        Column("dominant", "", "the largest part of A_k's uncertainty: scatter, reference or calibration"),
     )
 
     def rows(self) -> list[Row]:
@@ -161,6 +187,16 @@ class TimeLaws(_Laws):
                         "n_rejected": fit.n_rejected,
                         "dof": fit.dof,
                         "cond": fit.cond,
+                        "amplitude_u95_mm": h.amplitude_u95_mm,
+                        "phase_u95_deg": h.phase_u95_deg,
+                        "a_cos_u95_mm": h.a_cos_u95_mm,
+                        "b_sin_u95_mm": h.b_sin_u95_mm,
+                        "offset_u95_mm": fit.offset_u95_mm,
+                        "noise_floor_mm": h.noise_floor_mm,
+                        "significant": h.significant,
+                        "order": fit.order,
+                        "u_dof": h.dof,
+                        "dominant": h.dominant,
                     }
                 )
         return out
@@ -298,9 +334,18 @@ class LawSeries(_Laws):
 
 
 def time_laws(
-    flap: FlapResult, marker_ids: Sequence[int], *, azimuths_per_rev: int, azimuth0_deg: float = 0.0
+    flap: FlapResult,
+    marker_ids: Sequence[int],
+    *,
+    azimuths_per_rev: int,
+    azimuth0_deg: float = 0.0,
+    paper_fit: bool = True,
 ) -> TimeLaws:
-    """The time law of each of ``marker_ids`` that the flap table has, in that order."""
+    """The time law of each of ``marker_ids`` that the flap table has, in that order.
+
+    ``paper_fit=False`` skips the paper's free-sine fit (a nonlinear fit per marker, there
+    to reproduce its figures): its part is then None, with the reason.
+    """
     out: list[MarkerLaw] = []
     m = azimuths_per_rev
     table = flap.table
@@ -315,13 +360,18 @@ def time_laws(
         paper: FreeSineFit | None = None
         paper_failure: str | None = None
         try:
-            fit = fit_marker_law(flap.samples, mid, azimuths_per_rev=m, azimuth0_deg=azimuth0_deg)
+            fit = fit_marker_law(
+                flap.samples, mid, azimuths_per_rev=m, azimuth0_deg=azimuth0_deg, table=table
+            )
         except FitError as exc:
             fit_failure = str(exc)
         try:
             series = marker_series(flap.samples, mid, azimuths_per_rev=m, azimuth0_deg=azimuth0_deg)
             spectrum = amplitude_spectrum(series.flap_mm, azimuths_per_rev=m)
-            paper = fit_free_sines(moving_average_3(series.flap_mm), azimuths_per_rev=m)
+            if paper_fit:
+                paper = fit_free_sines(moving_average_3(series.flap_mm), azimuths_per_rev=m)
+            else:
+                paper_failure = "not asked for (paper_fit=False)"
         except FitError as exc:
             paper_failure = str(exc)
         out.append(

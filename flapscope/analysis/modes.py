@@ -30,6 +30,10 @@ from flapscope.formats.tables import Column, Row, expand_columns
 from flapscope.rotor._util import float_list
 from flapscope.rotor.errors import FitError
 from flapscope.rotor.flap import FlapSamples, FlapTable
+from flapscope.uncertainty import Budget, Errors
+
+#: The stations (r/R) modes.csv gives the fitted flap at, with its U95.
+DEFAULT_STATIONS: tuple[float, ...] = (0.3, 0.5, 0.7, 0.9)
 
 
 class ModeFitFailure(FitError):
@@ -47,6 +51,9 @@ class ModeFit:
     coefficients' covariance (from the weights if weighted, else scaled by the residual
     variance); coef_boot_std (p+1,): scatter of the coefficients over bootstrap
     resamples of the revolutions (None when not computed), from n_boot resamples.
+    errors: the coefficients' errors (:mod:`flapscope.uncertainty`) carried from the flap
+    table's through the fit (which is linear in the flaps), correlations between markers
+    and the calibration's part included; None when the flaps came without errors.
     """
 
     order: int
@@ -64,6 +71,18 @@ class ModeFit:
     azimuth_deg: float | None = None
     coef_boot_std: NDArray[np.float64] | None = None
     n_boot: int = 0
+    errors: Errors | None = None
+
+    def coef_budget(self) -> Budget | None:
+        """The coefficients' uncertainty budgets (None without errors)."""
+        return None if self.errors is None else self.errors.budget()
+
+    def station_errors(self, r_over_R: ArrayLike) -> Errors | None:
+        """The errors of the fitted flap at r/R values (m,), or None without errors."""
+        if self.errors is None:
+            return None
+        x = np.atleast_1d(np.asarray(r_over_R, dtype=np.float64))
+        return self.errors.linear(np.vander(x, self.order + 1, increasing=True))
 
     def evaluate(self, r_over_R: ArrayLike) -> NDArray[np.float64]:
         """The fitted flap (mm) at r/R values (any shape)."""
@@ -100,6 +119,21 @@ class ModeFit:
             "flap_mm": float_list(self.flap_mm),
             "residuals_mm": float_list(self.residuals_mm),
             "coef_cov": float_list(self.coef_cov),
+            **self._u_dict(),
+        }
+
+    def _u_dict(self) -> dict[str, Any]:
+        """The coefficients' U95, their combined covariance and its coverage factor (a curve's
+        band at x is u_k95 sqrt(v' u_cov v), v = (1, x, ..., x^P)), and the errors."""
+        if self.errors is None:
+            return {"coef_u95": None, "u_cov": None, "u_k95": None, "errors": None}
+        b = self.errors.budget()
+        k95 = b.k95[np.isfinite(b.k95)]
+        return {
+            "coef_u95": [None if not np.isfinite(v) else float(v) for v in b.u95],
+            "u_cov": float_list(self.errors.covariance()),
+            "u_k95": float(k95.max()) if k95.size == b.k95.size else None,
+            "errors": self.errors.to_dict(),
         }
 
     @classmethod
@@ -125,11 +159,28 @@ class ModeFit:
             azimuth_deg=None if deg is None else float(deg),
             coef_boot_std=None if boot is None else np.array(boot, dtype=np.float64),
             n_boot=int(data.get("n_boot", 0)),
+            errors=None if data.get("errors") is None else Errors.from_dict(data["errors"]),
         )
 
     def coef_se(self) -> NDArray[np.float64]:
         """(p+1,) mm: the coefficients' standard errors, the square roots of coef_cov's diagonal."""
         return np.asarray(np.sqrt(np.maximum(np.diag(self.coef_cov), 0.0)), dtype=np.float64)
+
+
+def mode_operator(
+    r_over_R: ArrayLike, *, hinge_r_over_R: float, order: int, sigma_mm: ArrayLike | None = None
+) -> NDArray[np.float64]:
+    """(p+1, n) S with coefficients = S flaps: the constrained fit is linear in the flaps.
+
+    S = M A' W, M the top-left block of the normal KKT matrix's inverse (A the Vandermonde
+    matrix of x, W the weights); the same fit as :func:`fit_mode` (which solves its
+    augmented form for the coefficients themselves).
+    """
+    x = np.asarray(r_over_R, dtype=np.float64).ravel()
+    w = np.ones_like(x) if sigma_mm is None else 1.0 / np.asarray(sigma_mm, dtype=np.float64).ravel() ** 2
+    _, m, _ = _solve_kkt(x, np.zeros_like(x), w, order, hinge_r_over_R)
+    a_mat = np.vander(x, order + 1, increasing=True)
+    return np.asarray(m @ (a_mat * w[:, None]).T, dtype=np.float64)
 
 
 def _solve_kkt(
@@ -193,8 +244,11 @@ def fit_mode(
     sigma_mm: ArrayLike | None = None,
     cond_max: float = 1e12,
     min_dof: int = 1,
+    errors: Errors | None = None,
 ) -> ModeFit:
     """The constrained polynomial flap mode through (n,) flaps (mm) at (n,) r/R values.
+
+    ``errors``: the flaps' errors (n rows), carried to the coefficients' (:attr:`ModeFit.errors`).
 
     sigma_mm: (n,) standard errors for weights 1/sigma^2 (None: unweighted). Raises
     ModeFitFailure ``too_few_points`` unless there are at least ``order + min_dof``
@@ -232,6 +286,11 @@ def fit_mode(
     resid = h - np.polynomial.polynomial.polyval(x, coef)
     dof = int(x.size - order)
     cov = m if weighted else m * float(np.sum(resid**2)) / max(dof, 1)
+    coef_errors = None
+    if errors is not None:
+        if errors.n != x.size:
+            raise ValueError(f"fit_mode: errors for {errors.n} flaps, {x.size} given")
+        coef_errors = errors.linear(m @ (np.vander(x, order + 1, increasing=True) * w[:, None]).T)
     return ModeFit(
         order=order,
         coefficients=coef,
@@ -244,6 +303,7 @@ def fit_mode(
         cond=cond,
         coef_cov=0.5 * (cov + cov.T),
         weighted=weighted,
+        errors=coef_errors,
     )
 
 
@@ -334,6 +394,11 @@ def bootstrap_mode(
 DEFAULT_ORDER = 4
 
 
+def _finite(v: float) -> float | None:
+    f = float(v)
+    return f if np.isfinite(f) else None
+
+
 @dataclass(frozen=True)
 class ModeSet:
     """Mode fits of every azimuth of a session; failures: azimuth index -> reason.
@@ -362,14 +427,37 @@ class ModeSet:
         Column("a{k}_se_mm", "mm", "a_k's standard error from the fit's covariance"),
         Column("dof", "", "residual degrees of freedom, n_markers - P"),
         Column("n_boot", "", "bootstrap resamples that fitted (0: none)"),
+        Column(
+            "a{k}_u95_mm",
+            "mm",
+            "a_k's expanded uncertainty at 95 %: the flaps' (scatter over the revolutions, the reference's "
+            "and the calibration's, correlations between markers included) through the fit; empty when "
+            "unknown",
+        ),
+    )
+    #: The station columns, after the coefficients' (one pair per station, k = 100 r/R).
+    STATION_COLUMNS: ClassVar[tuple[Column, ...]] = (
+        Column(
+            "flap_r{k}_mm",
+            "mm",
+            "the fitted flap at r/R = k/100 (stations k = 30, 50, 70, 90): what an engineer reads off the mode",
+        ),
+        Column("flap_r{k}_u95_mm", "mm", "its expanded uncertainty at 95 %; empty when unknown"),
     )
 
     fits: tuple[ModeFit, ...]
     failures: Mapping[int, str] = field(default_factory=dict)
     order: int = DEFAULT_ORDER
+    stations: tuple[float, ...] = DEFAULT_STATIONS
+
+    def station_keys(self) -> list[int]:
+        return [round(100.0 * x) for x in self.stations]
 
     def columns(self) -> tuple[Column, ...]:
-        return expand_columns(self.COLUMNS, range(self.order + 1))
+        return (
+            *expand_columns(self.COLUMNS, range(self.order + 1)),
+            *expand_columns(self.STATION_COLUMNS, self.station_keys()),
+        )
 
     def rows(self) -> list[Row]:
         """modes.csv: one row per fitted azimuth, keys in the columns' order."""
@@ -388,11 +476,19 @@ class ModeSet:
                 "n_boot": f.n_boot,
             }
             se, boot = f.coef_se(), f.coef_boot_std
+            cb = f.coef_budget()
             for k in range(self.order + 1):
                 have = k <= f.order
                 cells[f"a{k}_mm"] = float(f.coefficients[k]) if have else None
                 cells[f"a{k}_std_mm"] = float(boot[k]) if have and boot is not None else None
                 cells[f"a{k}_se_mm"] = float(se[k]) if have else None
+                cells[f"a{k}_u95_mm"] = _finite(cb.u95[k]) if have and cb is not None else None
+            values = f.evaluate(np.array(self.stations))
+            st = f.station_errors(self.stations)
+            sb = None if st is None else st.budget()
+            for i, key in enumerate(self.station_keys()):
+                cells[f"flap_r{key}_mm"] = float(values[i])
+                cells[f"flap_r{key}_u95_mm"] = None if sb is None else _finite(sb.u95[i])
             out.append({n: cells[n] for n in names})
         return out
 
@@ -410,6 +506,7 @@ class ModeSet:
             "fits": [f.to_dict() for f in self.fits],
             "failures": [{"azimuth_index": int(a), "reason": r} for a, r in sorted(self.failures.items())],
             "order": self.order,
+            "stations": list(self.stations),
         }
 
     @classmethod
@@ -417,10 +514,12 @@ class ModeSet:
         """The set :meth:`to_dict` wrote (without ``order``: the fits', or 4)."""
         fits = tuple(ModeFit.from_dict(f) for f in data["fits"])
         order = data.get("order")
+        stations = data.get("stations")
         return cls(
             fits=fits,
             failures={int(f["azimuth_index"]): str(f["reason"]) for f in data.get("failures", [])},
             order=int(order) if order is not None else max((f.order for f in fits), default=DEFAULT_ORDER),
+            stations=DEFAULT_STATIONS if stations is None else tuple(float(x) for x in stations),
         )
 
 
@@ -458,6 +557,7 @@ def fit_modes(
                 sigma_mm=t.flap_se_mm if weighted else None,
                 cond_max=cond_max,
                 min_dof=min_dof,
+                errors=t.uncertainty(),
             )
             boot_std, n_ok = None, 0
             if samples is not None and n_boot > 0:

@@ -2,8 +2,9 @@
 
 One CSV writer for every result table (:func:`csv_text`), so that a CSV has the same
 bytes wherever it is made: by `flapscope process` from a live result, or by the platform
-from the result's stored ``to_dict()`` rebuilt with ``from_dict``. ``flap.csv`` has
-exactly the spec's columns; the other tables are Flapscope's own.
+from the result's stored ``to_dict()`` rebuilt with ``from_dict``. ``flap.csv`` has the
+spec's columns, then the two it gains at the end (docs/formats.md); the other tables are
+Flapscope's own.
 
 The format, byte for byte: UTF-8, ``\\n`` line ends, a header line of the column names,
 then one line a row; RFC 4180 quoting only where a text needs it (a comma, a quote, a
@@ -25,8 +26,8 @@ from typing import Any
 
 from flapscope.formats.tables import Table, check_row, column_names
 
-#: The columns of flap.csv, exactly as formats.md (Exports) gives them, in order.
-FLAP_COLUMNS: tuple[str, ...] = (
+#: The columns of flap.csv exactly as formats.md (Exports) gives them, in order.
+FLAP_SPEC_COLUMNS: tuple[str, ...] = (
     "azimuth_index",
     "azimuth_deg",
     "marker_id",
@@ -37,6 +38,9 @@ FLAP_COLUMNS: tuple[str, ...] = (
     "n_used",
     "n_rejected",
 )
+#: flap.csv's columns: the spec's, then the flap's standard and expanded (95 %) uncertainty,
+#: added at the end as the spec allows (docs/formats.md): a reader by column name keeps working.
+FLAP_COLUMNS: tuple[str, ...] = (*FLAP_SPEC_COLUMNS, "flap_u_mm", "flap_u95_mm")
 
 
 def format_cell(value: Any) -> str:

@@ -17,6 +17,7 @@ from flapscope.formats import Campaign
 from flapscope.pipeline.errors import ProcessingError
 from flapscope.pipeline.frames import FramePoints
 from flapscope.rotor.points import PointTable
+from flapscope.vision.calibration_uncertainty import CalibrationBasis, point_sensitivity
 from flapscope.vision.ids import assign_ids
 from flapscope.vision.measure import StereoRig, refine_with_bias
 
@@ -34,6 +35,11 @@ class Labelled:
     # (K, 3, 3) mm^2, rig frame: each point's covariance from the calibration's (systematic),
     # None when the calibration has no covariance or a frame was measured without it.
     cov_calib_mm2: Array | None = None
+    # (K, 3, P') mm, rig frame: how each point moves for a one-sigma move of the calibration
+    # along each of its basis's directions (type B, flapscope.uncertainty); None without a
+    # covariance or a rig. calib_name: that basis's name (the type B part's identity).
+    jac_calib: Array | None = None
+    calib_name: str | None = None
 
 
 def blade_markers(campaign: Campaign) -> tuple[int, list[int], float]:
@@ -54,10 +60,14 @@ def label_frames(
 ) -> Labelled:
     """The frames' points labelled against the axis (point, direction in the rig frame).
 
-    ``bias`` (with ``rig``): correct the centres' perspective bias first. Raises
-    ProcessingError when no frame has a marker whose radius matches the layout.
+    ``bias`` (with ``rig``): correct the centres' perspective bias first. With ``rig`` and a
+    calibration covariance, each point's calibration sensitivity is kept (``jac_calib``,
+    from the centres it was triangulated from). Raises ProcessingError when no frame has a
+    marker whose radius matches the layout.
     """
     blade, ids_of_blade, diameter = blade_markers(campaign)
+    basis = CalibrationBasis.of(rig.calibration) if rig is not None else None
+    jac: list[Array] = []
     valid_ids = set(ids_of_blade)
     rev: list[int] = []
     az: list[int] = []
@@ -92,6 +102,17 @@ def label_frames(
         cov.append(m.cov_mm2[keep])
         res.append(m.residual_px[keep])
         cal.append(None if m.cov_calib_mm2 is None else m.cov_calib_mm2[keep])
+        if basis is not None and rig is not None:
+            jac.append(
+                point_sensitivity(
+                    m.uv_left[keep],
+                    m.uv_right[keep],
+                    rig.calibration,
+                    basis,
+                    xyz=m.xyz_rig_mm[keep],
+                    sigma_px=m.sigma_px[keep],
+                )
+            )
     if not xyz:
         raise ProcessingError(
             "no frame has a marker whose radius matches the campaign's layout: check campaign.json "
@@ -105,7 +126,16 @@ def label_frames(
         cov_mm2=np.concatenate(cov),
     )
     cov_calib = None if any(c is None for c in cal) else np.concatenate([c for c in cal if c is not None])
-    return Labelled(table, np.concatenate(res), dict(unproven), empty, cov_calib)
+    jac_calib = np.concatenate(jac) if basis is not None else None
+    return Labelled(
+        table,
+        np.concatenate(res),
+        dict(unproven),
+        empty,
+        cov_calib,
+        jac_calib,
+        None if basis is None else basis.name,
+    )
 
 
 def sigma_along(axis: Array, cov: Array | None) -> Array | None:

@@ -13,6 +13,7 @@ from flapscope.formats.tables import Table
 from flapscope.pipeline.errors import ProcessingError
 from flapscope.pipeline.frames import FramePoints
 from flapscope.pipeline.labelling import Labelled, blade_markers, frame_counts, label_frames, sigma_along
+from flapscope.rotor.axis import AxisEstimate, joint_axis_sensitivity
 from flapscope.rotor.errors import FitError
 from flapscope.rotor.flap import FlapTable, ReferenceHeights, reference_heights
 from flapscope.rotor.hub import HubFrame, build_hub_frame
@@ -23,6 +24,28 @@ from flapscope.rotor.shaft import axis_from_blade_lines
 from flapscope.vision.measure import StereoRig
 
 MIN_REFERENCE_FRAMES = 3
+Array = np.ndarray[Any, np.dtype[np.float64]]
+
+
+def hub_jacobian(hub: HubFrame, jac_rig: Array) -> Array:
+    """(K, 3, P') rig-frame point sensitivities turned into hub coordinates."""
+    return np.asarray(np.einsum("ij,kjp->kip", hub.R_hub_from_rig, jac_rig), dtype=np.float64)
+
+
+def axis_sensitivity(hub: HubFrame, points_rig: PointTable, jac_rig: Array) -> Array:
+    """(3, P') how the hub frame's Z axis turns, in hub coordinates, when the calibration moves
+    by one sigma along each direction: the reference's points move by their sensitivities
+    (``jac_rig`` (K, 3, P')) and the joint axis fit follows to first order
+    (:func:`flapscope.rotor.axis.joint_axis_sensitivity`, on the markers the fit kept).
+
+    The flap's type B part needs it only against the small in-plane offsets between a
+    measurement's points and the reference's (a tilt of Z moves both alike), but it is the
+    frame the flap is defined in, so it is propagated, not assumed away.
+    """
+    used = np.isin(points_rig.marker_id, list(hub.residuals))
+    axis = AxisEstimate(hub.axis_rig, hub.origin_rig_mm, tuple(sorted(hub.residuals)), hub.method)
+    turn = joint_axis_sensitivity(points_rig.select(used), axis, jac_rig[used])
+    return np.asarray(hub.R_hub_from_rig @ turn, dtype=np.float64)
 
 
 @dataclass(frozen=True)
@@ -52,6 +75,7 @@ class ReferenceResult:
             tip_radius_mm=self.hub.tip_radius_mm,
             azimuths_per_rev=self.hub.azimuths_per_rev,
             azimuth0_deg=self.hub.azimuth0_deg,
+            hinge_offset_mm=self.hub.hinge_offset_mm,
         )
 
     @property
@@ -151,7 +175,13 @@ def reference_result(
         point, direction = hub.origin_rig_mm, hub.axis_rig
     assert hub is not None and labelled is not None
     hub_points = hub.points_to_hub(labelled.points)
-    heights = reference_heights(hub_points)
+    jac_hub = axis_factor = None
+    if labelled.jac_calib is not None:
+        jac_hub = hub_jacobian(hub, labelled.jac_calib)
+        axis_factor = axis_sensitivity(hub, labelled.points, labelled.jac_calib)
+    heights = reference_heights(
+        hub_points, jac_hub=jac_hub, calib_name=labelled.calib_name, axis_factor=axis_factor
+    )
     try:
         ll: LeadLagTable | None = lead_lag(
             hub_points,
@@ -159,6 +189,8 @@ def reference_result(
             azimuth0_deg=campaign.azimuth0_deg,
             rotation=rotor.rotation,
             marker_ids=ids_of_blade,
+            jac_hub=jac_hub,
+            calib_name=labelled.calib_name,
         )
     except FitError:
         ll = None

@@ -15,7 +15,7 @@ from flapscope.formats.tables import Table
 from flapscope.pipeline.errors import ProcessingError
 from flapscope.pipeline.frames import FramePoints
 from flapscope.pipeline.labelling import blade_markers, frame_counts, label_frames, sigma_along
-from flapscope.pipeline.reference import ReferenceResult
+from flapscope.pipeline.reference import ReferenceResult, hub_jacobian
 from flapscope.rotor.errors import FitError
 from flapscope.rotor.flap import FlapResult, FlapTable, compute_flap
 from flapscope.rotor.hub import HubFrame
@@ -101,13 +101,19 @@ def session_result(
     bias: bool = True,
     order: int = 4,
     n_boot: int = 100,
+    paper_fit: bool = True,
 ) -> SessionResult:
-    """Flap, mode fits, time laws and lead-lag of a measurement session against the reference."""
+    """Flap, mode fits, time laws and lead-lag of a measurement session against the reference.
+
+    ``n_boot``: bootstrap resamples of each mode fit (0: none); ``paper_fit``: make the
+    paper's free-sine fit of each marker too (:func:`flapscope.analysis.laws.time_laws`).
+    """
     if not frames:
         raise ProcessingError(f"session {session.label!r}: no usable frame")
     hub = reference.hub
     labelled = label_frames(frames, campaign, hub.origin_rig_mm, hub.axis_rig, bias=bias, rig=rig)
     hub_points = hub.points_to_hub(labelled.points)
+    jac_hub = None if labelled.jac_calib is None else hub_jacobian(hub, labelled.jac_calib)
     try:
         flap = compute_flap(
             hub_points,
@@ -115,6 +121,9 @@ def session_result(
             tip_radius_mm=campaign.rotor.tip_radius_mm,
             azimuths_per_rev=campaign.azimuths_per_rev,
             azimuth0_deg=campaign.azimuth0_deg,
+            jac_hub=jac_hub,
+            calib_name=labelled.calib_name,
+            hinge_offset_mm=campaign.rotor.hinge_offset_mm,
         )
     except FitError as exc:
         raise ProcessingError(f"session {session.label!r}: {exc}") from exc
@@ -134,6 +143,8 @@ def session_result(
             rotation=campaign.rotor.rotation,
             marker_ids=ids_of_blade,
             reference=reference.leadlag,
+            jac_hub=jac_hub,
+            calib_name=labelled.calib_name,
         )
     except FitError:
         ll = None
@@ -144,7 +155,11 @@ def session_result(
     )
     counts["warnings"] = [coning] if coning else []
     laws = time_laws(
-        flap, ids_of_blade, azimuths_per_rev=campaign.azimuths_per_rev, azimuth0_deg=campaign.azimuth0_deg
+        flap,
+        ids_of_blade,
+        azimuths_per_rev=campaign.azimuths_per_rev,
+        azimuth0_deg=campaign.azimuth0_deg,
+        paper_fit=paper_fit,
     )
     return SessionResult(
         session.label,

@@ -288,7 +288,8 @@ class RunSummary(FixedColumns):
             "scene": dict(self.scene),
             "sessions": [s.to_dict() for s in self.sessions],
             "cyclic": [
-                {k: v for k, v in c.items() if k != "deltas"} for c in self.cyclic.to_dict()["cyclic"]
+                {k: v for k, v in c.items() if k not in ("deltas", "delta_errors")}
+                for c in self.cyclic.to_dict()["cyclic"]
             ],
             "workers": self.workers,
             "wall_s": self.wall_s,

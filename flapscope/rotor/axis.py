@@ -382,11 +382,51 @@ def fit_axis_joint(
     )
 
 
+def joint_axis_sensitivity(
+    points: PointTable, axis: AxisEstimate, moves: NDArray[np.float64]
+) -> NDArray[np.float64]:
+    """(3, Q): how the joint fit's axis direction turns when the points move by ``moves``.
+
+    points: the points the fit used (rig frame), ``axis`` its solution; moves (K, 3, Q): Q
+    displacement fields of the points (mm). First order at the solution, by implicit
+    differentiation of its normal equations: the residuals' change dr = (dr/dX) dX is
+    fitted by the Gauss-Newton step -(J'J)^-1 J' dr in the same parameters (direction,
+    point, per-marker height and radius) and scaling as :func:`fit_axis_joint`'s last
+    pass (its robust loss is quadratic for the small residuals of an accepted fit).
+    """
+    ids = points.marker_ids()
+    lookup = {m: i for i, m in enumerate(ids)}
+    idx = np.array([lookup[int(m)] for m in points.marker_id], dtype=np.int64)
+    prob = _JointProblem(points.xyz_mm, idx, len(ids), axis)
+    start = marker_residuals(points, axis.direction, axis.point_mm)
+    x = np.concatenate([np.zeros(4), [start[m][0] for m in ids], [start[m][1] for m in ids]])
+    n, c, _ = prob.axis(x)
+    d = points.xyz_mm - c
+    a = d @ n
+    radial = d - np.outer(a, n)
+    u = radial / np.maximum(np.linalg.norm(radial, axis=1, keepdims=True), 1e-300)
+    if points.cov_mm2 is not None:
+        prob.sa = np.sqrt(np.maximum(np.einsum("i,kij,j->k", n, points.cov_mm2, n), 1e-12))
+        prob.sr = np.sqrt(np.maximum(np.einsum("ki,kij,kj->k", u, points.cov_mm2, u), 1e-12))
+    else:
+        ra, rr = prob.raw(x)
+        prob.sa = np.full(len(points), max(_mad_sigma(ra), 1e-9))
+        prob.sr = np.full(len(points), max(_mad_sigma(rr), 1e-9))
+    jac = prob.jac(x)
+    mv = np.asarray(moves, dtype=np.float64)
+    dr = np.concatenate(
+        [np.einsum("i,kiq->kq", n, mv) / prob.sa[:, None], np.einsum("ki,kiq->kq", u, mv) / prob.sr[:, None]]
+    )
+    dx = -np.linalg.lstsq(jac, dr, rcond=None)[0]
+    return np.asarray(np.outer(prob.e1, dx[0]) + np.outer(prob.e2, dx[1]), dtype=np.float64)
+
+
 __all__ = [
     "AxisEstimate",
     "JointAxisFit",
     "combine_axes_kmeans",
     "fit_axis_joint",
+    "joint_axis_sensitivity",
     "kmeans",
     "marker_residuals",
     "mean_axis",

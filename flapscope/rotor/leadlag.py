@@ -5,6 +5,11 @@ flap. For each frame (revolution, azimuth index) the blade line is the total-lea
 squares line through the markers' hub XY, pointed outwards; its polar angle theta
 (about +Z, from X) is compared with the nominal theta = +psi (ccw) or -psi (cw). The
 lead-lag angle is positive in the direction of rotation (the blade leads).
+
+Its uncertainty (:mod:`flapscope.uncertainty`): the scatter over revolutions (type A) and,
+given each point's calibration sensitivity, the calibration's (type B) through the line
+fit, both minus the reference's. A calibration error that turns the whole rotor in the
+hub frame turns the reference alike and cancels.
 """
 
 from __future__ import annotations
@@ -22,6 +27,7 @@ from flapscope.rotor.errors import FitError
 from flapscope.rotor.hub import rotation_sign
 from flapscope.rotor.points import PointTable
 from flapscope.rotor.stats import sigma_clip
+from flapscope.uncertainty import CALIBRATION, SCATTER, Errors, Part, digest, scatter_factor
 
 
 @dataclass(frozen=True)
@@ -32,7 +38,8 @@ class LeadLagTable(FixedColumns):
     lag_std_deg (scatter of the kept, 0 for one), n_used, n_rejected: (A,) arrays.
     sample_revolution, sample_azimuth_index, sample_lag_deg, sample_used: (F,) arrays,
     one per frame with enough markers. relative_to_reference: True when a reference
-    session's per-azimuth mean was subtracted. Its table is leadlag.csv, one row per azimuth.
+    session's per-azimuth mean was subtracted. errors: the angles' errors (None: none
+    computed). Its table is leadlag.csv, one row per azimuth.
     """
 
     KIND: ClassVar[str] = "leadlag"
@@ -48,6 +55,12 @@ class LeadLagTable(FixedColumns):
         Column("lag_std_deg", "deg", "standard deviation (ddof 1) of the kept revolutions' angle; 0 for one"),
         Column("n_used", "", "revolutions kept by the 2-sigma rejection"),
         Column("n_rejected", "", "revolutions rejected by it"),
+        Column(
+            "lag_u95_deg",
+            "deg",
+            "lag_deg's expanded uncertainty at 95 %: its scatter over the revolutions and the reference's "
+            "(type A) and the calibration's (type B); empty when unknown (one revolution)",
+        ),
     )
 
     azimuth_index: NDArray[np.int64]
@@ -61,6 +74,13 @@ class LeadLagTable(FixedColumns):
     sample_lag_deg: NDArray[np.float64]
     sample_used: NDArray[np.bool_]
     relative_to_reference: bool
+    errors: Errors | None = None
+
+    def u95(self) -> NDArray[np.float64]:
+        """(A,) each angle's expanded uncertainty at 95 % (NaN unknown or without errors)."""
+        if self.errors is None:
+            return np.full(self.lag_deg.size, np.nan)
+        return self.errors.budget().u95
 
     def to_dict(self) -> dict[str, Any]:
         return {
@@ -77,6 +97,8 @@ class LeadLagTable(FixedColumns):
                 "used": [bool(u) for u in self.sample_used],
             },
             "relative_to_reference": self.relative_to_reference,
+            "lag_u95_deg": [None if not np.isfinite(v) else float(v) for v in self.u95()],
+            "errors": None if self.errors is None else self.errors.to_dict(),
         }
 
     @classmethod
@@ -95,6 +117,7 @@ class LeadLagTable(FixedColumns):
             sample_lag_deg=np.array(s["lag_deg"], dtype=np.float64),
             sample_used=np.array(s["used"], dtype=np.bool_),
             relative_to_reference=bool(data["relative_to_reference"]),
+            errors=None if data.get("errors") is None else Errors.from_dict(data["errors"]),
         )
 
     @classmethod
@@ -106,6 +129,7 @@ class LeadLagTable(FixedColumns):
 
     def rows(self) -> list[Row]:
         """leadlag.csv: one row per azimuth."""
+        u95 = self.u95()
         return [
             {
                 "azimuth_index": int(self.azimuth_index[i]),
@@ -114,9 +138,32 @@ class LeadLagTable(FixedColumns):
                 "lag_std_deg": float(self.lag_std_deg[i]),
                 "n_used": int(self.n_used[i]),
                 "n_rejected": int(self.n_rejected[i]),
+                "lag_u95_deg": float(u95[i]) if np.isfinite(u95[i]) else None,
             }
             for i in range(self.azimuth_index.size)
         ]
+
+
+def blade_line_sensitivity_deg(
+    xy_mm: NDArray[np.float64], moves_xy: NDArray[np.float64]
+) -> NDArray[np.float64]:
+    """(Q,) deg: how :func:`blade_line_angle_deg` turns when the (n, 2) points move by (n, 2, Q).
+
+    First order: sum_j rho_j (nu . d_j) / sum_j rho_j^2, rho_j the points' positions along the
+    line from their centroid and nu its normal (the line's direction turned +90 deg).
+    """
+    p = np.asarray(xy_mm, dtype=np.float64)
+    centred = p - p.mean(axis=0)
+    _, _, vt = np.linalg.svd(centred, full_matrices=False)
+    d = vt[0]
+    if float(d @ p.mean(axis=0)) < 0.0:
+        d = -d
+    nu = np.array([-d[1], d[0]])
+    rho = centred @ d
+    den = float(rho @ rho)
+    if den == 0.0:
+        return np.zeros(moves_xy.shape[2])
+    return np.asarray(np.degrees(np.einsum("j,i,jiq->q", rho, nu, moves_xy) / den), dtype=np.float64)
 
 
 def blade_line_angle_deg(xy_mm: NDArray[np.float64]) -> float:
@@ -148,8 +195,13 @@ def lead_lag(
     min_markers: int = 2,
     k_sigma: float = 2.0,
     max_iter: int | None = 1,
+    jac_hub: NDArray[np.float64] | None = None,
+    calib_name: str | None = None,
 ) -> LeadLagTable:
     """Lead-lag angles (deg) per azimuth from HUB-frame points of one blade's markers.
+
+    ``jac_hub`` (K, 3, P'), ``calib_name``: each point's one-sigma calibration moves in hub
+    coordinates, for the calibration's part of the errors (with a reference that has it).
 
     marker_ids: the blade's markers (default: all). A frame with fewer than
     ``min_markers`` markers is skipped. With ``reference`` (the reference session's
@@ -158,11 +210,13 @@ def lead_lag(
     FitError ``too_few_points`` when no frame has enough markers.
     """
     sign = rotation_sign(rotation)
-    pts = (
-        points_hub
+    keep_pts = (
+        np.ones(len(points_hub), dtype=np.bool_)
         if marker_ids is None
-        else points_hub.select(np.isin(points_hub.marker_id, list(marker_ids)))
+        else np.isin(points_hub.marker_id, list(marker_ids))
     )
+    pts = points_hub.select(keep_pts)
+    jac = None if jac_hub is None or calib_name is None else jac_hub[keep_pts]
     if len(pts) == 0:
         raise FitError("too_few_points", "no points of the blade's markers")
     keys = np.column_stack([pts.revolution, pts.azimuth_index])
@@ -173,6 +227,7 @@ def lead_lag(
     revs: list[int] = []
     azs: list[int] = []
     lags: list[float] = []
+    sens: list[NDArray[np.float64]] = []
     step = 360.0 / azimuths_per_rev
     for g in range(uniq.shape[0]):
         sel = inverse == g
@@ -182,6 +237,8 @@ def lead_lag(
         if reference is not None and az not in ref_mean:
             continue
         theta = blade_line_angle_deg(pts.xyz_mm[sel, :2])
+        if jac is not None:
+            sens.append(sign * blade_line_sensitivity_deg(pts.xyz_mm[sel, :2], jac[sel, :2, :]))
         lag = float(wrap_deg(sign * theta - (azimuth0_deg + az * step)))
         if reference is not None:
             lag = float(wrap_deg(lag - ref_mean[az]))
@@ -196,6 +253,8 @@ def lead_lag(
     s_used = np.zeros(s_lag.size, dtype=np.bool_)
     az_out = np.unique(s_az)
     mean, std, n_used, n_rej = [], [], [], []
+    revs_all = np.unique(s_rev)
+    cols, vals, infl, b_rows = [], [], [], []
     for a in az_out:
         idx = np.flatnonzero(s_az == a)
         c = sigma_clip(s_lag[idx], k_sigma=k_sigma, max_iter=max_iter)
@@ -204,6 +263,23 @@ def lead_lag(
         std.append(c.std)
         n_used.append(c.n_used)
         n_rej.append(c.n_rejected)
+        kept = idx[c.used]
+        cols.append(np.searchsorted(revs_all, s_rev[kept]))
+        vals.append(s_lag[kept])
+        infl.append(c.se * np.sqrt(c.n_used) / c.std if c.std > 0.0 else 1.0)
+        if sens:
+            b_rows.append(np.mean([sens[k] for k in kept], axis=0))
+    factor, dof, unknown = scatter_factor(cols, vals, revs_all.size, inflation=infl)
+    parts = [Part.type_a(f"{SCATTER}:lag:" + digest(np.array(mean), az_out), factor, dof, unknown)]
+    if b_rows and calib_name is not None:
+        parts.append(Part.type_b(calib_name, np.array(b_rows), CALIBRATION))
+    errors = Errors(az_out.size, tuple(parts))
+    if reference is not None and reference.errors is not None:
+        ref_idx = {int(a): i for i, a in enumerate(reference.azimuth_index)}
+        ref_err = reference.errors.select(np.array([ref_idx[int(a)] for a in az_out], dtype=np.int64))
+        if not b_rows:
+            ref_err = Errors(ref_err.n, tuple(p for p in ref_err.parts if p.kind == "A"))
+        errors = errors.add(ref_err, sign=-1.0)
     return LeadLagTable(
         azimuth_index=az_out.astype(np.int64),
         azimuth_deg=(azimuth0_deg + az_out * step).astype(np.float64),
@@ -216,4 +292,5 @@ def lead_lag(
         sample_lag_deg=s_lag,
         sample_used=s_used,
         relative_to_reference=reference is not None,
+        errors=errors,
     )

@@ -18,6 +18,11 @@ samples), rather than std / sqrt(n_used), which understates it by about 20 % (si
 pass) to 40 % (converged). The formula is asymptotic: for Gaussian samples and a single
 pass (Monte Carlo, 3000 trials) it overstates the true standard error by about 35 % at
 n = 10, 22 % at n = 20 and 7 % at n = 100 revolutions, i.e. it errs on the safe side.
+Where no pass can reject anything (n <= 5 samples at k = 2: none can lie more than
+(n - 1) / sqrt(n) standard deviations from the mean) the estimator is the plain mean and
+se is std / sqrt(n) exactly. With Student's t at n_used - 1 degrees of freedom the 95 %
+interval mean +- t se then holds the true mean 95.0-95.5 % of the time for n = 2-6 and
+94-96 % for n = 10-100 (Monte Carlo, 6000 Gaussian trials each).
 """
 
 from __future__ import annotations
@@ -139,7 +144,13 @@ def sigma_clip(
     mean = float(kept.mean())
     std = float(kept.std(ddof=1)) if n >= 2 else 0.0
     se = std / math.sqrt(n)
-    if math.isfinite(threshold) and std > 0.0:
+    # No sample of n can lie more than (n - 1) / sqrt(n) sample deviations from the mean
+    # (n <= 5 at 2 sigma): no pass can reject, the estimator is the plain mean and
+    # std / sqrt(n) is its exact standard error (with n - 1 degrees of freedom). The
+    # sandwich below would read the untouched sample as a truncated one and overstate
+    # it by 37-50 % (intervals that hold the truth 98-99 % of the time instead of 95 %).
+    impossible = (v.size - 1) / math.sqrt(v.size) <= k_sigma
+    if math.isfinite(threshold) and std > 0.0 and not impossible:
         c = _threshold_in_sigma(threshold / std)
         if c is not None:
             d = n / v.size - 2.0 * c * math.exp(-0.5 * c * c) / math.sqrt(2.0 * math.pi)

@@ -24,6 +24,7 @@ derivatives come from ``cv2.projectPoints``, for all N points of a frame at once
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
 from functools import lru_cache
 
 import cv2
@@ -32,6 +33,7 @@ from numpy.typing import NDArray
 
 from flapscope.formats import Calibration, CameraModel
 from flapscope.formats.models import ParameterCovariance
+from flapscope.uncertainty import calibration_basis, digest
 from flapscope.vision.triangulate import triangulate_points
 
 F64 = NDArray[np.float64]
@@ -221,3 +223,51 @@ def calibration_point_covariance(
     )
     out = jac @ cov_p.array @ jac.transpose(0, 2, 1)
     return np.asarray(0.5 * (out + out.transpose(0, 2, 1)), dtype=np.float64)
+
+
+@dataclass(frozen=True)
+class CalibrationBasis:
+    """A calibration's uncertainty as P' independent one-sigma directions of its parameters.
+
+    parameters: the covariance's names; basis (P, P'): L with L L' = Sigma_p
+    (:func:`flapscope.uncertainty.calibration_basis`); name: the identity of the type B part
+    it gives every estimate made with this calibration ("calibration:<digest of the
+    calibration and its covariance>"), so that two results of one calibration share it.
+    """
+
+    parameters: tuple[str, ...]
+    basis: F64
+    name: str
+
+    @property
+    def size(self) -> int:
+        """P', the number of independent directions."""
+        return int(self.basis.shape[1])
+
+    @classmethod
+    def of(cls, calibration: Calibration) -> CalibrationBasis | None:
+        """The calibration's basis, or None when it has no covariance."""
+        cov = calibration.covariance
+        if cov is None:
+            return None
+        values = parameter_vector(calibration, cov.parameters)
+        name = "calibration:" + digest(values, cov.array, ",".join(cov.parameters))
+        return cls(tuple(cov.parameters), calibration_basis(cov.array), name)
+
+
+def point_sensitivity(
+    uv_left: F64,
+    uv_right: F64,
+    calibration: Calibration,
+    basis: CalibrationBasis,
+    *,
+    xyz: F64 | None = None,
+    sigma_px: F64 | float | None = None,
+) -> F64:
+    """(N, 3, P') mm: how each triangulated point (rig frame) moves for a one-sigma move of the
+    calibration along each of ``basis``'s directions: dX/dp L. Arguments as
+    :func:`calibration_point_covariance`; the product of a row with itself is its covariance."""
+    jac = point_parameter_jacobian(
+        uv_left, uv_right, calibration, basis.parameters, xyz=xyz, sigma_px=sigma_px
+    )
+    return np.asarray(jac @ basis.basis, dtype=np.float64)

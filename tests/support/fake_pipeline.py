@@ -20,7 +20,7 @@ from flapscope.analysis.cyclic_results import CyclicResults
 from flapscope.analysis.laws import TimeLaws
 from flapscope.analysis.modes import ModeSet
 from flapscope.formats import Calibration, CalibrationImages, Campaign, Session
-from flapscope.formats.exports import FLAP_COLUMNS
+from flapscope.formats.exports import FLAP_SPEC_COLUMNS
 from flapscope.formats.images import ImageError, decode_image
 from flapscope.formats.parse import parse_calibration
 from flapscope.formats.tables import Table
@@ -143,12 +143,27 @@ def _column(rows: Sequence[dict[str, Any]], key: str) -> list[Any]:
     return [r[key] for r in rows]
 
 
+def _errors(n: int, name: str = "stand-in", *, u: float = 0.1) -> dict[str, Any]:
+    """flapscope.uncertainty.Errors.to_dict() of n estimates: a scatter and a reference part,
+    two columns each, 3 dof (the real one's shape; flapscope.uncertainty)."""
+    part = {"kind": "A", "factor": [[u, 0.0] for _ in range(n)], "dof": [3.0] * n, "unknown": [False] * n}
+    return {
+        "n": n,
+        "parts": [
+            {"name": f"scatter:{name}", "source": "scatter", **part},
+            {"name": "reference:stand-in", "source": "reference", **part},
+        ],
+    }
+
+
 def _flap_table(rows: Sequence[dict[str, Any]], tip_radius_mm: float) -> FlapTable:
     data: dict[str, Any] = {"tip_radius_mm": tip_radius_mm}
-    for c in FLAP_COLUMNS:
+    for c in FLAP_SPEC_COLUMNS:
         data[c] = _column(rows, c)
     data["flap_se_mm"] = [0.1 for _ in rows]
     data["flap_se_prop_mm"] = [0.05 for _ in rows]
+    data["hinge_offset_mm"] = 150.0
+    data["errors"] = _errors(len(rows))
     return FlapTable.from_dict(data)
 
 
@@ -214,6 +229,7 @@ def _mode_fit(a: int, deg: float, here: list[dict[str, Any]], hinge: float) -> d
         "flap_mm": h,
         "residuals_mm": [0.0 for _ in here],
         "coef_cov": [[0.01 if i == j else 0.0 for j in range(ORDER + 1)] for i in range(ORDER + 1)],
+        "errors": _errors(ORDER + 1, f"mode{a}", u=0.05),
     }
 
 
@@ -238,6 +254,14 @@ def _law(marker_id: int, r_mm: float, r_over_R: float, revolutions: list[int], m
                     "b_sin_se_mm": 0.1,
                     "amplitude_se_mm": 0.1,
                     "phase_se_deg": 1.0,
+                    "a_cos_u95_mm": 0.3,
+                    "b_sin_u95_mm": 0.3,
+                    "amplitude_u95_mm": 0.3,
+                    "phase_u95_deg": 3.0,
+                    "noise_floor_mm": 0.4,
+                    "significant": True,
+                    "dof": 3.0,
+                    "dominant": "scatter",
                 }
             ],
             "rms_mm": 0.2,
@@ -245,6 +269,9 @@ def _law(marker_id: int, r_mm: float, r_over_R: float, revolutions: list[int], m
             "n_rejected": 0,
             "dof": n - 3,
             "cond": 1.5,
+            "offset_u95_mm": 0.03,
+            "order": 1,
+            "errors": _errors(3, f"law{marker_id}", u=0.1),
         },
         "series": {
             "flap_mm": [float(i % m) for i in range(n)],
@@ -427,6 +454,7 @@ class SessionResult:
                     "used": [True for _ in self.revolutions for _ in azimuths],
                 },
                 "relative_to_reference": True,
+                "errors": _errors(len(azimuths), "lag", u=0.01),
             }
         )
 
@@ -517,6 +545,12 @@ def _sine_fit(amplitude: float, n: int) -> dict[str, Any]:
         "n_points": n,
         "dof": n - 3,
         "weighted": False,
+        "amplitude_u95_mm": 0.3,
+        "phase_u95_deg": 3.0,
+        "offset_u95_mm": 0.3,
+        "noise_floor_mm": 0.4,
+        "significant": amplitude > 0.4,
+        "errors": _errors(3, "sine", u=0.1),
     }
 
 
@@ -553,7 +587,14 @@ def cyclic_deltas(campaign: Campaign, results: Sequence[tuple[Session, FlapTable
             there = [r["flap_mm"] for r in theirs if r["azimuth_index"] == a] or [0.0]
             d = float(np.mean(here) - np.mean(there))
             deltas.append(
-                {"azimuth_index": a, "azimuth_deg": deg, "delta_mm": d, "delta_se_mm": 0.1, "fit_mm": d}
+                {
+                    "azimuth_index": a,
+                    "azimuth_deg": deg,
+                    "delta_mm": d,
+                    "delta_se_mm": 0.1,
+                    "fit_mm": d,
+                    "delta_u95_mm": 0.3,
+                }
             )
         amplitude = max((abs(d["delta_mm"]) for d in deltas), default=0.0)
         markers = sorted({r["marker_id"] for r in mine})
@@ -565,6 +606,7 @@ def cyclic_deltas(campaign: Campaign, results: Sequence[tuple[Session, FlapTable
                 "r_over_R": 0.7,
                 "fit": _sine_fit(amplitude, len(deltas)),
                 "deltas": deltas,
+                "delta_errors": _errors(len(deltas), "delta"),
                 "per_marker": [
                     {
                         "marker_id": m,
@@ -576,6 +618,7 @@ def cyclic_deltas(campaign: Campaign, results: Sequence[tuple[Session, FlapTable
                             "azimuth_deg": [d["azimuth_deg"] for d in deltas],
                             "delta_mm": [d["delta_mm"] for d in deltas],
                             "delta_se_mm": [d["delta_se_mm"] for d in deltas],
+                            "errors": _errors(len(deltas), f"delta{m}"),
                         },
                     }
                     for m in markers

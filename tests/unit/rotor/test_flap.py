@@ -13,6 +13,7 @@ import json
 
 import numpy as np
 import pytest
+from scipy import stats
 from support.rotor_rig import Rig, reference_shape
 
 from flapscope.rotor.errors import FitError
@@ -77,22 +78,55 @@ def test_flap_matches_truth_within_its_uncertainty(
     assert np.all(t.n_used + t.n_rejected == 20)
 
 
-def test_rows_are_exactly_the_spec_columns(sessions: tuple[HubFrame, PointTable, PointTable]) -> None:
+def test_rows_are_the_spec_columns_then_the_uncertainty(
+    sessions: tuple[HubFrame, PointTable, PointTable],
+) -> None:
     hub, ref, meas = sessions
     t = flap_from_rig(hub, ref, meas).table
     rows = t.rows()
     assert all(tuple(r) == FLAP_CSV_COLUMNS for r in rows)
     assert tuple(c.name for c in t.columns()) == FLAP_CSV_COLUMNS
+    # formats.md's nine, then the two added at the end (docs/formats.md).
     assert FLAP_CSV_COLUMNS == (
         "azimuth_index", "azimuth_deg", "marker_id", "r_mm", "r_over_R",
-        "flap_mm", "flap_std_mm", "n_used", "n_rejected",
+        "flap_mm", "flap_std_mm", "n_used", "n_rejected", "flap_u_mm", "flap_u95_mm",
     )  # fmt: skip
+    # No calibration covariance: u is the scatter's with the reference's (flap_se_mm), and
+    # U95 = t(dof) u, dof (Welch-Satterthwaite) between the smaller part's and the two's sum:
+    # 20 revolutions measured and 10 of the reference, each less one and less its rejections.
+    ref_used = {(int(a), int(m)): int(n) for a, m, n in zip(*_ref_counts(hub, ref), strict=True)}
+    for r, full, se in zip(rows, t.full().rows(), t.flap_se_mm, strict=True):
+        assert r["flap_u_mm"] == pytest.approx(se, rel=1e-12)
+        nu_ref = ref_used[(r["azimuth_index"], r["marker_id"])] - 1
+        assert min(r["n_used"] - 1, nu_ref) <= full["flap_dof"] <= r["n_used"] - 1 + nu_ref
+        assert r["flap_u95_mm"] == pytest.approx(stats.t.ppf(0.975, full["flap_dof"]) * se, rel=1e-12)
+        assert full["flap_dominant"] in ("scatter", "reference") and full["flap_u_calibration_mm"] is None
     keys = [(r["azimuth_index"], r["marker_id"]) for r in rows]
     assert keys == sorted(keys)
     assert rows[17 * 5]["azimuth_deg"] == 100.0  # azimuth index 5 at 5 * 20 deg
     back = FlapTable.from_rows(json.loads(json.dumps(rows, allow_nan=False)), tip_radius_mm=2100.0)
     assert np.array_equal(back.flap_mm, t.flap_mm) and np.array_equal(back.n_used, t.n_used)
     json.dumps(t.to_dict(), allow_nan=False)
+
+
+def _ref_counts(hub: HubFrame, ref: PointTable) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    h = reference_heights(hub.points_to_hub(ref))
+    return h.azimuth_index, h.marker_id, h.n_used
+
+
+def test_one_revolution_has_an_unknown_uncertainty_never_zero(rig: Rig) -> None:
+    # A row of one revolution (a frame missing at the others) has no scatter to go by.
+    pts = PointTable([0, 1, 2, 0], [3, 3, 3, 4], [1, 1, 1, 1], [[600.0, 0, 1.0], [600.0, 0, 1.2],
+                     [600.0, 0, 0.9], [600.0, 0, 2.0]])  # fmt: skip
+    ref = reference_heights(pts)
+    meas = PointTable([0, 1, 0], [3, 3, 4], [1, 1, 1], [[600.0, 0, 3.0], [600.0, 0, 3.4], [600.0, 0, 5.0]])
+    t = compute_flap(meas, ref, tip_radius_mm=2100.0, azimuths_per_rev=18).table
+    rows = {r["azimuth_index"]: r for r in t.rows()}
+    assert rows[4]["n_used"] == 1 and rows[4]["flap_std_mm"] == 0.0
+    assert rows[4]["flap_u_mm"] is None and rows[4]["flap_u95_mm"] is None  # empty cells: unknown
+    assert rows[3]["flap_u_mm"] > 0.0 and rows[3]["flap_u95_mm"] > rows[3]["flap_u_mm"]
+    full = {r["azimuth_index"]: r for r in t.full().rows()}
+    assert full[4]["flap_dominant"] is None and full[4]["flap_dof"] is None
 
 
 def test_azimuth_deg_follows_azimuth0(rig: Rig) -> None:

@@ -1,0 +1,588 @@
+"""The uncertainty budget of every published number: type A, type B, combined and expanded.
+
+Every estimate Flapscope publishes (a flap, a mode value at a station, a harmonic, a
+cyclic delta, a lead-lag angle) is a function of the samples it came from. Its error is
+written as a sum of *parts*, each a linear factor over some independent unit random
+variables (GUM, JCGM 100:2008, and its supplement 2 for vector quantities):
+
+    error = sum over parts p of F_p z_p,   z_p ~ N(0, I)   (F_p: (n, q_p), one row an estimate)
+
+- type A parts come from the scatter of repeated observations: the columns of a flap's
+  scatter factor are the revolutions (column r: revolution r's deviation from the mean,
+  over sqrt(n (n - 1)), so F F' is the sample covariance of the mean), with the degrees
+  of freedom n - 1; an estimate made of one revolution has an *unknown* type A part
+  (never 0), and so has every estimate that depends on it;
+- type B parts come from a model's covariance: the calibration's parameter covariance
+  Sigma_p = L L' through the point Jacobians dX/dp (flapscope.vision.calibration_uncertainty),
+  the hub frame and the flap definition (point minus the reference), column i the
+  effect of a one-sigma move along L's column i; infinite degrees of freedom.
+
+Two estimates whose parts have the same ``name`` share those random variables: the flaps
+of one campaign's sessions share their reference's scatter and the calibration, so a
+difference between them (a cyclic delta, a comparison) subtracts those factors before
+squaring and what they share cancels. Parts of different names are independent.
+
+Everything downstream of the flap table is linear in it or nearly so: mode
+coefficients and station values (:meth:`Errors.linear` with the fit's operator), harmonic
+cos/sin components, cyclic deltas and their sine fit; amplitudes and phases are first-order
+(delta method) functions of a (cos, sin) pair (:func:`amplitude_phase_errors`).
+
+:meth:`Errors.budget` gives, per estimate, the standard uncertainty u (the root sum of
+squares of the parts), its type A and type B parts, the effective degrees of freedom
+(Welch-Satterthwaite), the coverage factor k95 (Student's t at those degrees of freedom),
+the expanded U95 = k95 u and which source dominates. The general functions
+:func:`combine`, :func:`welch_satterthwaite`, :func:`coverage_factor` and :func:`expand`
+take plain arrays of parts, for any result that keeps its own (see docs/uncertainty.md).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import math
+from collections.abc import Iterable, Mapping, Sequence
+from dataclasses import dataclass
+from typing import Any, Literal
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+from scipy import stats
+
+F64 = NDArray[np.float64]
+Kind = Literal["A", "B"]
+LEVEL = 0.95
+
+#: The sources a budget names, in the order a table lists them.
+SCATTER = "scatter"  # type A: the session's own revolutions
+REFERENCE = "reference"  # type A: the reference session's revolutions (the zero of flap)
+CALIBRATION = "calibration"  # type B: the calibration's parameter covariance
+
+
+def coverage_factor(dof: ArrayLike, level: float = LEVEL) -> F64:
+    """Student's t quantile (1 + level) / 2 at ``dof`` degrees of freedom (inf: the normal's).
+
+    NaN where dof is NaN or below 1 (too few observations to say).
+    """
+    d = np.asarray(dof, dtype=np.float64)
+    out = np.full(d.shape, np.nan)
+    ok = np.isfinite(d) & (d >= 1.0)
+    q = 0.5 * (1.0 + level)
+    out[ok] = stats.t.ppf(q, d[ok])
+    out[np.isinf(d) & (d > 0)] = stats.norm.ppf(q)
+    return out
+
+
+def combine(u_parts: ArrayLike, axis: int = 0) -> F64:
+    """The root sum of squares of independent standard uncertainties along ``axis``."""
+    u = np.asarray(u_parts, dtype=np.float64)
+    return np.asarray(np.sqrt(np.sum(u * u, axis=axis)), dtype=np.float64)
+
+
+def welch_satterthwaite(u_parts: ArrayLike, dof_parts: ArrayLike, axis: int = 0) -> F64:
+    """Effective degrees of freedom u^4 / sum(u_i^4 / nu_i) of independent parts along ``axis``.
+
+    A part with infinite dof adds nothing to the denominator; all parts zero gives inf.
+    """
+    u = np.asarray(u_parts, dtype=np.float64)
+    nu = np.asarray(dof_parts, dtype=np.float64)
+    total = np.sum(u * u, axis=axis) ** 2
+    with np.errstate(divide="ignore", invalid="ignore"):
+        terms = np.where(u > 0.0, u**4 / nu, 0.0)
+        den = np.sum(terms, axis=axis)
+        out = np.where(den > 0.0, total / den, np.inf)
+    return np.asarray(out, dtype=np.float64)
+
+
+def expand(u: ArrayLike, dof: ArrayLike, level: float = LEVEL) -> F64:
+    """The expanded uncertainty k u, k = :func:`coverage_factor` (NaN where either is unknown)."""
+    return np.asarray(coverage_factor(dof, level) * np.asarray(u, dtype=np.float64), dtype=np.float64)
+
+
+def digest(*arrays: ArrayLike | str) -> str:
+    """A short hex digest of arrays (their float64 bytes) and texts: a part's identity."""
+    h = hashlib.sha256()
+    for a in arrays:
+        if isinstance(a, str):
+            h.update(a.encode())
+        else:
+            h.update(np.ascontiguousarray(np.asarray(a, dtype=np.float64)).tobytes())
+    return h.hexdigest()[:16]
+
+
+@dataclass(frozen=True)
+class Part:
+    """One source of a vector's error: error_part = factor @ z, z ~ N(0, I_q).
+
+    name: identity of the random variables z (parts of one name in two vectors are the
+    same z). kind: ``A`` or ``B``. source: what the budget calls it (:data:`SCATTER`,
+    :data:`REFERENCE`, :data:`CALIBRATION`). factor (n, q) in the estimates' unit. dof (n,):
+    degrees of freedom of each estimate's part (inf for type B). unknown (n,) bool: the part
+    exists but its size is not known (one revolution): every estimate it touches is unknown.
+    """
+
+    name: str
+    kind: Kind
+    source: str
+    factor: F64
+    dof: F64
+    unknown: NDArray[np.bool_]
+
+    def __post_init__(self) -> None:
+        f = np.asarray(self.factor, dtype=np.float64)
+        if f.ndim != 2:
+            raise ValueError(f"Part {self.name!r}: factor must be (n, q), got shape {f.shape}")
+        n = f.shape[0]
+        d = np.broadcast_to(np.asarray(self.dof, dtype=np.float64), (n,)).copy()
+        u = np.broadcast_to(np.asarray(self.unknown, dtype=np.bool_), (n,)).copy()
+        if self.kind not in ("A", "B"):
+            raise ValueError(f"Part {self.name!r}: kind must be 'A' or 'B', not {self.kind!r}")
+        if not np.all(np.isfinite(f)):
+            raise ValueError(f"Part {self.name!r}: factor holds NaN or infinite values")
+        object.__setattr__(self, "factor", f)
+        object.__setattr__(self, "dof", d)
+        object.__setattr__(self, "unknown", u)
+
+    @property
+    def n(self) -> int:
+        return int(self.factor.shape[0])
+
+    @classmethod
+    def type_a(
+        cls, name: str, factor: ArrayLike, dof: ArrayLike, unknown: ArrayLike = False, source: str = SCATTER
+    ) -> Part:
+        """A type A part: ``dof`` and ``unknown`` (scalars or (n,)) broadcast over the rows."""
+        f = np.asarray(factor, dtype=np.float64)
+        n = f.shape[0]
+        d = np.broadcast_to(np.asarray(dof, dtype=np.float64), (n,)).copy()
+        u = np.broadcast_to(np.asarray(unknown, dtype=np.bool_), (n,)).copy()
+        return cls(name, "A", source, f, d, u)
+
+    @classmethod
+    def type_b(cls, name: str, factor: ArrayLike, source: str = CALIBRATION) -> Part:
+        """A type B part: infinite degrees of freedom, known everywhere."""
+        f = np.asarray(factor, dtype=np.float64)
+        return cls(name, "B", source, f, np.full(f.shape[0], np.inf), np.zeros(f.shape[0], dtype=np.bool_))
+
+    def u(self) -> F64:
+        """(n,) each estimate's standard uncertainty from this part (NaN where unknown)."""
+        out = np.sqrt(np.sum(self.factor**2, axis=1))
+        return np.asarray(np.where(self.unknown, np.nan, out), dtype=np.float64)
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "name": self.name,
+            "kind": self.kind,
+            "source": self.source,
+            "factor": self.factor.tolist(),
+            "dof": [None if not math.isfinite(v) else float(v) for v in self.dof],
+            "unknown": [bool(v) for v in self.unknown],
+        }
+
+    @classmethod
+    def from_dict(cls, data: Mapping[str, Any], n: int) -> Part:
+        q = len(data["factor"][0]) if data["factor"] else 0
+        factor = np.array(data["factor"], dtype=np.float64).reshape(n, q)
+        dof = np.array([math.inf if v is None else float(v) for v in data["dof"]], dtype=np.float64)
+        kind: Kind = "A" if data["kind"] == "A" else "B"
+        return cls(
+            str(data["name"]),
+            kind,
+            str(data["source"]),
+            factor,
+            dof,
+            np.array(data["unknown"], dtype=np.bool_),
+        )
+
+
+@dataclass(frozen=True)
+class Budget:
+    """Per estimate (n,): the standard uncertainty and its parts, dof, k95, U95, what dominates.
+
+    u: combined standard uncertainty; u_a, u_b: its type A and type B parts; by_source:
+    each source's part; dof: Welch-Satterthwaite effective degrees of freedom (inf when
+    only type B); k95: the coverage factor; u95 = k95 u. NaN (and dominant None) where an
+    unknown part touches the estimate. dominant: the source with the largest part.
+    """
+
+    u: F64
+    u_a: F64
+    u_b: F64
+    dof: F64
+    k95: F64
+    u95: F64
+    dominant: tuple[str | None, ...]
+    by_source: Mapping[str, F64]
+
+    def __len__(self) -> int:
+        return int(self.u.size)
+
+    def at(self, i: int) -> dict[str, Any]:
+        """Estimate i's budget as JSON-safe scalars (None for unknown or infinite)."""
+
+        def f(v: float) -> float | None:
+            return float(v) if math.isfinite(v) else None
+
+        return {
+            "u": f(self.u[i]),
+            "u_a": f(self.u_a[i]),
+            "u_b": f(self.u_b[i]),
+            "dof": f(self.dof[i]),
+            "k95": f(self.k95[i]),
+            "u95": f(self.u95[i]),
+            "dominant": self.dominant[i],
+            "by_source": {k: f(v[i]) for k, v in self.by_source.items()},
+        }
+
+
+def _mixed_dof(contrib: F64, dof: F64) -> F64:
+    """(k,) the degrees of freedom of combinations of estimates of one part: the mean of their
+    dofs weighted by each one's contribution to the variance (inf where nothing contributes).
+
+    A part's columns are shared random variables (a session's revolutions), so a
+    combination's variance is estimated from the same revolutions as each estimate's: a
+    mode value over 17 markers or a sine fit over 18 azimuths of 4 revolutions has 3 dof,
+    and one azimuth with a dropped frame (2 dof) lowers it by its share, not to 2.
+    """
+    c = np.asarray(contrib, dtype=np.float64)
+    d = np.broadcast_to(np.asarray(dof, dtype=np.float64), c.shape)
+    total = c.sum(axis=1)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        fin = np.isfinite(d)
+        weighted = np.where(fin, c * np.where(fin, d, 0.0), 0.0).sum(axis=1)
+        inf_share = np.where(fin, 0.0, c).sum(axis=1)
+        out = np.where(
+            inf_share >= total, np.inf, weighted / np.where(total > inf_share, total - inf_share, 1.0)
+        )
+        out = np.where(total > 0.0, out, np.inf)
+    return np.asarray(out, dtype=np.float64)
+
+
+def _empty_budget(n: int) -> Budget:
+    z = np.zeros(n)
+    return Budget(z, z.copy(), z.copy(), np.full(n, np.inf), coverage_factor(np.full(n, np.inf)), z.copy(),
+                  (None,) * n, {})  # fmt: skip
+
+
+@dataclass(frozen=True)
+class Errors:
+    """The error of an (n,) vector of estimates as named linear parts (module docstring)."""
+
+    n: int
+    parts: tuple[Part, ...] = ()
+
+    def __post_init__(self) -> None:
+        for p in self.parts:
+            if p.n != self.n:
+                raise ValueError(f"Errors: part {p.name!r} has {p.n} rows, the vector {self.n}")
+        names = [p.name for p in self.parts]
+        if len(set(names)) != len(names):
+            raise ValueError(f"Errors: a part name appears twice: {names}")
+
+    def part(self, name: str) -> Part | None:
+        for p in self.parts:
+            if p.name == name:
+                return p
+        return None
+
+    # -- algebra -------------------------------------------------------------------------
+    def linear(self, w: ArrayLike) -> Errors:
+        """The error of W x for a (k, n) matrix W: each factor W F; unknown where W draws on an
+        unknown estimate; each part's dof the mean of the dofs of the estimates W draws on,
+        weighted by what each contributes (|W_kj F_j|^2; see :func:`_mixed_dof`)."""
+        mat = np.atleast_2d(np.asarray(w, dtype=np.float64))
+        if mat.shape[1] != self.n:
+            raise ValueError(f"Errors.linear: W has {mat.shape[1]} columns, the vector {self.n} rows")
+        uses = mat != 0.0
+        parts = []
+        for p in self.parts:
+            contrib = mat**2 * np.sum(p.factor**2, axis=1)[None, :]
+            dof = _mixed_dof(contrib, p.dof[None, :])
+            unknown = np.any(uses & p.unknown[None, :], axis=1)
+            parts.append(Part(p.name, p.kind, p.source, mat @ p.factor, dof, unknown))
+        return Errors(mat.shape[0], tuple(parts))
+
+    def select(self, index: ArrayLike) -> Errors:
+        """The rows at ``index`` (an int array or a bool mask)."""
+        idx = np.asarray(index)
+        if idx.dtype == np.bool_:
+            idx = np.flatnonzero(idx)
+        parts = tuple(
+            Part(p.name, p.kind, p.source, p.factor[idx], p.dof[idx], p.unknown[idx]) for p in self.parts
+        )
+        return Errors(int(idx.size), parts)
+
+    def add(self, other: Errors, *, sign: float = 1.0) -> Errors:
+        """The error of x + sign y for two vectors of one length (shared parts add before squaring)."""
+        if other.n != self.n:
+            raise ValueError(f"Errors.add: lengths {self.n} and {other.n} differ")
+        out: list[Part] = []
+        seen = set()
+        for p in self.parts:
+            q = other.part(p.name)
+            if q is None:
+                out.append(p)
+                continue
+            seen.add(p.name)
+            if q.factor.shape[1] != p.factor.shape[1]:
+                raise ValueError(
+                    f"Errors.add: part {p.name!r} has {p.factor.shape[1]} and {q.factor.shape[1]} columns"
+                )
+            out.append(
+                Part(
+                    p.name,
+                    p.kind,
+                    p.source,
+                    p.factor + sign * q.factor,
+                    np.minimum(p.dof, q.dof),
+                    p.unknown | q.unknown,
+                )
+            )
+        for q in other.parts:
+            if q.name not in seen:
+                out.append(Part(q.name, q.kind, q.source, sign * q.factor, q.dof, q.unknown))
+        return Errors(self.n, tuple(out))
+
+    def scaled(self, s: ArrayLike) -> Errors:
+        """The error of s * x, elementwise by (n,) s (or a scalar)."""
+        sc = np.broadcast_to(np.asarray(s, dtype=np.float64), (self.n,))
+        return Errors(
+            self.n,
+            tuple(
+                Part(p.name, p.kind, p.source, p.factor * sc[:, None], p.dof, p.unknown) for p in self.parts
+            ),
+        )
+
+    @staticmethod
+    def stack(vectors: Sequence[Errors]) -> Errors:
+        """The vectors one after the other: parts of one name share their columns (zero rows
+        where a vector lacks the part)."""
+        n = sum(v.n for v in vectors)
+        names: dict[str, Part] = {}
+        for v in vectors:
+            for p in v.parts:
+                if p.name in names and names[p.name].factor.shape[1] != p.factor.shape[1]:
+                    raise ValueError(f"Errors.stack: part {p.name!r} has different column counts")
+                names.setdefault(p.name, p)
+        parts = []
+        for name, proto in names.items():
+            q = proto.factor.shape[1]
+            factor = np.zeros((n, q))
+            dof = np.full(n, np.inf)
+            unknown = np.zeros(n, dtype=np.bool_)
+            start = 0
+            for v in vectors:
+                got = v.part(name)
+                if got is not None:
+                    factor[start : start + v.n] = got.factor
+                    dof[start : start + v.n] = got.dof
+                    unknown[start : start + v.n] = got.unknown
+                start += v.n
+            parts.append(Part(name, proto.kind, proto.source, factor, dof, unknown))
+        return Errors(n, tuple(parts))
+
+    # -- figures -------------------------------------------------------------------------
+    def covariance(self, *, kind: Kind | None = None) -> F64:
+        """(n, n) the covariance of the parts (of one kind, or all)."""
+        cov = np.zeros((self.n, self.n))
+        for p in self.parts:
+            if kind is None or p.kind == kind:
+                cov += p.factor @ p.factor.T
+        return cov
+
+    def unknown(self) -> NDArray[np.bool_]:
+        out = np.zeros(self.n, dtype=np.bool_)
+        for p in self.parts:
+            out |= p.unknown
+        return out
+
+    def dof(self) -> F64:
+        """(n,) effective degrees of freedom of each estimate (Welch-Satterthwaite over the parts)."""
+        if not self.parts:
+            return np.full(self.n, np.inf)
+        u = np.array([np.sqrt(np.sum(p.factor**2, axis=1)) for p in self.parts])
+        nu = np.array([p.dof for p in self.parts])
+        return welch_satterthwaite(u, nu)
+
+    def budget(self, level: float = LEVEL) -> Budget:
+        """Each estimate's budget (see :class:`Budget`)."""
+        if not self.parts:
+            return _empty_budget(self.n)
+        u_p = np.array([np.sqrt(np.sum(p.factor**2, axis=1)) for p in self.parts])
+        nu = np.array([p.dof for p in self.parts])
+        kinds = np.array([p.kind for p in self.parts])
+        unknown = self.unknown()
+        u = combine(u_p)
+        u_a = combine(u_p[kinds == "A"]) if np.any(kinds == "A") else np.zeros(self.n)
+        u_b = combine(u_p[kinds == "B"]) if np.any(kinds == "B") else np.zeros(self.n)
+        dof = welch_satterthwaite(u_p, nu)
+        by_source: dict[str, F64] = {}
+        for p, up in zip(self.parts, u_p, strict=True):
+            prev = by_source.get(p.source)
+            by_source[p.source] = up if prev is None else np.hypot(prev, up)
+        sources = list(by_source)
+        stack = np.array([by_source[s] for s in sources])
+        dominant: list[str | None] = []
+        for i in range(self.n):
+            if unknown[i]:
+                dominant.append(None)
+            elif u[i] > 0.0:
+                dominant.append(sources[int(np.argmax(stack[:, i]))])
+            else:
+                dominant.append(None)
+        nan = np.where(unknown, np.nan, 1.0)
+        k95 = coverage_factor(dof, level) * nan
+        return Budget(
+            u=u * nan,
+            u_a=u_a * nan,
+            u_b=u_b,
+            dof=dof * nan,
+            k95=k95,
+            u95=k95 * u,
+            dominant=tuple(dominant),
+            by_source={s: v * np.where(unknown, np.nan, 1.0) for s, v in by_source.items()},
+        )
+
+    # -- JSON ----------------------------------------------------------------------------
+    def to_dict(self) -> dict[str, Any]:
+        return {"n": self.n, "parts": [p.to_dict() for p in self.parts]}
+
+    @classmethod
+    def from_dict(cls, data: Mapping[str, Any]) -> Errors:
+        n = int(data["n"])
+        return cls(n, tuple(Part.from_dict(p, n) for p in data["parts"]))
+
+
+def amplitude_phase_errors(a: ArrayLike, b: ArrayLike, errors: Errors) -> tuple[Errors, Errors]:
+    """The errors of A = hypot(a, b) (mm) and phi = atan2(a, b) (deg) from a (2m,) vector's errors.
+
+    ``errors`` is over (a_1, b_1, a_2, b_2, ...): m pairs of the cos and sin components of
+    a cos x + b sin x = A sin(x + phi); first order (delta method). Where A = 0 the phase's
+    error is unknown.
+    """
+    av = np.atleast_1d(np.asarray(a, dtype=np.float64))
+    bv = np.atleast_1d(np.asarray(b, dtype=np.float64))
+    m = av.size
+    if errors.n != 2 * m:
+        raise ValueError(f"amplitude_phase_errors: {m} pairs need a vector of {2 * m}, got {errors.n}")
+    amp = np.hypot(av, bv)
+    ga = np.zeros((m, 2 * m))
+    gp = np.zeros((m, 2 * m))
+    ok = amp > 0.0
+    idx = np.arange(m)
+    safe = np.where(ok, amp, 1.0)
+    ga[idx, 2 * idx] = np.where(ok, av / safe, 0.0)
+    ga[idx, 2 * idx + 1] = np.where(ok, bv / safe, 0.0)
+    # phi = atan2(a, b): dphi/da = b / A^2, dphi/db = -a / A^2 (radians), in degrees.
+    gp[idx, 2 * idx] = np.where(ok, np.degrees(bv / safe**2), 0.0)
+    gp[idx, 2 * idx + 1] = np.where(ok, np.degrees(-av / safe**2), 0.0)
+    amp_err = errors.linear(ga)
+    ph_err = errors.linear(gp)
+    if not np.all(ok):
+        ph_err = Errors(
+            ph_err.n,
+            tuple(Part(p.name, p.kind, p.source, p.factor, p.dof, p.unknown | ~ok) for p in ph_err.parts),
+        )
+    return amp_err, ph_err
+
+
+def noise_floor(sigma: ArrayLike, dof: ArrayLike, level: float = LEVEL) -> F64:
+    """The amplitude that noise alone exceeds with probability 1 - level, for a (cos, sin) pair of
+    standard uncertainty ``sigma`` each: sqrt(2 F(2, dof; level)) sigma (dof inf: sqrt(chi2_2) sigma,
+    2.448 sigma at 95 %). NaN where dof < 1."""
+    s = np.asarray(sigma, dtype=np.float64)
+    d = np.broadcast_to(np.asarray(dof, dtype=np.float64), s.shape)
+    out = np.full(s.shape, np.nan)
+    fin = np.isfinite(d) & (d >= 1.0)
+    out[fin] = np.sqrt(2.0 * stats.f.ppf(level, 2, d[fin])) * s[fin]
+    inf = np.isinf(d) & (d > 0)
+    out[inf] = np.sqrt(stats.chi2.ppf(level, 2)) * s[inf]
+    return out
+
+
+def calibration_basis(matrix: ArrayLike) -> F64:
+    """L (P, P') with L L' = Sigma_p: the calibration covariance's principal directions,
+    each scaled to one standard deviation (eigenvalues below 1e-14 of the largest dropped)."""
+    cov = np.asarray(matrix, dtype=np.float64)
+    cov = 0.5 * (cov + cov.T)
+    w, v = np.linalg.eigh(cov)
+    keep = w > 1e-14 * max(float(w.max(initial=0.0)), 1e-300)
+    return np.asarray(v[:, keep] * np.sqrt(w[keep]), dtype=np.float64)
+
+
+def scatter_factor(
+    columns: Iterable[NDArray[np.int64]],
+    values: Iterable[NDArray[np.float64]],
+    n_columns: int,
+    *,
+    inflation: Iterable[float] | None = None,
+) -> tuple[F64, F64, NDArray[np.bool_]]:
+    """The type A factor of means over revolutions: (factor (n, n_columns), dof (n,), unknown (n,)).
+
+    Per estimate i: ``columns[i]`` the revolution columns of its kept samples (distinct),
+    ``values[i]`` the samples; row i holds (x_r - mean) / sqrt(m (m - 1)) at each sample's
+    column (times ``inflation[i]``, the clipped mean's standard error over the plain one),
+    so that row i's norm is the mean's standard error and the rows' products the sample
+    covariances of the means. dof m - 1; unknown where m < 2.
+    """
+    cols = list(columns)
+    vals = list(values)
+    infl = [1.0] * len(cols) if inflation is None else list(inflation)
+    n = len(cols)
+    factor = np.zeros((n, n_columns))
+    dof = np.zeros(n)
+    unknown = np.zeros(n, dtype=np.bool_)
+    for i, (c, x, s) in enumerate(zip(cols, vals, infl, strict=True)):
+        m = x.size
+        dof[i] = m - 1
+        if m < 2:
+            unknown[i] = True
+            continue
+        factor[i, c] = (x - x.mean()) / math.sqrt(m * (m - 1)) * s
+    return factor, dof, unknown
+
+
+def cluster_factor(
+    influence: ArrayLike, residuals: ArrayLike, cluster: ArrayLike, n_columns: int
+) -> tuple[F64, float]:
+    """The type A factor of a linear least-squares fit whose samples come in clusters (revolutions).
+
+    influence (p, N): the fit's linear map from samples to parameters, (X'X)^-1 X';
+    residuals (N,); cluster (N,) int: each sample's column, 0 .. n_columns - 1. Column r of
+    the factor is the influence of cluster r's residuals, times sqrt(G / (G - 1)) for the G
+    clusters present: F F' is the cluster-robust (CR1) covariance, which, unlike
+    s^2 (X'X)^-1, counts what the samples of one revolution share (its coning, its 1/rev);
+    with every revolution complete it is the scatter of the per-revolution fits over G.
+    Returns (factor (p, n_columns), dof G - 1).
+    """
+    inf = np.asarray(influence, dtype=np.float64)
+    e = np.asarray(residuals, dtype=np.float64)
+    c = np.asarray(cluster, dtype=np.int64)
+    present = np.unique(c)
+    g = int(present.size)
+    factor = np.zeros((inf.shape[0], n_columns))
+    for r in present:
+        sel = c == r
+        factor[:, r] = inf[:, sel] @ e[sel]
+    if g > 1:
+        factor *= math.sqrt(g / (g - 1))
+    return factor, float(g - 1)
+
+
+__all__ = [
+    "CALIBRATION",
+    "LEVEL",
+    "REFERENCE",
+    "SCATTER",
+    "Budget",
+    "Errors",
+    "Part",
+    "amplitude_phase_errors",
+    "calibration_basis",
+    "cluster_factor",
+    "combine",
+    "coverage_factor",
+    "digest",
+    "expand",
+    "noise_floor",
+    "scatter_factor",
+    "welch_satterthwaite",
+]
