@@ -63,7 +63,9 @@ class FlapRow(_Out):
     n_used: int
     n_rejected: int
     flap_u_mm: float | None = Field(default=None, description="standard uncertainty, mm; null: unknown")
-    flap_u95_mm: float | None = Field(default=None, description="expanded uncertainty at 95 %, mm; null: unknown")
+    flap_u95_mm: float | None = Field(
+        default=None, description="expanded uncertainty at 95 %, mm; null: unknown"
+    )
 
 
 class FlapFullRow(_Out):
@@ -277,7 +279,9 @@ class HarmonicOut(_Out):
     b_sin_u95_mm: float | None = None
     amplitude_u95_mm: float | None = None
     phase_u95_deg: float | None = None
-    noise_floor_mm: float | None = Field(default=None, description="the amplitude noise exceeds 5 % of the time")
+    noise_floor_mm: float | None = Field(
+        default=None, description="the amplitude noise exceeds 5 % of the time"
+    )
     significant: bool | None = Field(default=None, description="above the noise floor; null: unknown")
     dof: float | None = None
     dominant: str | None = None
