@@ -52,8 +52,9 @@ TABLE_KINDS: tuple[TableKind, ...] = (
         "flap",
         None,
         "all",
-        "One row per azimuth and marker: exactly formats.md's columns, in its order. The reference "
-        "session's table has flap 0 by definition and its heights' scatter.",
+        "One row per azimuth and marker: formats.md's columns, in its order, then the flap's standard "
+        "and expanded (95 %) uncertainty (docs/formats.md, docs/uncertainty.md). The reference session's "
+        "table has flap 0 by definition and its heights' scatter: how well the zero of flap is known.",
     ),
     TableKind(
         "flap_full",
@@ -62,7 +63,9 @@ TABLE_KINDS: tuple[TableKind, ...] = (
         "flap",
         None,
         "all",
-        "flap.csv's rows and columns, then the mean flap's standard errors.",
+        "flap.csv's rows; formats.md's nine columns, the mean flap's standard errors, then its whole "
+        "uncertainty budget (each part, the degrees of freedom, the coverage factor, what dominates) and "
+        "the paper's flap angle with its U95.",
     ),
     TableKind(
         "points",

@@ -164,7 +164,7 @@ def _fit_true_law(rig: SyntheticRig, state: State, marker_index: int) -> F64:
     return np.array([v for hh in fit.harmonics for v in (hh.a_cos_mm, hh.b_sin_mm)])
 
 
-def _session_checks(rig: SyntheticRig, state: State, result: SessionResult, out: dict[str, Checks]) -> None:
+def session_checks(rig: SyntheticRig, state: State, result: SessionResult, out: dict[str, Checks]) -> None:
     t = result.flap.table
     b = t.budget()
     truth = np.array(
@@ -209,7 +209,7 @@ def _nan(v: float | None) -> float:
     return float("nan") if v is None else float(v)
 
 
-def _cyclic_checks(rig: SyntheticRig, cyclic: CyclicResults, out: dict[str, Checks]) -> None:
+def cyclic_checks(rig: SyntheticRig, cyclic: CyclicResults, out: dict[str, Checks]) -> None:
     for r in cyclic.results:
         if r.fit is None or r.deltas is None or r.base_label is None or r.r_over_R is None:
             continue
@@ -300,8 +300,8 @@ def run_seed(
     cyclic = cyclic_deltas(campaign, [(session_of(rig, rig.state(k)), v) for k, v in results.items()])
     checks = {q: Checks() for q in QUANTITIES}
     for label, res in results.items():
-        _session_checks(rig, rig.state(label), res, checks)
-    _cyclic_checks(rig, cyclic, checks)
+        session_checks(rig, rig.state(label), res, checks)
+    cyclic_checks(rig, cyclic, checks)
     return SeedRun(seed, checks, calibration, results, cyclic), sim
 
 
@@ -463,6 +463,8 @@ __all__ = [
     "SeedRun",
     "calibration_check",
     "coverage_rig",
+    "cyclic_checks",
     "run_seed",
     "run_seeds",
+    "session_checks",
 ]

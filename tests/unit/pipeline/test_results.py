@@ -16,6 +16,7 @@ from typing import Any, ClassVar
 
 import numpy as np
 import pytest
+from scipy import stats
 
 from flapscope.analysis.cyclic_results import CyclicResults
 from flapscope.analysis.modes import ModeSet
@@ -175,29 +176,43 @@ def test_mode_columns_follow_the_order(live: Live) -> None:
         "a0_mm", "a1_mm", "a2_mm", "a3_mm", "a4_mm",
         "a0_std_mm", "a1_std_mm", "a2_std_mm", "a3_std_mm", "a4_std_mm",
     ]  # fmt: skip
-    assert names[13:] == [
+    assert names[13:24] == [
         "hinge_r_over_R", "rms_mm", "n_markers", "cond",
         "a0_se_mm", "a1_se_mm", "a2_se_mm", "a3_se_mm", "a4_se_mm", "dof", "n_boot",
     ]  # fmt: skip
+    # Appended after them: each coefficient's U95, then the flap and its U95 at the stations.
+    assert names[24:] == [
+        "a0_u95_mm", "a1_u95_mm", "a2_u95_mm", "a3_u95_mm", "a4_u95_mm",
+        "flap_r30_mm", "flap_r50_mm", "flap_r70_mm", "flap_r90_mm",
+        "flap_r30_u95_mm", "flap_r50_u95_mm", "flap_r70_u95_mm", "flap_r90_u95_mm",
+    ]  # fmt: skip
     row = modes.rows()[0]
     assert row["a4_std_mm"] is not None and row["n_boot"] == 10
+    fit = modes.fits[0]
+    assert row["flap_r70_mm"] == pytest.approx(float(fit.evaluate(0.7)), abs=1e-12)
+    assert row["flap_r70_u95_mm"] is not None and row["flap_r70_u95_mm"] > 0.0
     # A set stored before it said its order takes its fits'.
     legacy = {k: v for k, v in modes.to_dict().items() if k != "order"}
     assert ModeSet.from_dict(legacy).order == 4
     assert ModeSet.from_dict({"fits": [], "failures": []}).columns() == ModeSet((), {}).columns()
 
 
-def test_flap_csv_is_formats_md_nine_columns(live: Live) -> None:
+def test_flap_csv_is_formats_md_nine_columns_then_the_uncertainty(live: Live) -> None:
     spec = "azimuth_index,azimuth_deg,marker_id,r_mm,r_over_R,flap_mm,flap_std_mm,n_used,n_rejected"
-    assert ",".join(FLAP_COLUMNS) == spec
+    header = spec + ",flap_u_mm,flap_u95_mm"  # CSVs grow only at their end (docs/formats.md)
+    assert ",".join(FLAP_COLUMNS) == header
     formats_md = ROOT.parent / "shared" / "spec" / "formats.md"
     if formats_md.is_file():
         assert spec in formats_md.read_text()
+    assert header in (ROOT / "docs" / "formats.md").read_text()
     for table in (live.reference.flap_table, *(r.flap_table for r in live.results.values())):
-        assert csv_text(table).split("\n")[0] == spec
+        assert csv_text(table).split("\n")[0] == header
         assert tuple(c.name for c in table.columns()) == FLAP_COLUMNS
     full = live.results["750rpm-col8"].flap_table.full()
-    assert [c.name for c in full.columns()] == [*FLAP_COLUMNS, "flap_se_mm", "flap_se_prop_mm"]
+    names = [c.name for c in full.columns()]
+    # flap_full.csv: formats.md's nine and the standard errors as before, then the budget.
+    assert names[:11] == [*spec.split(","), "flap_se_mm", "flap_se_prop_mm"]
+    assert names[11:13] == ["flap_u_mm", "flap_u95_mm"] and "flap_angle_u95_deg" in names[13:]
 
 
 def test_flap_csv_bytes_follow_the_one_rule() -> None:
@@ -216,12 +231,21 @@ def test_flap_csv_bytes_follow_the_one_rule() -> None:
         flap_se_prop_mm=None,
         tip_radius_mm=2100.0,
     )
-    assert csv_text(t) == (
-        "azimuth_index,azimuth_deg,marker_id,r_mm,r_over_R,flap_mm,flap_std_mm,n_used,n_rejected\n"
-        "0,0.0,1,600.0,0.2857142857142857,1.5,0.0,2,0\n"
-        "1,20.0,1,600.0,0.2857142857142857,-0.1,1e-05,3,1\n"
+    # Without errors the uncertainty falls back on flap_se_mm with n_used - 1 dof: U95 = t(2) 0.1.
+    text = csv_text(t)
+    head, last = text.rsplit(",", 1)
+    assert head == (
+        "azimuth_index,azimuth_deg,marker_id,r_mm,r_over_R,flap_mm,flap_std_mm,n_used,n_rejected,"
+        "flap_u_mm,flap_u95_mm\n"
+        "0,0.0,1,600.0,0.2857142857142857,1.5,0.0,2,0,0.0,0.0\n"
+        "1,20.0,1,600.0,0.2857142857142857,-0.1,1e-05,3,1,0.1"
     )
-    assert csv_text(t.full()).split("\n")[1].endswith(",0.0,")
+    assert last.endswith("\n") and float(last) == pytest.approx(float(stats.t.ppf(0.975, 2)) * 0.1, rel=1e-12)
+    assert (
+        csv_text(t.full())
+        .split("\n")[1]
+        .startswith("0,0.0,1,600.0,0.2857142857142857,1.5,0.0,2,0,0.0,,0.0,0.0")
+    )
 
 
 def test_the_cell_rule() -> None:
@@ -329,6 +353,8 @@ def test_an_unpaired_or_failed_cyclic_session_is_a_row_with_its_reason() -> None
             "amplitude_mm": None, "phase_deg": None, "offset_mm": None, "rms_mm": None,
             "amplitude_se_mm": None, "phase_se_deg": None, "offset_se_mm": None, "n_points": None, "dof": None,
             "failure": "no 0-cyclic session at 750 r/min",
+            "amplitude_u95_mm": None, "phase_u95_deg": None, "offset_u95_mm": None, "noise_floor_mm": None,
+            "significant": None,
         }
     ]  # fmt: skip
 
