@@ -286,17 +286,21 @@ class Errors:
     # -- algebra -------------------------------------------------------------------------
     def linear(self, w: ArrayLike) -> Errors:
         """The error of W x for a (k, n) matrix W: each factor W F; unknown where W draws on an
-        unknown estimate; each part's dof the mean of the dofs of the estimates W draws on,
-        weighted by what each contributes (|W_kj F_j|^2; see :func:`_mixed_dof`)."""
+        unknown estimate without a pooled scatter (:func:`scatter_factor`); each part's dof the
+        mean of the dofs of the estimates W draws on, weighted by what each contributes
+        (|W_kj F_j|^2; see :func:`_mixed_dof`)."""
         mat = np.atleast_2d(np.asarray(w, dtype=np.float64))
         if mat.shape[1] != self.n:
             raise ValueError(f"Errors.linear: W has {mat.shape[1]} columns, the vector {self.n} rows")
         uses = mat != 0.0
         parts = []
         for p in self.parts:
-            contrib = mat**2 * np.sum(p.factor**2, axis=1)[None, :]
+            norms = np.sum(p.factor**2, axis=1)
+            contrib = mat**2 * norms[None, :]
             dof = _mixed_dof(contrib, p.dof[None, :])
-            unknown = np.any(uses & p.unknown[None, :], axis=1)
+            # An unknown estimate with no pooled scatter (scatter_factor) makes what uses it unknown.
+            bare = p.unknown & (norms == 0.0)
+            unknown = np.any(uses & bare[None, :], axis=1)
             parts.append(Part(p.name, p.kind, p.source, mat @ p.factor, dof, unknown))
         return Errors(mat.shape[0], tuple(parts))
 
@@ -326,16 +330,12 @@ class Errors:
                 raise ValueError(
                     f"Errors.add: part {p.name!r} has {p.factor.shape[1]} and {q.factor.shape[1]} columns"
                 )
-            out.append(
-                Part(
-                    p.name,
-                    p.kind,
-                    p.source,
-                    p.factor + sign * q.factor,
-                    np.minimum(p.dof, q.dof),
-                    p.unknown | q.unknown,
-                )
-            )
+            contrib = np.stack([np.sum(p.factor**2, axis=1), np.sum(q.factor**2, axis=1)], axis=1)
+            dof = _mixed_dof(contrib, np.stack([p.dof, q.dof], axis=1))
+            merged = p.factor + sign * q.factor
+            # One shared estimate on both sides cancels exactly: what is unknown about it goes too.
+            cancelled = np.all(merged == 0.0, axis=1) & (contrib[:, 0] > 0.0)
+            out.append(Part(p.name, p.kind, p.source, merged, dof, (p.unknown | q.unknown) & ~cancelled))
         for q in other.parts:
             if q.name not in seen:
                 out.append(Part(q.name, q.kind, q.source, sign * q.factor, q.dof, q.unknown))
@@ -514,20 +514,32 @@ def scatter_factor(
     n_columns: int,
     *,
     inflation: Iterable[float] | None = None,
+    groups: ArrayLike | None = None,
 ) -> tuple[F64, F64, NDArray[np.bool_]]:
-    """The type A factor of means over revolutions: (factor (n, n_columns), dof (n,), unknown (n,)).
+    """The type A factor of means over revolutions: (factor (n, n_columns + u), dof (n,), unknown (n,)).
 
     Per estimate i: ``columns[i]`` the revolution columns of its kept samples (distinct),
     ``values[i]`` the samples; row i holds (x_r - mean) / sqrt(m (m - 1)) at each sample's
     column (times ``inflation[i]``, the clipped mean's standard error over the plain one),
     so that row i's norm is the mean's standard error and the rows' products the sample
     covariances of the means. dof m - 1; unknown where m < 2.
+
+    An estimate of one sample (m = 1) has no scatter of its own: it is unknown, and stays
+    so in its own budget. With ``groups`` ((n,) keys: estimates that share a scatter, as a
+    marker's rows at every azimuth), each such estimate gets the pooled standard deviation
+    of its group's known estimates (over sqrt(m)) in a column of its own, after the
+    revolutions' (u of them), with the pooled dof (GUM 4.2.4, a pooled estimate of the same
+    scatter): what is computed from it (:meth:`Errors.linear`: a fit, a smoothing) is then
+    known; without a known estimate in its group it has none, and whatever uses it is
+    unknown.
     """
     cols = list(columns)
     vals = list(values)
     infl = [1.0] * len(cols) if inflation is None else list(inflation)
     n = len(cols)
-    factor = np.zeros((n, n_columns))
+    lonely = [i for i, x in enumerate(vals) if x.size < 2]
+    extra = len(lonely) if groups is not None else 0
+    factor = np.zeros((n, n_columns + extra))
     dof = np.zeros(n)
     unknown = np.zeros(n, dtype=np.bool_)
     for i, (c, x, s) in enumerate(zip(cols, vals, infl, strict=True)):
@@ -537,6 +549,16 @@ def scatter_factor(
             unknown[i] = True
             continue
         factor[i, c] = (x - x.mean()) / math.sqrt(m * (m - 1)) * s
+    if groups is not None and lonely:
+        g = np.asarray(groups)
+        for k, i in enumerate(lonely):
+            mates = [j for j in np.flatnonzero(g == g[i]) if not unknown[j]]
+            nu = float(sum(vals[j].size - 1 for j in mates))
+            if nu < 1.0:
+                continue
+            pooled = sum(float(np.sum((vals[j] - vals[j].mean()) ** 2)) for j in mates) / nu
+            factor[i, n_columns + k] = math.sqrt(pooled / max(vals[i].size, 1)) * infl[i]
+            dof[i] = nu
     return factor, dof, unknown
 
 

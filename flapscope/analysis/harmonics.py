@@ -455,7 +455,9 @@ def _budget_inputs(samples: FlapSamples, sel: NDArray[np.bool_], table: FlapTabl
     return {
         "revolution_column": np.searchsorted(revs, samples.revolution[sel]),
         "n_revolutions": int(revs.size),
-        "scatter_name": scatter[0].name if scatter else SCATTER,
+        # The law's own scatter (cluster-robust over the same revolutions) under a name of its own:
+        # its columns are the revolutions only, the table's also hold pooled ones.
+        "scatter_name": (scatter[0].name if scatter else SCATTER) + ":law",
         "sample_errors": shared.select(idx),
     }
 

@@ -222,7 +222,7 @@ def reference_heights(
         infl.append(_inflation(c))
         if with_b and jac_hub is not None:
             b_rows[g] = jac_hub[kept, 2, :].mean(axis=0)
-    factor, dof, unknown = scatter_factor(cols, vals, revs.size, inflation=infl)
+    factor, dof, unknown = scatter_factor(cols, vals, revs.size, inflation=infl, groups=mid)
     parts = [Part(f"{REFERENCE}:" + digest(z, az, mid), "A", REFERENCE, factor, dof, unknown)]
     if with_b and calib_name is not None:
         parts.append(Part.type_b(calib_name, b_rows))
@@ -418,7 +418,7 @@ def compute_flap(
     # of the same revolutions uses the same columns.
     revs = np.unique(np.concatenate([measurement_hub.revolution[r] for r in sample_rows]))
     cols = [np.searchsorted(revs, c) for c in cols]
-    factor, dof, unknown = scatter_factor(cols, vals, revs.size, inflation=infl)
+    factor, dof, unknown = scatter_factor(cols, vals, revs.size, inflation=infl, groups=np.array(out["mid"]))
     parts = [
         Part(f"{SCATTER}:" + digest(flap_mm, az_i, np.array(out["mid"])), "A", SCATTER, factor, dof, unknown)
     ]

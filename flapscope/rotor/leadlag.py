@@ -269,7 +269,9 @@ def lead_lag(
         infl.append(c.se * np.sqrt(c.n_used) / c.std if c.std > 0.0 else 1.0)
         if sens:
             b_rows.append(np.mean([sens[k] for k in kept], axis=0))
-    factor, dof, unknown = scatter_factor(cols, vals, revs_all.size, inflation=infl)
+    factor, dof, unknown = scatter_factor(
+        cols, vals, revs_all.size, inflation=infl, groups=np.zeros(az_out.size, dtype=np.int64)
+    )
     parts = [Part.type_a(f"{SCATTER}:lag:" + digest(np.array(mean), az_out), factor, dof, unknown)]
     if b_rows and calib_name is not None:
         parts.append(Part.type_b(calib_name, np.array(b_rows), CALIBRATION))

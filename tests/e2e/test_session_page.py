@@ -28,7 +28,7 @@ from flapscope.formats.images import encode_png
 
 pytestmark = pytest.mark.e2e
 
-FLAP_COLUMNS = "azimuth_index,azimuth_deg,marker_id,r_mm,r_over_R,flap_mm,flap_std_mm,n_used,n_rejected"
+FLAP_COLUMNS = "azimuth_index,azimuth_deg,marker_id,r_mm,r_over_R,flap_mm,flap_std_mm,n_used,n_rejected,flap_u_mm,flap_u95_mm"
 
 
 def results(platform: Any, label: str) -> dict[str, Any]:

@@ -13,7 +13,8 @@ import pytest
 
 KEY = ("azimuth_index", "marker_id")
 INTS = ("azimuth_index", "marker_id", "n_used", "n_rejected")
-COLUMNS = "azimuth_index,azimuth_deg,marker_id,r_mm,r_over_R,flap_mm,flap_std_mm,n_used,n_rejected"
+# formats.md's nine, then the two docs/formats.md adds at the end.
+COLUMNS = "azimuth_index,azimuth_deg,marker_id,r_mm,r_over_R,flap_mm,flap_std_mm,n_used,n_rejected,flap_u_mm,flap_u95_mm"
 # Same code, same frames, same calibration: the tables agree to floating-point rounding (the
 # worker sums the same numbers, maybe in another order), where flap values are tens of mm.
 ABS_MM = 1e-9
@@ -22,7 +23,7 @@ REL = 1e-12
 
 def parse_flap_csv(text: str) -> list[dict[str, Any]]:
     rows = list(csv.DictReader(io.StringIO(text)))
-    return [{k: (int(v) if k in INTS else float(v)) for k, v in r.items()} for r in rows]
+    return [{k: (int(v) if k in INTS else None if v == "" else float(v)) for k, v in r.items()} for r in rows]
 
 
 def assert_same_table(got: list[dict[str, Any]], want: list[dict[str, Any]], what: str) -> None:
@@ -33,7 +34,7 @@ def assert_same_table(got: list[dict[str, Any]], want: list[dict[str, Any]], wha
     for key, wr in w.items():
         gr = g[key]
         for col, wv in wr.items():
-            if col in INTS:
+            if col in INTS or wv is None:
                 assert gr[col] == wv, (what, key, col)
             else:
                 assert gr[col] == pytest.approx(wv, rel=REL, abs=ABS_MM), (what, key, col)

@@ -176,3 +176,25 @@ def test_welch_satterthwaite_on_two_equal_small_parts_is_a_little_conservative()
         u95 = expand(combine(parts), welch_satterthwaite(parts, np.array([[3.0], [3.0]])))[0]
         held.append(abs(x.mean() - y.mean()) <= u95)
     assert 0.957 < float(np.mean(held)) < 0.969
+
+
+def test_a_fit_draws_on_a_one_revolution_estimate_through_its_groups_pooled_scatter() -> None:
+    # Three rows of one marker over 4 revolutions and one of a single revolution: the lone row
+    # stays unknown, a mean over all four is known (the lone row's part from the pooled
+    # scatter, 9 dof).
+    rng = np.random.default_rng(8)
+    vals = [rng.normal(size=4) for _ in range(3)] + [np.array([0.3])]
+    cols = [np.arange(4)] * 3 + [np.array([2])]
+    factor, dof, unknown = scatter_factor(cols, vals, 4, groups=np.array([1, 1, 1, 1]))
+    assert factor.shape == (4, 5) and unknown.tolist() == [False, False, False, True]
+    pooled = np.sqrt(sum(float(np.sum((v - v.mean()) ** 2)) for v in vals[:3]) / 9.0)
+    assert factor[3, 4] == pytest.approx(pooled) and dof[3] == 9.0
+    x = Errors(4, (Part.type_a("scatter:x", factor, dof, unknown),))
+    assert np.isnan(x.budget().u[3])  # its own uncertainty: unknown
+    mean = x.linear(np.full((1, 4), 0.25)).budget()
+    known = np.sum(factor[:3, :4].sum(axis=0) ** 2) / 16.0
+    assert mean.u[0] == pytest.approx(np.sqrt(known + pooled**2 / 16.0))
+    # Without a known row in its group the lone row has nothing to pool: whatever uses it is unknown.
+    f2, d2, u2 = scatter_factor(cols, vals, 4, groups=np.array([1, 1, 1, 2]))
+    y = Errors(4, (Part.type_a("scatter:y", f2, d2, u2),)).linear(np.full((1, 4), 0.25)).budget()
+    assert np.isnan(y.u95[0])

@@ -82,8 +82,9 @@ def test_an_uploaded_campaign_is_measured_in_chunks_then_fitted(
     csv = api.client.get(f"/api/v1/sessions/{ids['m1']}/flap.csv")
     assert csv.headers["content-type"].startswith("text/csv")
     lines = csv.text.splitlines()
-    assert (
-        lines[0] == "azimuth_index,azimuth_deg,marker_id,r_mm,r_over_R,flap_mm,flap_std_mm,n_used,n_rejected"
+    assert lines[0] == (
+        "azimuth_index,azimuth_deg,marker_id,r_mm,r_over_R,flap_mm,flap_std_mm,n_used,n_rejected,"
+        "flap_u_mm,flap_u95_mm"
     )
     assert len(lines) == 7
 

@@ -45,6 +45,9 @@ def shape_mismatches(real: Any, fake: Any, path: str = "") -> list[str]:
         # First with first, last with last: a list may hold the reference's entry, then others.
         return [m for i in (0, -1) for m in shape_mismatches(real[i], fake[i], path + "[]")]
     if type(real) is not type(fake):
+        # A number the uncertainty budget may not know (one revolution) is null: either matches.
+        if {type(real), type(fake)} in ({type(None), float}, {type(None), bool}, {type(None), str}):
+            return []
         return [f"{path}: {type(real).__name__} (real) != {type(fake).__name__} (stand-in)"]
     return []
 
