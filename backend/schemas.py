@@ -188,8 +188,60 @@ class CompareSession(BaseModel):
     summary: SessionSummaryOut | None = Field(description="its summary (GET .../summary); null: none")
 
 
+class DifferenceRow(BaseModel):
+    """One A - B difference (flapscope.analysis.compare): where, both values, the difference,
+    its combined standard and expanded (95 %) uncertainty, and whether it is beyond the noise."""
+
+    azimuth_index: int | None = None
+    azimuth_deg: float | None = None
+    marker_id: int | None = None
+    k: int | None = Field(default=None, description="the harmonic, for the time laws")
+    quantity: str | None = Field(
+        default=None,
+        description="harmonics: a_cos_mm, b_sin_mm, amplitude_mm or phase_deg; cyclic: delta_mm (per "
+        "azimuth) or the sine fit's amplitude_mm, phase_deg, offset_mm",
+    )
+    a: float = Field(description="session A's value")
+    b: float = Field(description="session B's value")
+    diff: float = Field(description="A - B (angles wrapped to (-180, 180])")
+    u: float | None = Field(description="the difference's standard uncertainty; null: unknown")
+    u95: float | None = Field(description="its expanded uncertainty at 95 %; null: unknown")
+    dof: float | None = Field(description="its effective degrees of freedom; null: infinite or unknown")
+    beyond_noise: bool | None = Field(
+        description="|diff| > u95: the 95 % interval leaves out 0; null: unknown"
+    )
+
+
+class DifferenceCounts(BaseModel):
+    compared: int
+    beyond_noise: int
+    unknown: int
+
+
+class ComparisonOut(BaseModel):
+    """A - B for two sessions. What they share (one campaign: its reference and calibration)
+    cancels in the differences; sessions of different campaigns share nothing."""
+
+    a: str = Field(description="session A's id (the first of ?sessions=)")
+    b: str = Field(description="session B's id")
+    a_label: str
+    b_label: str
+    shared: list[str] = Field(description="the sources of uncertainty the two share: reference, calibration")
+    counts: dict[str, DifferenceCounts] = Field(description="per part (flap, harmonics, cyclic)")
+    flap: list[DifferenceRow] = Field(description="per azimuth and marker both have")
+    harmonics: list[DifferenceRow] = Field(description="per marker, k and quantity both have")
+    cyclic: list[DifferenceRow] = Field(
+        description="both cyclic sessions' deltas at r/R per azimuth, then their sine fits' figures; empty "
+        "unless both are cyclic sessions with fits"
+    )
+
+
 class CompareOut(BaseModel):
     sessions: list[CompareSession]
+    differences: list[ComparisonOut] | None = Field(
+        default=None,
+        description="with diff=true: the first session minus each of the others (A - B), with combined U95",
+    )
 
 
 class TokenInfo(BaseModel):

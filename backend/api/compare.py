@@ -18,12 +18,20 @@ router = APIRouter(prefix="/api/v1", tags=["compare"])
     "/compare",
     response_model=CompareOut,
     responses=errors(401, 404, 422),
-    summary="Sessions side by side (any campaigns): state, flap, modes, laws, summary",
+    summary="Sessions side by side (any campaigns): state, flap, modes, laws, summary; with diff=true, "
+    "the first minus each other with combined U95",
 )
 def compare(
     platform: PlatformDep,
     _token: ReadToken,
     sessions: Annotated[list[str], Query(description="session ids, comma separated or repeated")],
+    diff: Annotated[
+        bool,
+        Query(
+            description="also give A - B (A the first session, B each other) for flap, harmonics and cyclic "
+            "deltas, each difference with its combined U95 and whether it is beyond the noise"
+        ),
+    ] = False,
 ) -> CompareOut:
     with platform.database.transaction(read_only=True) as db:
-        return results.compare(db, join_ids(sessions))
+        return results.compare(db, join_ids(sessions), diff=diff)

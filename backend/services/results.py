@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import re
 from collections.abc import Sequence
+from typing import Any
 
 from sqlalchemy.orm import Session as DB
 
@@ -21,6 +22,7 @@ from backend.schemas import (
     CampaignSummary,
     CompareOut,
     CompareSession,
+    ComparisonOut,
     FlapRow,
     FrameCounts,
     FrameOut,
@@ -30,6 +32,10 @@ from backend.schemas import (
     SessionPage,
 )
 from backend.states import FrameStatus, JobKind, JobStatus, ReasonCode, Role, SessionStatus, Stage
+from flapscope.analysis.compare import compare_results
+from flapscope.analysis.cyclic_results import CyclicResults
+from flapscope.analysis.laws import TimeLaws
+from flapscope.rotor.flap import FlapTable
 
 MAX_COMPARE = 20
 
@@ -198,8 +204,33 @@ def campaign_out(db: DB, campaign_id: str) -> CampaignOut:
     )
 
 
-def compare(db: DB, ids: Sequence[str]) -> CompareOut:
-    """Results of sessions from any campaigns, side by side."""
+def _difference(db: DB, a: Session, b: Session) -> ComparisonOut:
+    """A - B of two sessions' stored flap, laws and (both cyclic) cyclic deltas, with combined U95."""
+
+    def fit(s: Session, kind: str) -> Any:
+        f = repo.get_fit(db, s.id, kind)
+        return None if f is None else f.data
+
+    flaps = [fit(s, "flap") for s in (a, b)]
+    laws = [fit(s, "laws") for s in (a, b)]
+    cyclic = []
+    for s in (a, b):
+        stored = repo.get_campaign_result(db, s.campaign_id, "cyclic")
+        entries = [] if stored is None else CyclicResults.from_dict(stored.data).results
+        cyclic.append(next((e for e in entries if e.label == s.label and e.paired), None))
+    cyc_pair = (cyclic[0], cyclic[1]) if cyclic[0] is not None and cyclic[1] is not None else None
+    comp = compare_results(
+        a.id,
+        b.id,
+        flap=(FlapTable.from_dict(flaps[0]), FlapTable.from_dict(flaps[1])) if None not in flaps else None,
+        laws=(TimeLaws.from_dict(laws[0]), TimeLaws.from_dict(laws[1])) if None not in laws else None,
+        cyclic=cyc_pair,
+    )
+    return ComparisonOut.model_validate({**comp.to_dict(), "a_label": a.label, "b_label": b.label})
+
+
+def compare(db: DB, ids: Sequence[str], *, diff: bool = False) -> CompareOut:
+    """Results of sessions from any campaigns, side by side; with ``diff``, the first minus each other."""
     ids = [i for i in dict.fromkeys(x.strip() for x in ids) if i]
     if not ids:
         raise InvalidContent("sessions: give one or more session ids, comma separated (?sessions=ID,ID)")
@@ -216,6 +247,8 @@ def compare(db: DB, ids: Sequence[str]) -> CompareOut:
     missing = sorted(set(ids) - {s.id for s in found})
     if missing:
         raise NotFound(f"no session {', '.join(repr(m) for m in missing)}")
+    if diff and len(ids) < 2:
+        raise InvalidContent("diff=true: give two or more session ids; the first is compared with each other")
     out = []
     names = repo.campaign_names(db, [s.campaign_id for s in found])
     for s in found:
@@ -232,4 +265,9 @@ def compare(db: DB, ids: Sequence[str]) -> CompareOut:
                 else SessionSummaryOut.model_validate(fits["summary"].data),
             )
         )
-    return CompareOut(sessions=out)
+    differences = None
+    if diff:
+        by_id = {s.id: s for s in found}
+        first = by_id[ids[0]]
+        differences = [_difference(db, first, by_id[i]) for i in ids[1:]]
+    return CompareOut(sessions=out, differences=differences)

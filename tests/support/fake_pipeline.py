@@ -10,6 +10,7 @@ rendered campaign and checks that every kind here has exactly its keys and types
 
 from __future__ import annotations
 
+import uuid
 from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
 from typing import Any
@@ -143,7 +144,7 @@ def _column(rows: Sequence[dict[str, Any]], key: str) -> list[Any]:
     return [r[key] for r in rows]
 
 
-def _errors(n: int, name: str = "stand-in", *, u: float = 0.1) -> dict[str, Any]:
+def _errors(n: int, name: str = "stand-in", *, u: float = 0.1, reference: str = "stand-in") -> dict[str, Any]:
     """flapscope.uncertainty.Errors.to_dict() of n estimates: a scatter and a reference part,
     two columns each, 3 dof (the real one's shape; flapscope.uncertainty)."""
     part = {"kind": "A", "factor": [[u, 0.0] for _ in range(n)], "dof": [3.0] * n, "unknown": [False] * n}
@@ -151,19 +152,22 @@ def _errors(n: int, name: str = "stand-in", *, u: float = 0.1) -> dict[str, Any]
         "n": n,
         "parts": [
             {"name": f"scatter:{name}", "source": "scatter", **part},
-            {"name": "reference:stand-in", "source": "reference", **part},
+            {"name": f"reference:{reference}", "source": "reference", **part},
         ],
     }
 
 
-def _flap_table(rows: Sequence[dict[str, Any]], tip_radius_mm: float) -> FlapTable:
+def _flap_table(
+    rows: Sequence[dict[str, Any]], tip_radius_mm: float, names: tuple[str, str] = ("stand-in", "stand-in")
+) -> FlapTable:
     data: dict[str, Any] = {"tip_radius_mm": tip_radius_mm}
     for c in FLAP_SPEC_COLUMNS:
         data[c] = _column(rows, c)
     data["flap_se_mm"] = [0.1 for _ in rows]
     data["flap_se_prop_mm"] = [0.05 for _ in rows]
     data["hinge_offset_mm"] = 150.0
-    data["errors"] = _errors(len(rows))
+    # Each session its own scatter, the sessions of a campaign their reference's (names: both).
+    data["errors"] = _errors(len(rows), names[0], reference=names[1])
     return FlapTable.from_dict(data)
 
 
@@ -307,6 +311,9 @@ class ReferenceResult:
         default_factory=lambda: {"tip_radius_mm": 2100.0, "hinge_offset_mm": 150.0, "rotation": "ccw"}
     )
     counts: dict[str, Any] = field(default_factory=dict)
+    # What identifies this reference's scatter (flapscope names it by a digest of its data):
+    # one per processing, kept with the stored result.
+    name: str = field(default_factory=lambda: uuid.uuid4().hex)
 
     @property
     def hub(self) -> HubFrame:
@@ -317,6 +324,7 @@ class ReferenceResult:
         return _flap_table(
             _rows(self, {a: 0.0 for a in self.levels}, {a: 1 for a in self.levels}),
             self.rotor["tip_radius_mm"],
+            (self.name, self.name),
         )
 
     @property
@@ -334,6 +342,7 @@ class ReferenceResult:
             "azimuth_deg": {str(k): v for k, v in self.azimuth_deg.items()},
             "rotor": self.rotor,
             "counts": self.counts,
+            "name": self.name,
         }
 
     @classmethod
@@ -344,6 +353,7 @@ class ReferenceResult:
             {int(k): v for k, v in d["azimuth_deg"].items()},
             d["rotor"],
             d["counts"],
+            d["name"],
         )
 
 
@@ -412,10 +422,11 @@ class SessionResult:
     tip_radius_mm: float
     hinge_r_over_R: float
     counts: dict[str, Any] = field(default_factory=dict)
+    names: tuple[str, str] = ("stand-in", "stand-in")  # its scatter's (its label) and its reference's
 
     @property
     def flap_table(self) -> FlapTable:
-        return _flap_table(self.rows, self.tip_radius_mm)
+        return _flap_table(self.rows, self.tip_radius_mm, self.names)
 
     @property
     def points(self) -> MeasuredPoints:
@@ -493,6 +504,7 @@ def session_result(
         campaign.rotor.tip_radius_mm,
         campaign.rotor.hinge_offset_mm / campaign.rotor.tip_radius_mm,
         _counts(frames),
+        (uuid.uuid4().hex, reference.name),
     )
 
 

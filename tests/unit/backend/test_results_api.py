@@ -243,6 +243,44 @@ def test_sessions_of_several_campaigns_are_compared(api: Api, tmp_path: Path, fa
     assert r.status_code == 422
 
 
+def test_compare_gives_a_minus_b_with_its_combined_u95(api: Api, tmp_path: Path, fake_pipeline: Any) -> None:
+    # The stand-in's flap: (grey level - the reference's) x r / 1000, each row's errors two parts
+    # of 0.1 mm (its own scatter, and the reference's: shared by the sessions of one campaign).
+    sessions = {
+        "ref": labelled("ref", "reference"),
+        "m0": {**labelled("m0"), "cyclic_deg": 0.0},
+        "m1": labelled("m1"),
+    }
+    root = write_campaign_folder(tmp_path / "a", sessions=sessions)
+    created = api.post_zip("/api/v1/campaigns", zip_folder(root))
+    assert created.status_code == 201
+    drain(api)
+    a = {s["label"]: s["id"] for s in created.json()["sessions"]}
+    b = processed(api, tmp_path, "b")
+    r = api.client.get(f"/api/v1/compare?sessions={a['m1']},{a['m0']},{b['m1']}&diff=true")
+    assert r.status_code == 200
+    body = r.json()
+    assert [s["session"]["id"] for s in body["sessions"]] == [a["m1"], a["m0"], b["m1"]]
+    same, other = body["differences"]
+    assert (same["a"], same["b"], other["b"]) == (a["m1"], a["m0"], b["m1"])
+    flap = {s["session"]["id"]: {(x["azimuth_index"], x["marker_id"]): x["flap_mm"] for x in s["flap"]}
+            for s in body["sessions"]}  # fmt: skip
+    for d, b_id in ((same, a["m0"]), (other, b["m1"])):
+        assert len(d["flap"]) == 6 and d["counts"]["flap"]["compared"] == 6
+        for row in d["flap"]:
+            key = (row["azimuth_index"], row["marker_id"])
+            assert row["diff"] == pytest.approx(flap[a["m1"]][key] - flap[b_id][key], abs=1e-12)
+            assert row["beyond_noise"] == (abs(row["diff"]) > row["u95"])
+    # One campaign shares its reference: only the two scatters (0.1 mm each, 3 dof) remain;
+    # two campaigns share nothing: the references' parts add too.
+    assert same["shared"] == ["reference"] and other["shared"] == []
+    assert same["flap"][0]["u"] == pytest.approx(0.1 * 2**0.5, rel=1e-9)
+    assert other["flap"][0]["u"] == pytest.approx(0.2, rel=1e-9)
+    assert {x["quantity"] for x in same["harmonics"]} == {"a_cos_mm", "b_sin_mm", "amplitude_mm", "phase_deg"}
+    assert api.client.get(f"/api/v1/compare?sessions={a['m1']}&diff=true").status_code == 422
+    assert api.client.get(f"/api/v1/compare?sessions={a['m1']},{a['m0']}").json()["differences"] is None
+
+
 def test_the_openapi_schema_documents_every_route_of_api_md_with_its_errors(api: Api) -> None:
     schema = api.client.get("/openapi.json").json()
     for (method, path), ok in API_MD_ROUTES.items():
