@@ -132,6 +132,12 @@ class CalibrationOut(BaseModel):
     rms_px: float | None
     error: str | None
     report: dict[str, Any] | None
+    std: dict[str, float] | None = Field(
+        default=None,
+        description="each rig parameter's standard deviation (docs/calibration.md names), from the solved "
+        "calibration's std or covariance; null when it has neither (then the calibration's own "
+        "uncertainty is not in the results' budgets)",
+    )
     job_id: str | None
     scene: dict[str, Any] | None = Field(
         default=None,

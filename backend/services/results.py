@@ -176,6 +176,21 @@ def frames(
     return [FrameOut.model_validate(f, from_attributes=True) for f in rows], total
 
 
+def calibration_std(solved: dict[str, Any] | None) -> dict[str, float] | None:
+    """A solved calibration.json's parameter standard deviations: its ``std``, or the square roots
+    of its ``covariance``'s diagonal (docs/calibration.md); None with neither."""
+    if not solved:
+        return None
+    std = solved.get("std")
+    if isinstance(std, dict) and std:
+        return {str(k): float(v) for k, v in std.items()}
+    cov = solved.get("covariance")
+    if isinstance(cov, dict) and cov.get("parameters"):
+        names, matrix = cov["parameters"], cov["matrix"]
+        return {str(n): float(max(matrix[i][i], 0.0)) ** 0.5 for i, n in enumerate(names)}
+    return None
+
+
 def campaign_out(db: DB, campaign_id: str) -> CampaignOut:
     campaign = get_campaign(db, campaign_id)
     cal = repo.get_calibration(db, campaign.id)
@@ -196,6 +211,7 @@ def campaign_out(db: DB, campaign_id: str) -> CampaignOut:
             rms_px=float(rms) if isinstance(rms, int | float) else None,
             error=cal.error,
             report=cal.report,
+            std=calibration_std(cal.solved),
             job_id=cal_job.id if cal_job is not None else None,
             scene=cal.scene,
             doctor=cal.doctor,

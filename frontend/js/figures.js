@@ -2,7 +2,28 @@
 // Every trace carries `meta` (what it shows) so that scripts and tests can find it.
 
 import { COLOURS, axis, draw, linspace } from "./plots.js";
-import { cyclicAt, lawAt, paperAt, polyval } from "./shapes.js";
+import { bandAt, cyclicAt, lawAt, paperAt, polyval } from "./shapes.js";
+
+/** An array of U95s for error bars: null (unknown) becomes NaN, which plotly leaves out. */
+function bars(values) {
+  return values.map((v) => (v === null || v === undefined ? Number.NaN : v));
+}
+
+/** A filled band between lower and upper curves over x (meta, name, colour). */
+function band(meta, name, x, lower, upper, colour) {
+  return {
+    meta,
+    name,
+    type: "scatter",
+    mode: "lines",
+    x: [...x, ...[...x].reverse()],
+    y: [...upper, ...[...lower].reverse()],
+    fill: "toself",
+    fillcolor: colour,
+    line: { width: 0 },
+    hoverinfo: "skip",
+  };
+}
 
 const AZIMUTH_AXIS = axis("rotor azimuth \u03c8 (deg)", { range: [-5, 365], dtick: 60 });
 
@@ -30,26 +51,31 @@ function hingeDecorations(hinge) {
 }
 
 /**
- * The flap mode at one azimuth: the measured mean flap per marker with its scatter (error
- * bars, one standard deviation over the revolutions), the fitted polynomial from the hinge
- * to the tip, and the hinge constraint (flap 0 at r_hinge/R).
+ * The flap mode at one azimuth: the measured mean flap per marker with its expanded
+ * uncertainty (error bars, U95: scatter over the revolutions, the reference's and the
+ * calibration's; none where it is unknown), the fitted polynomial from the hinge to the tip
+ * with its U95 band, and the hinge constraint (flap 0 at r_hinge/R).
  */
 export function drawModeOne(id, { rows, fit, hinge, azimuthDeg, provisional }) {
   const xMax = Math.max(1, ...rows.map((r) => r.r_over_R));
-  const traces = [
-    {
-      meta: "measured",
-      name: "measured mean \u00b1 1 std",
-      type: "scatter",
-      mode: "markers",
-      x: rows.map((r) => r.r_over_R),
-      y: rows.map((r) => r.flap_mm),
-      customdata: rows.map((r) => [r.marker_id, r.n_used, r.n_rejected]),
-      error_y: { type: "data", array: rows.map((r) => r.flap_std_mm), visible: true, thickness: 1.2, width: 3 },
-      marker: { color: COLOURS[0], size: 8 },
-      hovertemplate: "marker %{customdata[0]}<br>r/R %{x:.3f}<br>flap %{y:.2f} mm<br>used %{customdata[1]}, rejected %{customdata[2]}<extra></extra>",
-    },
-  ];
+  const traces = [];
+  if (fit && fit.u_cov) {
+    const c = modeCurve(fit, hinge, xMax);
+    const u = c.x.map((x) => bandAt(fit, x));
+    traces.push(band("fit-band", "fit \u00b1 U95", c.x, c.y.map((y, i) => y - u[i]), c.y.map((y, i) => y + u[i]), "rgba(213, 94, 0, 0.18)"));
+  }
+  traces.push({
+    meta: "measured",
+    name: "measured mean \u00b1 U95",
+    type: "scatter",
+    mode: "markers",
+    x: rows.map((r) => r.r_over_R),
+    y: rows.map((r) => r.flap_mm),
+    customdata: rows.map((r) => [r.marker_id, r.n_used, r.n_rejected, r.flap_u95_mm == null ? "unknown" : r.flap_u95_mm.toFixed(3)]),
+    error_y: { type: "data", array: bars(rows.map((r) => r.flap_u95_mm)), visible: true, thickness: 1.2, width: 3 },
+    marker: { color: COLOURS[0], size: 8, symbol: rows.map((r) => (r.flap_u95_mm == null ? "circle-open" : "circle")) },
+    hovertemplate: "marker %{customdata[0]}<br>r/R %{x:.3f}<br>flap %{y:.2f} \u00b1 %{customdata[3]} mm (U95)<br>used %{customdata[1]}, rejected %{customdata[2]}<extra></extra>",
+  });
   if (fit) {
     const c = modeCurve(fit, hinge, xMax);
     traces.push({
@@ -82,65 +108,55 @@ export function drawModeOne(id, { rows, fit, hinge, azimuthDeg, provisional }) {
   );
 }
 
-/** The flap modes of every azimuth together: fitted curves coloured around the rotor, measured means as dots. */
-export function drawModeAll(id, { rowsByAzimuth, fits, hinge, azimuths }) {
-  const n = azimuths.length;
-  const xMax = Math.max(1, ...[...rowsByAzimuth.values()].flat().map((r) => r.r_over_R));
-  const traces = [];
-  azimuths.forEach(({ index, deg }, i) => {
-    const colour = azimuthColour(i, n);
-    const rows = rowsByAzimuth.get(index) || [];
-    const fit = fits.find((f) => f.azimuth_index === index);
-    const group = `az${index}`;
-    traces.push({
-      meta: `measured:${index}`,
-      name: `${deg.toFixed(0)} deg`,
-      legendgroup: group,
-      showlegend: !fit,
-      type: "scatter",
-      mode: "markers",
-      x: rows.map((r) => r.r_over_R),
-      y: rows.map((r) => r.flap_mm),
-      marker: { color: colour, size: 5, opacity: 0.75 },
-      hovertemplate: `\u03c8 ${deg.toFixed(1)} deg<br>r/R %{x:.3f}<br>flap %{y:.2f} mm<extra></extra>`,
-    });
-    if (fit) {
-      const c = modeCurve(fit, hinge, xMax);
-      traces.push({
-        meta: `fit:${index}`,
-        name: `${deg.toFixed(0)} deg`,
-        legendgroup: group,
-        type: "scatter",
-        mode: "lines",
-        x: c.x,
-        y: c.y,
-        line: { color: colour, width: 1.6 },
-        hovertemplate: `\u03c8 ${deg.toFixed(1)} deg<br>r/R %{x:.3f}<br>fit %{y:.2f} mm<extra></extra>`,
-      });
-    }
-  });
-  traces.push({
-    meta: "hinge",
-    name: "hinge",
-    type: "scatter",
-    mode: "markers",
-    x: [hinge],
-    y: [0],
-    marker: { symbol: "diamond", size: 12, color: "#24292f" },
-    hovertemplate: "hinge r/R %{x:.3f}<br>flap 0 mm (constraint)<extra></extra>",
-  });
+/**
+ * Flap over azimuth and r/R: every azimuth's fitted mode evaluated from the hinge to the tip, as
+ * a map (colour: flap, mm), the stations drawn across it.
+ */
+export function drawModeMap(id, { fits, hinge, xMax, stations }) {
+  const ordered = [...fits].sort((a, b) => a.azimuth_deg - b.azimuth_deg);
+  const y = linspace(hinge, xMax, 40);
+  const x = ordered.map((f) => f.azimuth_deg);
+  const z = y.map((r) => ordered.map((f) => polyval(f.coefficients, r)));
+  const traces = [
+    {
+      meta: "map",
+      name: "flap (mm)",
+      type: "heatmap",
+      x,
+      y,
+      z,
+      colorscale: "RdBu",
+      reversescale: true,
+      zmid: 0,
+      colorbar: { title: { text: "flap (mm)" }, thickness: 12 },
+      hovertemplate: "\u03c8 %{x:.1f} deg<br>r/R %{y:.3f}<br>flap %{z:.2f} mm<extra></extra>",
+    },
+  ];
+  const shapes = stations.map((s) => ({ type: "line", xref: "paper", yref: "y", x0: 0, x1: 1, y0: s, y1: s, line: { color: "#24292f", width: 1, dash: "dot" } }));
   return draw(
     id,
     traces,
-    {
-      xaxis: axis("r/R", { range: [0, xMax + 0.03] }),
-      yaxis: axis("flap (mm)"),
-      legend: { orientation: "v", x: 1.01, y: 1, font: { size: 11 }, title: { text: "\u03c8" } },
-      margin: { l: 64, r: 90, t: 40, b: 56 },
-      ...hingeDecorations(hinge),
-    },
-    "All azimuths",
+    { xaxis: AZIMUTH_AXIS, yaxis: axis("r/R", { range: [hinge, xMax] }), shapes, showlegend: false },
+    "Flap over azimuth and r/R (the mode fits)",
   );
+}
+
+/** Flap at chosen stations (r/R) against azimuth, from each azimuth's mode fit, with its U95. */
+export function drawStations(id, { fits, stations }) {
+  const ordered = [...fits].sort((a, b) => a.azimuth_deg - b.azimuth_deg);
+  const traces = stations.map((s, i) => ({
+    meta: `station:${s}`,
+    name: `r/R ${s}`,
+    type: "scatter",
+    mode: "lines+markers",
+    x: ordered.map((f) => f.azimuth_deg),
+    y: ordered.map((f) => polyval(f.coefficients, s)),
+    error_y: { type: "data", array: bars(ordered.map((f) => bandAt(f, s))), visible: true, thickness: 1, width: 3 },
+    marker: { color: COLOURS[i % COLOURS.length], size: 6 },
+    line: { color: COLOURS[i % COLOURS.length], width: 1.5 },
+    hovertemplate: `r/R ${s}<br>\u03c8 %{x:.1f} deg<br>flap %{y:.2f} mm<extra></extra>`,
+  }));
+  return draw(id, traces, { xaxis: AZIMUTH_AXIS, yaxis: axis("flap (mm)") }, "Flap at stations \u00b1 U95");
 }
 
 /**
@@ -180,12 +196,12 @@ export function drawLaw(id, { title, samples, means, law, paper, modeValues }) {
   if (means && means.length) {
     traces.push({
       meta: "mean",
-      name: "mean over revolutions \u00b1 1 std",
+      name: "mean over revolutions \u00b1 U95",
       type: "scatter",
       mode: "markers",
       x: means.map((r) => r.azimuth_deg),
       y: means.map((r) => r.flap_mm),
-      error_y: { type: "data", array: means.map((r) => r.flap_std_mm), visible: true, thickness: 1.2, width: 3 },
+      error_y: { type: "data", array: bars(means.map((r) => r.flap_u95_mm)), visible: true, thickness: 1.2, width: 3 },
       marker: { color: COLOURS[0], size: 8 },
       hovertemplate: "\u03c8 %{x:.1f} deg<br>mean %{y:.2f} mm<extra></extra>",
     });
@@ -205,13 +221,14 @@ export function drawLaw(id, { title, samples, means, law, paper, modeValues }) {
   }
   const psi = linspace(0, 360, 180);
   if (law && law.harmonics.length) {
+    const order = law.order ?? law.harmonics.length;
     traces.push({
       meta: "harmonic-fit",
-      name: `harmonic fit, 1 to ${law.harmonics.length}/rev`,
+      name: law.order === null ? `harmonic fit, 1 to ${order}/rev` : `harmonic fit, 1 to ${order}/rev (the order the data support)`,
       type: "scatter",
       mode: "lines",
       x: psi,
-      y: psi.map((p) => lawAt(law, p)),
+      y: psi.map((p) => lawAt(law, p, order)),
       line: { color: COLOURS[1], width: 2.5 },
       hovertemplate: "\u03c8 %{x:.1f} deg<br>fit %{y:.2f} mm<extra></extra>",
     });
@@ -245,22 +262,54 @@ export function drawLaw(id, { title, samples, means, law, paper, modeValues }) {
   return draw(id, traces, { xaxis: AZIMUTH_AXIS, yaxis: axis("flap (mm)") }, title);
 }
 
-/** The amplitude spectrum of a marker's flap series: amplitude (mm) against frequency (per revolution). */
-export function drawSpectrum(id, { title, spectrum }) {
+/**
+ * The amplitude spectrum of a marker's flap series (bars: amplitude against frequency per
+ * revolution), with the fitted harmonics' amplitudes and their U95 (error bars; filled where
+ * the harmonic stands above the noise, open within it) and each harmonic's noise floor.
+ */
+export function drawSpectrum(id, { title, spectrum, harmonics }) {
   const traces = spectrum
     ? [
         {
           meta: "spectrum",
-          name: "amplitude",
+          name: "FFT amplitude",
           type: "bar",
           x: spectrum.per_rev,
           y: spectrum.amplitude_mm,
-          marker: { color: COLOURS[0] },
+          marker: { color: "#b6c8dc" },
           hovertemplate: "%{x:.2f}/rev<br>%{y:.3f} mm<extra></extra>",
         },
       ]
     : [];
-  return draw(id, traces, { xaxis: axis("frequency (per revolution)", { rangemode: "tozero" }), yaxis: axis("amplitude (mm)", { rangemode: "tozero" }), showlegend: false }, title);
+  const hs = harmonics || [];
+  if (hs.length) {
+    traces.push({
+      meta: "harmonics",
+      name: "harmonic amplitude \u00b1 U95",
+      type: "scatter",
+      mode: "markers",
+      x: hs.map((x) => x.k),
+      y: hs.map((x) => x.amplitude_mm),
+      error_y: { type: "data", array: bars(hs.map((x) => x.amplitude_u95_mm)), visible: true, thickness: 1.2, width: 4 },
+      customdata: hs.map((x) => (x.significant === null ? "unknown" : x.significant ? "above the noise" : "within the noise")),
+      marker: { color: COLOURS[1], size: 9, symbol: hs.map((x) => (x.significant ? "circle" : "circle-open")) },
+      hovertemplate: "%{x}/rev: %{y:.3f} mm<br>%{customdata}<extra></extra>",
+    });
+    if (hs.some((x) => x.noise_floor_mm !== null)) {
+      traces.push({
+        meta: "noise-floor",
+        name: "noise floor (noise exceeds it 5 % of the time)",
+        type: "scatter",
+        mode: "lines+markers",
+        x: hs.map((x) => x.k),
+        y: bars(hs.map((x) => x.noise_floor_mm)),
+        line: { color: "#57606a", dash: "dash", width: 1.5 },
+        marker: { color: "#57606a", size: 5, symbol: "line-ew-open" },
+        hovertemplate: "%{x}/rev noise floor %{y:.3f} mm<extra></extra>",
+      });
+    }
+  }
+  return draw(id, traces, { xaxis: axis("frequency (per revolution)", { rangemode: "tozero" }), yaxis: axis("amplitude (mm)", { rangemode: "tozero" }) }, title);
 }
 
 /** Cyclic-pitch deltas: flap minus the 0-cyclic base per azimuth, with the sine fit d0 sin(psi + d2) + d3. */
@@ -279,13 +328,14 @@ export function drawCyclic(id, entries, highlightLabel) {
       mode: "markers",
       x: e.deltas.map((d) => d.azimuth_deg),
       y: e.deltas.map((d) => d.delta_mm),
+      error_y: { type: "data", array: bars(e.deltas.map((d) => d.delta_u95_mm)), visible: true, thickness: 1, width: 3 },
       marker: { color: colour, size: 7, opacity: faded ? 0.35 : 1 },
       hovertemplate: "\u03c8 %{x:.1f} deg<br>delta %{y:.2f} mm<extra></extra>",
     });
     if (e.fit) {
       traces.push({
         meta: `sine-fit:${e.label}`,
-        name: `sine fit: ${e.fit.amplitude_mm.toFixed(2)} mm, phase ${e.fit.phase_deg.toFixed(1)} deg`,
+        name: `sine fit: ${e.fit.amplitude_mm.toFixed(2)} \u00b1 ${e.fit.amplitude_u95_mm == null ? "?" : e.fit.amplitude_u95_mm.toFixed(2)} mm, phase ${e.fit.phase_deg.toFixed(1)} \u00b1 ${e.fit.phase_u95_deg == null ? "?" : e.fit.phase_u95_deg.toFixed(1)} deg`,
         legendgroup: e.label,
         type: "scatter",
         mode: "lines",
@@ -300,19 +350,19 @@ export function drawCyclic(id, entries, highlightLabel) {
   return draw(id, traces, { xaxis: AZIMUTH_AXIS, yaxis: axis("flap delta (mm)") });
 }
 
-/** Lead-lag angle per azimuth with its scatter over the revolutions. */
+/** Lead-lag angle per azimuth with its expanded uncertainty (U95; none where unknown). */
 export function drawLeadlag(id, rows) {
   return draw(
     id,
     [
       {
         meta: "leadlag",
-        name: "lead-lag \u00b1 1 std",
+        name: "lead-lag \u00b1 U95",
         type: "scatter",
         mode: "lines+markers",
         x: rows.map((r) => r.azimuth_deg),
         y: rows.map((r) => r.lag_deg),
-        error_y: { type: "data", array: rows.map((r) => r.lag_std_deg ?? 0), visible: rows.some((r) => r.lag_std_deg !== null) },
+        error_y: { type: "data", array: bars(rows.map((r) => r.lag_u95_deg)), visible: true },
         marker: { color: COLOURS[2], size: 7 },
         line: { color: COLOURS[2], width: 1 },
         hovertemplate: "\u03c8 %{x:.1f} deg<br>lead-lag %{y:.3f} deg<extra></extra>",

@@ -1,6 +1,8 @@
 // `/compare?sessions=ID,ID,...`: sessions from any campaigns side by side: overlays of their
-// flap modes and time laws, and the collective sweep (tip flap against collective, up and
-// down approaches apart). Sessions are chosen from every campaign with the form on the page.
+// flap modes and time laws, the collective sweep (tip flap against collective, up and down
+// approaches apart), and the differences A - B (the first session minus another) for flap,
+// harmonics and cyclic deltas with their combined U95, marked where they are beyond the noise.
+// Sessions are chosen from every campaign with the form on the page.
 
 import { API, getJSON } from "./api.js";
 import { fmt, fmtCollective, h, mountHeader, queryParam, showMessage, statusBadge, table } from "./dom.js";
@@ -10,6 +12,7 @@ import { lawAt, normLaws, normModes, polyval } from "./shapes.js";
 const enc = encodeURIComponent;
 const ids = (queryParam("sessions") || "").split(",").map((s) => s.trim()).filter(Boolean);
 let compared = [];
+let differences = [];
 
 function go(list) {
   window.location.href = list.length ? `/compare?sessions=${list.map(enc).join(",")}` : "/compare";
@@ -134,7 +137,7 @@ async function drawModes() {
       mode: "markers",
       x: rows.map((r) => r.r_over_R),
       y: rows.map((r) => r.flap_mm),
-      error_y: { type: "data", array: rows.map((r) => r.flap_std_mm), visible: true, thickness: 1, width: 2 },
+      error_y: { type: "data", array: rows.map((r) => (r.flap_u95_mm == null ? Number.NaN : r.flap_u95_mm)), visible: true, thickness: 1, width: 2 },
       marker: { color: colour(i), size: 6 },
       hovertemplate: `${nameOf(c)}<br>r/R %{x:.3f}<br>flap %{y:.2f} mm<extra></extra>`,
     });
@@ -209,6 +212,102 @@ async function drawLaws() {
   await draw("compare-laws-plot", traces, { xaxis: axis("rotor azimuth \u03c8 (deg)", { range: [-5, 365], dtick: 60 }), yaxis: axis("flap (mm)") }, `marker ${marker}`);
 }
 
+function pmText(v, u, digits = 2) {
+  if (v === null || v === undefined) return "\u2013";
+  return `${v.toFixed(digits)} \u00b1 ${u === null || u === undefined ? "?" : u.toFixed(digits)}`;
+}
+
+function verdict(row) {
+  return row.beyond_noise === null ? "unknown" : row.beyond_noise ? "differs" : "within the noise";
+}
+
+function diffTrace(meta, name, rows, colourName) {
+  return {
+    meta,
+    name,
+    type: "scatter",
+    mode: "markers",
+    x: rows.map((r) => r.azimuth_deg),
+    y: rows.map((r) => r.diff),
+    error_y: { type: "data", array: rows.map((r) => (r.u95 === null ? Number.NaN : r.u95)), visible: true, thickness: 1.2, width: 3 },
+    customdata: rows.map((r) => verdict(r)),
+    marker: { color: colourName, size: 8, symbol: rows.map((r) => (r.beyond_noise ? "circle" : "circle-open")) },
+    hovertemplate: "\u03c8 %{x:.1f} deg<br>A \u2212 B %{y:.3f} mm<br>%{customdata}<extra></extra>",
+  };
+}
+
+async function drawDifferences() {
+  const bSelect = document.getElementById("diff-b");
+  const d = differences[Number(bSelect.value || 0)];
+  if (!d) return;
+  const counts = d.counts;
+  document.getElementById("diff-summary").replaceChildren(
+    table(
+      [
+        { key: "part", label: "" },
+        { key: "compared", label: "compared", numeric: true },
+        { key: "beyond_noise", label: "beyond the noise", numeric: true },
+        { key: "unknown", label: "unknown", numeric: true },
+      ],
+      ["flap", "harmonics", "cyclic"].map((part) => ({ part, ...counts[part] })),
+      { caption: `${d.a_label} \u2212 ${d.b_label}; shared (cancels): ${d.shared.length ? d.shared.join(", ") : "nothing (separate campaigns)"}` },
+    ),
+  );
+  document.getElementById("diff-summary").querySelector("table").id = "diff-counts";
+  const markerSelect = document.getElementById("diff-marker");
+  const markers = [...new Set(d.flap.map((r) => r.marker_id))].sort((x, y) => x - y);
+  const wanted = markers.map(String).join(",");
+  if (markerSelect.dataset.options !== wanted) {
+    markerSelect.replaceChildren(...markers.map((m) => h("option", { value: String(m) }, `marker ${m}`)));
+    markerSelect.dataset.options = wanted;
+    markerSelect.value = String(markers[markers.length - 1]);
+  }
+  const marker = Number(markerSelect.value);
+  const rows = d.flap.filter((r) => r.marker_id === marker).sort((x, y) => x.azimuth_index - y.azimuth_index);
+  await draw("diff-flap-plot", [diffTrace("diff-flap", "flap A \u2212 B \u00b1 U95", rows, COLOURS[0])], { xaxis: axis("rotor azimuth \u03c8 (deg)", { range: [-5, 365], dtick: 60 }), yaxis: axis("flap difference (mm)"), showlegend: false }, `Flap, marker ${marker}`);
+  const cyc = d.cyclic.filter((r) => r.quantity === "delta_mm");
+  const cycHolder = document.getElementById("diff-cyclic-plot");
+  cycHolder.hidden = !cyc.length;
+  if (cyc.length) {
+    await draw("diff-cyclic-plot", [diffTrace("diff-cyclic", "cyclic delta A \u2212 B \u00b1 U95", cyc, COLOURS[2])], { xaxis: axis("rotor azimuth \u03c8 (deg)", { range: [-5, 365], dtick: 60 }), yaxis: axis("delta difference (mm)"), showlegend: false }, "Cyclic deltas at r/R");
+  }
+  const fits = d.cyclic.filter((r) => r.quantity !== "delta_mm");
+  document.getElementById("diff-cyclic-table").replaceChildren(
+    fits.length
+      ? table(
+          [
+            { key: "quantity", label: "sine fit" },
+            { key: "a", label: "A", numeric: true, format: (v) => fmt(v, 2) },
+            { key: "b", label: "B", numeric: true, format: (v) => fmt(v, 2) },
+            { key: "d", label: "A \u2212 B \u00b1 U95", numeric: true },
+            { key: "verdict", label: "" },
+          ],
+          fits.map((r) => ({ quantity: r.quantity, a: r.a, b: r.b, d: pmText(r.diff, r.u95), verdict: verdict(r) })),
+          { caption: "Cyclic sine fits, d0 sin(\u03c8 + d2) + d3" },
+        )
+      : h("p", { class: "figure-note" }, "No cyclic deltas to compare: both sessions must be cyclic sessions with a fit."),
+  );
+  const hs = d.harmonics.filter((r) => r.marker_id === marker);
+  const ks = [...new Set(hs.map((r) => r.k))].sort((x, y) => x - y);
+  const cell = (k, q, digits) => {
+    const r = hs.find((x) => x.k === k && x.quantity === q);
+    return r ? `${pmText(r.diff, r.u95, digits)}${r.beyond_noise ? " *" : ""}` : "\u2013";
+  };
+  const htable = table(
+    [
+      { key: "k", label: "k (per rev)", numeric: true },
+      { key: "amp", label: "amplitude (mm)", numeric: true },
+      { key: "phase", label: "phase (deg)", numeric: true },
+      { key: "cos", label: "a_k cos (mm)", numeric: true },
+      { key: "sin", label: "b_k sin (mm)", numeric: true },
+    ],
+    ks.map((k) => ({ k, amp: cell(k, "amplitude_mm", 3), phase: cell(k, "phase_deg", 1), cos: cell(k, "a_cos_mm", 3), sin: cell(k, "b_sin_mm", 3) })),
+    { caption: `A \u2212 B \u00b1 U95 at marker ${marker}; * beyond the noise` },
+  );
+  htable.id = "diff-harmonics-table";
+  document.getElementById("diff-harmonics").replaceChildren(htable);
+}
+
 async function mountChooser() {
   const form = document.getElementById("chooser");
   form.replaceChildren(h("p", { class: "figure-note" }, "Loading the campaigns\u2026"));
@@ -262,7 +361,9 @@ async function main() {
     return;
   }
   try {
-    compared = (await getJSON(`${API}/compare?sessions=${ids.map(enc).join(",")}`)).sessions;
+    const body = await getJSON(`${API}/compare?sessions=${ids.map(enc).join(",")}${ids.length > 1 ? "&diff=true" : ""}`);
+    compared = body.sessions;
+    differences = body.differences || [];
   } catch (err) {
     showMessage(message, "error", `These sessions could not be compared: ${err.message}`);
     return;
@@ -277,6 +378,14 @@ async function main() {
   await drawSweep();
   await drawModes();
   await drawLaws();
+  if (differences.length) {
+    document.getElementById("diff-section").hidden = false;
+    const bSelect = document.getElementById("diff-b");
+    bSelect.replaceChildren(...differences.map((d, i) => h("option", { value: String(i) }, d.b_label)));
+    bSelect.addEventListener("change", drawDifferences);
+    document.getElementById("diff-marker").addEventListener("change", drawDifferences);
+    await drawDifferences();
+  }
   document.body.dataset.ready = "1";
 }
 

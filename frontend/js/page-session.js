@@ -5,8 +5,8 @@
 import { API, getJSON, getToken, postEmpty, sleep } from "./api.js";
 import { breadcrumbs, clearMessage, fmt, fmtCollective, h, mountHeader, pathId, showMessage, stageText, statusBadge } from "./dom.js";
 import { drawCyclic, drawLeadlag, drawPoints } from "./figures.js";
-import { normCyclic, normLaws, normLeadlag, normModes, normPoints } from "./shapes.js";
-import { renderCounts, renderCsvLinks, renderFlapTable } from "./session-tables.js";
+import { normCyclic, normLaws, normLeadlag, normModes, normPoints, pm } from "./shapes.js";
+import { renderCounts, renderCsvLinks, renderFlapTable, renderQuality } from "./session-tables.js";
 import { LawView, ModesView } from "./session-views.js";
 
 const POLL_MS = 2000;
@@ -107,7 +107,7 @@ async function fetchResults(session) {
   const base = `${API}/sessions/${enc(session.id)}`;
   const fits = hasFits(session);
   const tables = hasTables(session);
-  const [flap, points, summary, modes, laws, leadlag, cyclic] = await Promise.all([
+  const [flap, points, summary, modes, laws, leadlag, cyclic, hub] = await Promise.all([
     getJSON(`${base}/flap`),
     tables ? getJSON(`${base}/points`) : null,
     tables ? getJSON(`${base}/summary`) : null,
@@ -117,6 +117,7 @@ async function fetchResults(session) {
     session.role === "measurement" && fits
       ? getJSON(`${API}/campaigns/${enc(session.campaign_id)}/cyclic`).catch((err) => ({ error: err.message }))
       : null,
+    tables ? getJSON(`${API}/campaigns/${enc(session.campaign_id)}/hub_residuals`).catch(() => null) : null,
   ]);
   return {
     flap,
@@ -127,6 +128,7 @@ async function fetchResults(session) {
     leadlag: normLeadlag(leadlag),
     cyclic: cyclic && cyclic.error ? [] : normCyclic(cyclic),
     cyclicError: cyclic && cyclic.error ? cyclic.error : null,
+    hub,
     fits,
   };
 }
@@ -162,8 +164,18 @@ async function renderCyclic(session, entries, error) {
   showMessage(message, mine.some((e) => e.failure) ? "warn" : "info", notes.join(" "));
   document.getElementById("cyclic-plot").hidden = false;
   await drawCyclic("cyclic-plot", mine, session.cyclic_deg !== 0 ? session.label : null);
-  const rows = mine.map((e) => [e.label, e.base_label ?? "\u2013", fmt(e.cyclic_deg, 1), e.fit ? fmt(e.fit.amplitude_mm, 2) : "\u2013", e.fit ? fmt(e.fit.phase_deg, 1) : "\u2013", e.fit ? fmt(e.fit.offset_mm, 2) : "\u2013", e.fit ? fmt(e.fit.rms_mm, 3) : "\u2013"]);
-  const head = ["Session", "Base (0 cyclic)", "Cyclic (deg)", "Amplitude d0 (mm)", "Phase d2 (deg)", "Offset d3 (mm)", "Fit RMS (mm)"];
+  const verdict = (f) => (f.significant === null ? "unknown" : f.significant ? "above the noise" : "within the noise");
+  const rows = mine.map((e) => [
+    e.label,
+    e.base_label ?? "\u2013",
+    fmt(e.cyclic_deg, 1),
+    e.fit ? pm(e.fit.amplitude_mm, e.fit.amplitude_u95_mm) : "\u2013",
+    e.fit ? pm(e.fit.phase_deg, e.fit.phase_u95_deg, 1) : "\u2013",
+    e.fit ? pm(e.fit.offset_mm, e.fit.offset_u95_mm) : "\u2013",
+    e.fit ? fmt(e.fit.rms_mm, 3) : "\u2013",
+    e.fit ? verdict(e.fit) : "\u2013",
+  ]);
+  const head = ["Session", "Base (0 cyclic)", "Cyclic (deg)", "Amplitude d0 (mm \u00b1 U95)", "Phase d2 (deg \u00b1 U95)", "Offset d3 (mm \u00b1 U95)", "Fit RMS (mm)", "d0"];
   tableHolder.replaceChildren(
     h(
       "table",
@@ -205,6 +217,12 @@ async function renderResults() {
   } else {
     showMessage(pMessage, "info", "No marker points in this result.");
   }
+  renderQuality(document.getElementById("quality-card"), {
+    calibration: campaign ? campaign.calibration : null,
+    hub: results.hub,
+    summary: results.summary,
+    points: results.points,
+  });
   renderCounts(document.getElementById("counts-table"), session, results);
   renderCsvLinks(document.getElementById("csv-links"), session, results);
   renderFlapTable(document.getElementById("flap-table"), results.flap);

@@ -87,7 +87,7 @@ export function renderCsvLinks(list, session, results) {
   const base = `${API}/sessions/${enc(session.id)}`;
   const links = [
     [`${base}/flap.csv`, "flap.csv: flap per azimuth and marker"],
-    [`${base}/flap_full.csv`, "flap_full.csv: the same with the standard errors"],
+    [`${base}/flap_full.csv`, "flap_full.csv: the same with the standard errors and the whole uncertainty budget"],
     [`${base}/points.csv`, "points.csv: hub- and rig-frame points"],
   ];
   if (results.summary) links.push([`${base}/summary.csv`, "summary.csv: counts and figures"]);
@@ -109,7 +109,7 @@ export function renderCsvLinks(list, session, results) {
   list.replaceChildren(h("li", {}, all), ...items);
 }
 
-/** The flap table, formats.md's columns. */
+/** The flap table: formats.md's columns, then the flap's U95 (empty: unknown, one revolution). */
 export function renderFlapTable(holder, rows) {
   holder.replaceChildren(
     table(
@@ -123,9 +123,145 @@ export function renderFlapTable(holder, rows) {
         { key: "flap_std_mm", label: "std (mm)", numeric: true, format: (v) => fmt(v, 3) },
         { key: "n_used", label: "used", numeric: true },
         { key: "n_rejected", label: "rejected", numeric: true },
+        { key: "flap_u95_mm", label: "\u00b1 U95 (mm)", numeric: true, format: (v) => (v === null || v === undefined ? "unknown" : fmt(v, 3)) },
       ],
       rows,
       { caption: `${rows.length} rows` },
     ),
   );
+}
+
+function quantile(sorted, q) {
+  if (!sorted.length) return null;
+  const i = Math.min(sorted.length - 1, Math.max(0, Math.round(q * (sorted.length - 1))));
+  return sorted[i];
+}
+
+/**
+ * The quality card: what every result rests on. calibration: the campaign's (CalibrationOut:
+ * its report's per-pair errors and each parameter's standard deviation); hub: the reference's
+ * hub frame (HubFrameOut: per-marker axis residuals, rejected markers, azimuth residuals);
+ * summary: this session's (rejections by reason, frames skipped); points: its marker points
+ * (each centre pair's reprojection residual).
+ */
+export function renderQuality(holder, { calibration, hub, summary, points }) {
+  const parts = [];
+  const cal = h("div", { id: "quality-calibration" }, h("h3", {}, "Calibration"));
+  if (!calibration) {
+    cal.append(h("p", { class: "figure-note" }, "The campaign's calibration could not be read."));
+  } else {
+    const report = calibration.report;
+    cal.append(
+      h(
+        "p",
+        {},
+        `${calibration.kind === "images" ? "Solved from the campaign's images" : "Supplied solved"}; RMS reprojection error ${calibration.rms_px === null ? "not given" : `${fmt(calibration.rms_px, 4)} px`}.`,
+      ),
+    );
+    if (report && report.pairs && report.pairs.length) {
+      cal.append(
+        table(
+          [
+            { key: "pair", label: "pair" },
+            { key: "rms_px", label: "RMS (px)", numeric: true, format: (v) => fmt(v, 4) },
+            { key: "left_rms_px", label: "left (px)", numeric: true, format: (v) => fmt(v, 4) },
+            { key: "right_rms_px", label: "right (px)", numeric: true, format: (v) => fmt(v, 4) },
+          ],
+          report.pairs,
+          { caption: `Per-view errors: ${report.pairs.length} pairs used, ${report.pairs_dropped ?? 0} dropped, ${(report.corners_dropped || []).length} corners dropped` },
+        ),
+      );
+      cal.lastChild.id = "quality-views";
+    } else {
+      const p = h("p", { class: "figure-note" }, "No per-view errors: the calibration was supplied solved, not solved here.");
+      p.id = "quality-no-views";
+      cal.append(p);
+    }
+    const std = Object.entries((report && report.std) || calibration.std || {});
+    if (std.length) {
+      cal.append(
+        h(
+          "details",
+          {},
+          h("summary", {}, `Each parameter's standard deviation (${std.length})`),
+          table(
+            [
+              { key: "name", label: "parameter" },
+              { key: "std", label: "std", numeric: true, format: (v) => (v === null ? "\u2013" : String(v)) },
+            ],
+            std.map(([name, v]) => ({ name, std: v })),
+            { caption: "px for fx fy cx cy, 1 for distortion, rad for R, mm for T" },
+          ),
+        ),
+      );
+      cal.lastChild.querySelector("table").id = "quality-std";
+    } else {
+      const p = h("p", { class: "figure-note" }, "No parameter covariance: the calibration's own uncertainty is not in the budget (solve it with the bundle adjustment).");
+      p.id = "quality-no-std";
+      cal.append(p);
+    }
+  }
+  parts.push(cal);
+
+  const hubEl = h("div", { id: "quality-hub" }, h("h3", {}, "Hub frame"));
+  if (!hub) {
+    hubEl.append(h("p", { class: "figure-note" }, "No hub frame yet (the reference session has not been fitted)."));
+  } else {
+    const az = hub.azimuth_residual_deg.map((a) => Math.abs(a.residual_deg));
+    hubEl.append(
+      h(
+        "p",
+        {},
+        `Axis fit (${hub.method}): ${hub.residuals.length} markers, ${hub.rejected.length} rejected; azimuth residuals up to ${fmt(az.length ? Math.max(...az) : null, 3)} deg; origin scatter ${fmt(hub.origin_scatter_mm, 3)} mm.`,
+      ),
+      table(
+        [
+          { key: "marker_id", label: "marker", numeric: true },
+          { key: "rms_mm", label: "axis residual RMS (mm)", numeric: true, format: (v) => fmt(v, 3) },
+        ],
+        hub.residuals,
+        { caption: "Each marker's distance from its circle about the fitted shaft axis" },
+      ),
+    );
+    hubEl.lastChild.id = "quality-axis";
+    for (const r of hub.rejected) hubEl.append(h("p", { class: "figure-note" }, `marker ${r.marker_id} left out: ${r.reason}`));
+  }
+  parts.push(hubEl);
+
+  const det = h("div", { id: "quality-detection" }, h("h3", {}, "Detection"));
+  const rejected = summary ? Object.entries(summary.rejected || {}) : [];
+  det.append(
+    h("p", {}, summary ? `${summary.frames_used} of ${summary.frames_total} frames used, ${summary.frames_skipped.length} skipped, ${summary.frames_without_ids ?? 0} without marker ids.` : "No summary yet."),
+    table(
+      [
+        { key: "reason", label: "rejected candidates, by reason" },
+        { key: "n", label: "count", numeric: true },
+      ],
+      rejected.map(([reason, n]) => ({ reason, n })),
+      { caption: rejected.length ? "What the detector and the matching refused" : "Nothing was rejected" },
+    ),
+  );
+  det.lastChild.id = "quality-rejections";
+  parts.push(det);
+
+  const cen = h("div", { id: "quality-centres" }, h("h3", {}, "Marker centres"));
+  const res = (points || []).map((p) => p.residual_px).filter((v) => v !== null && v !== undefined).sort((a, b) => a - b);
+  cen.append(
+    table(
+      [
+        { key: "what", label: "reprojection residual of the centre pairs" },
+        { key: "v", label: "px", numeric: true, format: (v, r) => (r.what === "points" ? String(v) : fmt(v, 4)) },
+      ],
+      [
+        { what: "points", v: res.length },
+        { what: "median", v: quantile(res, 0.5) },
+        { what: "95th percentile", v: quantile(res, 0.95) },
+        { what: "largest", v: res.length ? res[res.length - 1] : null },
+      ],
+      { caption: "How well each left-right pair of centres meets in 3D" },
+    ),
+  );
+  cen.lastChild.id = "quality-residuals";
+  parts.push(cen);
+  holder.replaceChildren(...parts);
 }

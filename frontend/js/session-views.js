@@ -1,10 +1,12 @@
-// The session page's two interactive figures: the flap mode per azimuth (one azimuth or all,
-// chosen with a select, previous/next buttons or the arrow keys) and the time law at a marker
-// or at an r/R (with the spectrum, and the paper's fit on request).
+// The session page's two interactive figures: the flap mode per azimuth (one azimuth, chosen
+// with a select, previous/next buttons or the arrow keys; or the map of flap over azimuth and
+// r/R with flap at chosen stations against azimuth) and the time law at a marker or at an r/R
+// (with the spectrum and its noise floor, and the paper's fit on request). Every value is
+// shown with its expanded uncertainty U95.
 
 import { fmt, h, table } from "./dom.js";
-import { drawLaw, drawModeAll, drawModeOne, drawSpectrum } from "./figures.js";
-import { polyval } from "./shapes.js";
+import { drawLaw, drawModeMap, drawModeOne, drawSpectrum, drawStations } from "./figures.js";
+import { bandAt, pm, polyval } from "./shapes.js";
 
 function azimuthsOf(rows) {
   const seen = new Map();
@@ -32,14 +34,40 @@ function fillSelect(select, options, current) {
   select.value = String(current);
 }
 
+/** Stations (r/R) from text such as "0.3, 0.5, 0.7": the valid numbers in (0, 1.2], in order. */
+export function parseStations(text) {
+  const out = [];
+  for (const part of String(text).split(/[,\s;]+/)) {
+    const v = Number.parseFloat(part);
+    if (Number.isFinite(v) && v > 0 && v <= 1.2 && !out.includes(v)) out.push(v);
+  }
+  return out;
+}
+
 export class ModesView {
   constructor() {
     this.data = null;
     this.view = "one";
     this.azimuth = null;
+    this.stations = null;
   }
 
   bind() {
+    this.stationsInput = document.getElementById("stations-input");
+    const applyStations = () => {
+      const s = parseStations(this.stationsInput.value);
+      if (s.length) {
+        this.stations = s;
+        this.draw();
+      }
+    };
+    document.getElementById("stations-apply").addEventListener("click", applyStations);
+    this.stationsInput.addEventListener("keydown", (ev) => {
+      if (ev.key === "Enter") {
+        ev.preventDefault();
+        applyStations();
+      }
+    });
     this.select = document.getElementById("azimuth-select");
     this.prev = document.getElementById("azimuth-prev");
     this.next = document.getElementById("azimuth-next");
@@ -82,18 +110,27 @@ export class ModesView {
     this.data = { rows, modes, hinge, provisional, azimuths };
     if (!azimuths.length) return;
     if (this.azimuth === null || !azimuths.some((a) => a.index === this.azimuth)) this.azimuth = azimuths[0].index;
+    if (this.stations === null) {
+      this.stations = modes.stations.length ? modes.stations : [0.3, 0.5, 0.7, 0.9];
+      this.stationsInput.value = this.stations.join(", ");
+    }
     document.getElementById("modes-table").replaceChildren(this.fitTable());
     await this.draw();
   }
 
+  /** Per azimuth: the fit's RMS, the flap at the stations \u00b1 U95, then the coefficients \u00b1 U95. */
   fitTable() {
     const { modes, azimuths } = this.data;
+    const stations = this.stations;
     const order = Math.max(0, ...modes.fits.map((f) => f.coefficients.length - 1));
     const rows = azimuths.map((a) => {
       const fit = modes.fits.find((f) => f.azimuth_index === a.index);
       const failure = modes.failures.find((f) => f.azimuth_index === a.index);
       const row = { azimuth_deg: a.deg, rms_mm: fit ? fit.rms_mm : null, dof: fit ? fit.dof : null, note: failure ? failure.reason : fit ? "" : "no fit" };
-      for (let k = 0; k <= order; k += 1) row[`a${k}`] = fit ? fit.coefficients[k] : null;
+      stations.forEach((x, j) => {
+        row[`s${j}`] = fit ? pm(polyval(fit.coefficients, x), bandAt(fit, x)) : null;
+      });
+      for (let k = 0; k <= order; k += 1) row[`a${k}`] = fit ? pm(fit.coefficients[k], fit.coef_u95 ? fit.coef_u95[k] : null) : null;
       return row;
     });
     const cols = [
@@ -101,9 +138,12 @@ export class ModesView {
       { key: "rms_mm", label: "fit RMS (mm)", numeric: true, format: (v) => fmt(v, 3) },
       { key: "dof", label: "dof", numeric: true },
     ];
-    for (let k = 0; k <= order; k += 1) cols.push({ key: `a${k}`, label: `a${k} (mm)`, numeric: true, format: (v) => fmt(v, 2) });
+    stations.forEach((x, j) => cols.push({ key: `s${j}`, label: `flap at r/R ${x} (mm \u00b1 U95)`, numeric: true, format: (v) => v ?? "\u2013" }));
+    for (let k = 0; k <= order; k += 1) cols.push({ key: `a${k}`, label: `a${k} (mm \u00b1 U95)`, numeric: true, format: (v) => v ?? "\u2013" });
     cols.push({ key: "note", label: "note" });
-    return table(cols, rows, { caption: "h(r/R) = \u03a3 a_k (r/R)^k, through flap 0 at the hinge" });
+    const t = table(cols, rows, { caption: "h(r/R) = \u03a3 a_k (r/R)^k, through flap 0 at the hinge: the flap at the stations, then the coefficients, each \u00b1 its U95" });
+    t.id = "modes-fit-table";
+    return t;
   }
 
   async draw() {
@@ -114,16 +154,21 @@ export class ModesView {
       azimuths.map((a) => ({ value: a.index, label: `\u03c8 = ${a.deg.toFixed(1)} deg (index ${a.index})` })),
       this.azimuth,
     );
-    const all = this.view === "all";
-    this.select.disabled = all;
+    const map = this.view === "map";
+    this.select.disabled = map;
     const rms = document.getElementById("modes-rms");
     const note = document.getElementById("modes-note");
-    if (all) {
-      const byAz = new Map(azimuths.map((a) => [a.index, rows.filter((r) => r.azimuth_index === a.index)]));
+    const stationsPlot = document.getElementById("stations-plot");
+    document.getElementById("stations-controls").hidden = !map;
+    stationsPlot.hidden = !map;
+    if (map) {
       const values = modes.fits.map((f) => f.rms_mm).filter((v) => v !== null);
       rms.textContent = values.length ? `Fit RMS ${fmt(Math.min(...values), 3)} to ${fmt(Math.max(...values), 3)} mm over ${values.length} azimuths` : "No mode fit";
-      note.textContent = "Fitted modes of every azimuth, coloured around the rotor; dots are the measured means.";
-      await drawModeAll("modes-plot", { rowsByAzimuth: byAz, fits: modes.fits, hinge, azimuths });
+      note.textContent = "The map: every azimuth's fitted mode from the hinge to the tip (colour: flap). Below it, the flap at each station against azimuth, with its U95 (error bars).";
+      const xMax = Math.max(1, ...rows.map((r) => r.r_over_R));
+      await drawModeMap("modes-plot", { fits: modes.fits, hinge, xMax, stations: this.stations });
+      await drawStations("stations-plot", { fits: modes.fits, stations: this.stations });
+      document.getElementById("modes-table").replaceChildren(this.fitTable());
       return;
     }
     const az = azimuths.find((a) => a.index === this.azimuth);
@@ -131,7 +176,8 @@ export class ModesView {
     const fit = modes.fits.find((f) => f.azimuth_index === this.azimuth) || null;
     const failure = modes.failures.find((f) => f.azimuth_index === this.azimuth);
     rms.textContent = fit ? `Fit RMS ${fmt(fit.rms_mm, 3)} mm (order ${fit.order}${fit.dof !== null ? `, ${fit.dof} dof` : ""})` : `No fit at this azimuth${failure ? `: ${failure.reason}` : ""}`;
-    note.textContent = `Error bars: one standard deviation of the flap over the revolutions used. The fit passes through flap 0 at the hinge, r/R = ${fmt(hinge, 3)}. Arrow keys on the plot step through the azimuths.`;
+    const unknown = here.filter((r) => r.flap_u95_mm == null).length;
+    note.textContent = `Error bars: the flap's U95 (its scatter over the revolutions, the reference's and the calibration's); the band: the fit's U95.${unknown ? ` ${unknown} point${unknown === 1 ? "" : "s"} of one revolution: uncertainty unknown (open markers, no bar).` : ""} The fit passes through flap 0 at the hinge, r/R = ${fmt(hinge, 3)}. Arrow keys on the plot step through the azimuths.`;
     await drawModeOne("modes-plot", { rows: here, fit, hinge, azimuthDeg: az.deg, provisional });
   }
 }
@@ -196,7 +242,7 @@ export class LawView {
       note.textContent = `Flap at r/R = ${fmt(x, 3)} from each azimuth's mode fit (no samples are measured there).`;
       harmonics.replaceChildren(h("p", { class: "figure-note" }, "Harmonics are fitted per marker: choose a marker."));
       await drawLaw("law-plot", { title: `r/R = ${fmt(x, 3)} (from the mode fits)`, modeValues: values });
-      await drawSpectrum("spectrum-plot", { title: "Spectrum: choose a marker", spectrum: null });
+      await drawSpectrum("spectrum-plot", { title: "Spectrum: choose a marker", spectrum: null, harmonics: [] });
       return;
     }
     const marker = markers.find((m) => m.id === this.marker);
@@ -211,7 +257,8 @@ export class LawView {
     if (!samples) notes.push("This result keeps no per-revolution samples for this marker: the means are shown.");
     if (this.paper.checked && !paper) notes.push(`The paper's free-frequency fit is not available for this marker${law && law.paper_error ? `: ${law.paper_error}` : ""}.`);
     if (paper) notes.push("The paper's fit is drawn once per revolution of the series: its free frequencies need not repeat each revolution.");
-    notes.push("Error bars: one standard deviation over the revolutions used.");
+    notes.push("Error bars: U95 of the flap (means) and of each harmonic (spectrum).");
+    if (law && law.order !== null) notes.push(`The law is drawn to ${law.order}/rev, the highest harmonic above its noise floor (all are fitted; the table lists them).`);
     note.textContent = notes.join(" ");
     rms.textContent = law && law.rms_mm !== null ? `Harmonic fit RMS ${fmt(law.rms_mm, 3)} mm${paper && paper.fit.rms_mm !== null ? `; the paper's fit ${fmt(paper.fit.rms_mm, 3)} mm (to the smoothed series)` : ""}` : "";
     harmonics.replaceChildren(
@@ -219,18 +266,30 @@ export class LawView {
         ? table(
             [
               { key: "k", label: "k (per rev)", numeric: true },
-              { key: "amplitude_mm", label: "amplitude (mm)", numeric: true, format: (v) => fmt(v, 3) },
-              { key: "amplitude_se_mm", label: "\u00b1 se (mm)", numeric: true, format: (v) => fmt(v, 3) },
-              { key: "phase_deg", label: "phase (deg)", numeric: true, format: (v) => fmt(v, 1) },
-              { key: "phase_se_deg", label: "\u00b1 se (deg)", numeric: true, format: (v) => fmt(v, 1) },
+              { key: "amp", label: "amplitude (mm \u00b1 U95)", numeric: true },
+              { key: "phase", label: "phase (deg \u00b1 U95)", numeric: true },
+              { key: "cos", label: "a_k cos (mm \u00b1 U95)", numeric: true },
+              { key: "sin", label: "b_k sin (mm \u00b1 U95)", numeric: true },
+              { key: "floor", label: "noise floor (mm)", numeric: true, format: (v) => fmt(v, 3) },
+              { key: "verdict", label: "" },
             ],
-            law.harmonics,
-            { caption: `h(\u03c8) = ${fmt(law.offset_mm, 2)} mm + \u03a3 A_k sin(k\u03c8 + \u03c6_k)` },
+            law.harmonics.map((x) => ({
+              k: x.k,
+              amp: pm(x.amplitude_mm, x.amplitude_u95_mm, 3),
+              phase: pm(x.phase_deg, x.phase_u95_deg, 1),
+              cos: pm(x.a_cos_mm, x.a_cos_u95_mm, 3),
+              sin: pm(x.b_sin_mm, x.b_sin_u95_mm, 3),
+              floor: x.noise_floor_mm,
+              verdict: x.significant === null ? "unknown" : x.significant ? "significant" : "within the noise",
+            })),
+            {
+              caption: `h(\u03c8) = ${pm(law.offset_mm, law.offset_u95_mm)} mm + \u03a3 A_k sin(k\u03c8 + \u03c6_k)${law.order !== null ? `; order from the data: ${law.order}` : ""}`,
+            },
           )
         : h("p", { class: "figure-note" }, "No harmonics."),
     );
     const title = `marker ${marker.id}, r/R ${marker.r_over_R.toFixed(3)}`;
     await drawLaw("law-plot", { title, samples, means, law, paper });
-    await drawSpectrum("spectrum-plot", { title: `Spectrum, ${title}`, spectrum: law ? law.spectrum : null });
+    await drawSpectrum("spectrum-plot", { title: `Spectrum, ${title}`, spectrum: law ? law.spectrum : null, harmonics: law ? law.harmonics : [] });
   }
 }

@@ -19,10 +19,12 @@ export function polyval(coefficients, x) {
 
 /**
  * modes (ModeSetOut) -> {fits: [{azimuth_index, azimuth_deg, order, coefficients (mm, in
- * powers of r/R), hinge_r_over_R, rms_mm, dof}], failures: [{azimuth_index, reason}]}.
+ * powers of r/R), hinge_r_over_R, rms_mm, dof, coef_u95, u_cov, u_k95}], failures:
+ * [{azimuth_index, reason}], stations: [r/R]}. u_cov (the coefficients' combined covariance)
+ * and u_k95 give the fitted curve's U95 at any r/R (bandAt); null when not known.
  */
 export function normModes(modes) {
-  if (!modes) return { fits: [], failures: [] };
+  if (!modes) return { fits: [], failures: [], stations: [] };
   const fits = modes.fits.map((m) => ({
     azimuth_index: m.azimuth_index,
     azimuth_deg: m.azimuth_deg,
@@ -31,16 +33,45 @@ export function normModes(modes) {
     hinge_r_over_R: m.hinge_r_over_R,
     rms_mm: m.rms_mm,
     dof: m.dof,
+    coef_u95: m.coef_u95 ?? null,
+    u_cov: m.u_cov ?? null,
+    u_k95: m.u_k95 ?? null,
   }));
   fits.sort((a, b) => a.azimuth_index - b.azimuth_index);
-  return { fits, failures: modes.failures.map((f) => ({ azimuth_index: f.azimuth_index, reason: f.reason })) };
+  return {
+    fits,
+    failures: modes.failures.map((f) => ({ azimuth_index: f.azimuth_index, reason: f.reason })),
+    stations: modes.stations ?? [0.3, 0.5, 0.7, 0.9],
+  };
 }
 
-/** A harmonic time law {offset_mm, harmonics} at rotor azimuth psi (deg): a0 + sum a cos k psi + b sin k psi. */
-export function lawAt(law, psiDeg) {
+/** A mode fit's U95 (mm) at r/R = x: u_k95 sqrt(v' u_cov v), v = (1, x, .., x^P); null when unknown. */
+export function bandAt(fit, x) {
+  if (!fit || !fit.u_cov || fit.u_k95 === null || fit.u_k95 === undefined) return null;
+  const v = fit.u_cov.map((_, k) => x ** k);
+  let s = 0;
+  for (let i = 0; i < v.length; i += 1) for (let j = 0; j < v.length; j += 1) s += v[i] * fit.u_cov[i][j] * v[j];
+  return fit.u_k95 * Math.sqrt(Math.max(s, 0));
+}
+
+/** A value and its U95 as text: "2.35 ± 0.12", or "2.35 ± ?" when the uncertainty is unknown. */
+export function pm(value, u95, digits = 2) {
+  if (value === null || value === undefined) return "–";
+  const u = u95 === null || u95 === undefined || Number.isNaN(u95) ? "?" : u95.toFixed(digits);
+  return `${value.toFixed(digits)} ± ${u}`;
+}
+
+/**
+ * A harmonic time law {offset_mm, harmonics} at rotor azimuth psi (deg): a0 + sum a cos k psi +
+ * b sin k psi, over the harmonics up to `order` (null or undefined: all of them).
+ */
+export function lawAt(law, psiDeg, order = null) {
   const p = (psiDeg * Math.PI) / 180;
   let y = law.offset_mm ?? 0;
-  for (const h of law.harmonics) y += h.a_cos_mm * Math.cos(h.k * p) + h.b_sin_mm * Math.sin(h.k * p);
+  for (const h of law.harmonics) {
+    if (order !== null && order !== undefined && h.k > order) continue;
+    y += h.a_cos_mm * Math.cos(h.k * p) + h.b_sin_mm * Math.sin(h.k * p);
+  }
   return y;
 }
 
@@ -83,8 +114,18 @@ export function normLaws(laws) {
             phase_deg: h.phase_deg,
             amplitude_se_mm: h.amplitude_se_mm,
             phase_se_deg: h.phase_se_deg,
+            a_cos_u95_mm: h.a_cos_u95_mm ?? null,
+            b_sin_u95_mm: h.b_sin_u95_mm ?? null,
+            amplitude_u95_mm: h.amplitude_u95_mm ?? null,
+            phase_u95_deg: h.phase_u95_deg ?? null,
+            noise_floor_mm: h.noise_floor_mm ?? null,
+            significant: h.significant ?? null,
+            dominant: h.dominant ?? null,
           }))
         : [],
+      order: fit ? (fit.order ?? null) : null,
+      order_rule: fit ? (fit.order_rule ?? null) : null,
+      offset_u95_mm: fit ? (fit.offset_u95_mm ?? null) : null,
       rms_mm: fit ? fit.rms_mm : null,
       n_samples: fit ? fit.n_samples : null,
       spectrum: l.spectrum ? { per_rev: l.spectrum.per_rev, amplitude_mm: l.spectrum.amplitude_mm } : null,
@@ -105,10 +146,16 @@ export function normLaws(laws) {
   return out;
 }
 
-/** leadlag (LeadLagOut, one entry per azimuth in each list) -> [{azimuth_index, azimuth_deg, lag_deg, lag_std_deg, n_used, n_rejected}]. */
+/** leadlag (LeadLagOut, one entry per azimuth in each list) -> [{azimuth_index, azimuth_deg, lag_deg, lag_std_deg, n_used, n_rejected, lag_u95_deg}]. */
 export function normLeadlag(leadlag) {
   if (!leadlag) return [];
-  return columnsToRows(leadlag, ["azimuth_index", "azimuth_deg", "lag_deg", "lag_std_deg", "n_used", "n_rejected"]).sort((a, b) => a.azimuth_index - b.azimuth_index);
+  const names = ["azimuth_index", "azimuth_deg", "lag_deg", "lag_std_deg", "n_used", "n_rejected"];
+  const rows = columnsToRows(leadlag, names);
+  const u95 = leadlag.lag_u95_deg || [];
+  rows.forEach((r, i) => {
+    r.lag_u95_deg = u95[i] ?? null;
+  });
+  return rows.sort((a, b) => a.azimuth_index - b.azimuth_index);
 }
 
 /** points (PointsOut) -> [{revolution, azimuth_index, marker_id, x_mm, y_mm, z_mm, residual_px}]: hub frame, mm. */
@@ -138,8 +185,20 @@ export function normCyclic(cyclic) {
     cyclic_deg: c.cyclic_deg ?? null,
     r_over_R: c.r_over_R ?? null,
     failure: c.failure ?? null,
-    deltas: c.deltas.map((d) => ({ azimuth_index: d.azimuth_index, azimuth_deg: d.azimuth_deg, delta_mm: d.delta_mm, delta_se_mm: d.delta_se_mm })),
-    fit: c.fit ? { amplitude_mm: c.fit.amplitude_mm, phase_deg: c.fit.phase_deg, offset_mm: c.fit.offset_mm, rms_mm: c.fit.rms_mm } : null,
+    deltas: c.deltas.map((d) => ({ azimuth_index: d.azimuth_index, azimuth_deg: d.azimuth_deg, delta_mm: d.delta_mm, delta_se_mm: d.delta_se_mm, delta_u95_mm: d.delta_u95_mm ?? null })),
+    fit: c.fit
+      ? {
+          amplitude_mm: c.fit.amplitude_mm,
+          phase_deg: c.fit.phase_deg,
+          offset_mm: c.fit.offset_mm,
+          rms_mm: c.fit.rms_mm,
+          amplitude_u95_mm: c.fit.amplitude_u95_mm ?? null,
+          phase_u95_deg: c.fit.phase_u95_deg ?? null,
+          offset_u95_mm: c.fit.offset_u95_mm ?? null,
+          significant: c.fit.significant ?? null,
+          noise_floor_mm: c.fit.noise_floor_mm ?? null,
+        }
+      : null,
   }));
 }
 

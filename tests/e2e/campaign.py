@@ -12,8 +12,11 @@ import zipfile
 from dataclasses import replace
 from pathlib import Path
 
+import numpy as np
+
 from flapscope.synth.campaign import write_campaign
 from flapscope.synth.config import State, preset
+from flapscope.synth.measured import simulated_calibration
 from flapscope.synth.rig import SyntheticRig
 
 REFERENCE = "50rpm-col0"
@@ -26,7 +29,10 @@ REVOLUTIONS = 2
 
 
 def write_e2e_campaign(out: Path) -> Path:
-    """Render the e2e campaign into ``out`` (campaign.json points at the true calibration.json)."""
+    """Render the e2e campaign into ``out``. campaign.json points at the true calibration.json,
+    to which the covariance (and std) of a bundle adjustment of the same rig is added (solved
+    from its 12 poses' true corners plus 0.04 px noise, without rendering): the platform then
+    has a calibration whose uncertainty enters every result's budget, as a solved one does."""
     p = preset("small")
     states = (
         State.make(50, 0, role="reference"),
@@ -48,6 +54,12 @@ def write_e2e_campaign(out: Path) -> Path:
     spec = json.loads((out / "campaign.json").read_text())
     spec["calibration"] = "calibration.json"
     (out / "campaign.json").write_text(json.dumps(spec, indent=2) + "\n")
+    solved = simulated_calibration(rig, pairs=12, noise_px=0.04, rng=np.random.default_rng(0))
+    true = json.loads((out / "calibration.json").read_text())
+    assert solved.covariance is not None
+    true["covariance"] = solved.covariance.to_dict()
+    true["std"] = solved.parameter_std
+    (out / "calibration.json").write_text(json.dumps(true, indent=2) + "\n")
     return out
 
 

@@ -21,12 +21,24 @@ def polyval(coefficients: Sequence[float], x: float) -> float:
     return sum(c * x**k for k, c in enumerate(coefficients))
 
 
-def harmonic_law(fit: dict[str, Any], psi_deg: float) -> float:
-    """A harmonic time law at rotor azimuth psi: a0 + sum_k a_k cos k psi + b_k sin k psi (mm)."""
+def harmonic_law(fit: dict[str, Any], psi_deg: float, order: int | None = None) -> float:
+    """A harmonic time law at rotor azimuth psi: a0 + sum_k a_k cos k psi + b_k sin k psi (mm),
+    over k up to ``order`` (None: every harmonic)."""
     p = math.radians(psi_deg)
     return float(fit["offset_mm"]) + sum(
-        h["a_cos_mm"] * math.cos(h["k"] * p) + h["b_sin_mm"] * math.sin(h["k"] * p) for h in fit["harmonics"]
+        h["a_cos_mm"] * math.cos(h["k"] * p) + h["b_sin_mm"] * math.sin(h["k"] * p)
+        for h in fit["harmonics"]
+        if order is None or h["k"] <= order
     )
+
+
+def mode_u95(mode: dict[str, Any], x: float) -> float | None:
+    """A mode fit's U95 at r/R = x from its budget: u_k95 sqrt(v' u_cov v), v = (1, x, .., x^P)."""
+    if mode.get("u_cov") is None or mode.get("u_k95") is None:
+        return None
+    v = [x**k for k in range(len(mode["u_cov"]))]
+    s = sum(v[i] * mode["u_cov"][i][j] * v[j] for i in range(len(v)) for j in range(len(v)))
+    return float(mode["u_k95"]) * math.sqrt(max(s, 0.0))
 
 
 def paper_law(fit: dict[str, Any], n: float, azimuths_per_rev: int) -> float:

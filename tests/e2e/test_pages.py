@@ -141,6 +141,47 @@ def test_compare_page_overlays_and_sweep(page: Any, platform: Any) -> None:
     assert page.trace("compare-modes-plot", f"measured:{ids[0]}")["y"] == [r["flap_mm"] for r in rows]
 
 
+def test_compare_page_shows_a_minus_b_with_its_combined_u95(page: Any, platform: Any) -> None:
+    # A: the 1 deg cyclic session; B: its 4 deg base, then the other approach. One campaign: they
+    # share the reference and the calibration, which cancel in every difference.
+    labels = (CYCLIC, DOWN, UP)
+    ids = [platform.sessions[label] for label in labels]
+    body = platform.get(f"/api/v1/compare?sessions={','.join(ids)}&diff=true")
+    first, second = body["differences"]
+    assert (first["a_label"], first["b_label"], second["b_label"]) == labels
+    assert "reference" in first["shared"]
+    page.goto(f"/compare?sessions={','.join(ids)}")
+    page.page.wait_for_selector("body[data-ready='1']")
+    page.wait_plotted("diff-flap-plot")
+    tip = max(r["marker_id"] for r in first["flap"])
+    assert page.page.input_value("#diff-marker") == str(tip)
+    rows = sorted((r for r in first["flap"] if r["marker_id"] == tip), key=lambda r: r["azimuth_index"])
+    flap = page.trace("diff-flap-plot", "diff-flap")
+    assert flap["x"] == [r["azimuth_deg"] for r in rows]
+    assert flap["y"] == [r["diff"] for r in rows]
+    assert flap["error_y"]["array"] == [r["u95"] for r in rows]
+    # Filled where the 95 % interval leaves out 0, open where the difference is within the noise.
+    assert flap["marker"]["symbol"] == ["circle" if r["beyond_noise"] else "circle-open" for r in rows]
+    counts = page.page.text_content("#diff-counts")
+    assert f"{first['counts']['flap']['beyond_noise']}" in counts and "shared (cancels): " in counts
+    harmonics = page.page.text_content("#diff-harmonics-table")
+    amp1 = next(
+        r
+        for r in first["harmonics"]
+        if r["marker_id"] == tip and r["k"] == 1 and r["quantity"] == "amplitude_mm"
+    )
+    assert f"{amp1['diff']:.3f} \u00b1 {amp1['u95']:.3f}" in harmonics
+    page.page.locator("#diff-section").scroll_into_view_if_needed()
+    page.screenshot("compare-differences")
+    # B from the select: the other approach; no cyclic deltas to compare (it has none).
+    before = page.wait_plotted("diff-flap-plot")
+    page.page.select_option("#diff-b", index=1)
+    page.wait_plotted("diff-flap-plot", after=before)
+    rows = sorted((r for r in second["flap"] if r["marker_id"] == tip), key=lambda r: r["azimuth_index"])
+    assert page.trace("diff-flap-plot", "diff-flap")["y"] == [r["diff"] for r in rows]
+    assert "both sessions must be cyclic sessions" in page.page.text_content("#diff-cyclic-table")
+
+
 def test_compare_page_without_sessions_offers_the_chooser(page: Any, platform: Any) -> None:
     page.goto("/compare")
     page.page.wait_for_selector("#chooser-submit")

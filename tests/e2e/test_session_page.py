@@ -18,6 +18,7 @@ from e2e.expected import (
     CURVE_ABS_MM,
     cyclic_sine,
     harmonic_law,
+    mode_u95,
     paper_law,
     polyval,
     rows_at,
@@ -41,13 +42,26 @@ def results(platform: Any, label: str) -> dict[str, Any]:
     out["modes"] = out["modes"]["fits"]
     out["laws"] = out["laws"]["laws"]
     ll = out["leadlag"]
-    cols = ("azimuth_index", "azimuth_deg", "lag_deg", "lag_std_deg", "n_used", "n_rejected")
+    cols = ("azimuth_index", "azimuth_deg", "lag_deg", "lag_std_deg", "n_used", "n_rejected", "lag_u95_deg")
     out["leadlag"] = [dict(zip(cols, v, strict=True)) for v in zip(*(ll[c] for c in cols), strict=True)]
     pts = out["points"]
     out["points"] = [
-        {"revolution": rev, "azimuth_index": az, "marker_id": m, "x_mm": x, "y_mm": y, "z_mm": z}
-        for rev, az, m, (x, y, z) in zip(
-            pts["revolution"], pts["azimuth_index"], pts["marker_id"], pts["xyz_hub_mm"], strict=True
+        {
+            "revolution": rev,
+            "azimuth_index": az,
+            "marker_id": m,
+            "x_mm": x,
+            "y_mm": y,
+            "z_mm": z,
+            "residual_px": e,
+        }
+        for rev, az, m, (x, y, z), e in zip(
+            pts["revolution"],
+            pts["azimuth_index"],
+            pts["marker_id"],
+            pts["xyz_hub_mm"],
+            pts["residual_px"],
+            strict=True,
         )
     ]
     return out
@@ -63,9 +77,18 @@ def assert_mode_one(page: Any, r: dict[str, Any], azimuth_index: int, hinge: flo
     measured = page.trace("modes-plot", "measured")
     assert measured["x"] == [x["r_over_R"] for x in rows]
     assert measured["y"] == [x["flap_mm"] for x in rows]
-    assert measured["error_y"]["array"] == [x["flap_std_mm"] for x in rows]
+    # Error bars: each mean's U95 as the API gives it; none (null) where it is unknown.
+    assert measured["error_y"]["array"] == [x["flap_u95_mm"] for x in rows]
     mode = next(m for m in r["modes"] if m["azimuth_index"] == azimuth_index)
     fit = page.trace("modes-plot", "fit")
+    # The fit's U95 band: the curve +- u_k95 sqrt(v' u_cov v) at every x of the curve.
+    band = page.trace("modes-plot", "fit-band")
+    n = len(fit["x"])
+    assert band["x"][:n] == fit["x"] and band["x"][n:] == fit["x"][::-1]
+    for x, y, up, low in zip(fit["x"], fit["y"], band["y"][:n], band["y"][n:][::-1], strict=True):
+        u = mode_u95(mode, x)
+        assert u is not None and up == pytest.approx(y + u, abs=CURVE_ABS_MM)
+        assert low == pytest.approx(y - u, abs=CURVE_ABS_MM)
     assert fit["x"][0] == pytest.approx(hinge, abs=1e-12)
     assert fit["x"][-1] == pytest.approx(max(1.0, rows[-1]["r_over_R"]), abs=1e-12)
     for x, y in zip(fit["x"], fit["y"], strict=True):
@@ -102,24 +125,39 @@ def test_flap_mode_per_azimuth(page: Any, platform: Any) -> None:
     rev = page.wait_plotted("modes-plot", after=rev)
     assert_mode_one(page, r, azimuths[-1], hinge)
 
-    # All azimuths: arrow keys move the radio group from "One azimuth" to "All azimuths".
+    # The map: arrow keys move the radio group from "One azimuth" to "Map over azimuth and r/R".
     page.page.focus("input[name='modes-view'][value='one']")
     page.page.keyboard.press("ArrowRight")
     page.wait_plotted("modes-plot", after=rev)
-    data = page.plot_data("modes-plot")
-    fits = {t["meta"]: t for t in data if t["meta"].startswith("fit:")}
-    assert set(fits) == {f"fit:{m['azimuth_index']}" for m in r["modes"]}
-    for m in r["modes"]:
-        t = fits[f"fit:{m['azimuth_index']}"]
-        for x, y in zip(t["x"], t["y"], strict=True):
-            assert y == pytest.approx(polyval(m["coefficients"], x), abs=CURVE_ABS_MM)
-        dots = next(d for d in data if d["meta"] == f"measured:{m['azimuth_index']}")
-        assert sorted(dots["y"]) == sorted(
-            x["flap_mm"] for x in rows_at(r["flap"], azimuth_index=m["azimuth_index"])
-        )
+    stations_rev = page.wait_plotted("stations-plot")
+    heat = page.trace("modes-plot", "map")
+    modes = sorted(r["modes"], key=lambda m: m["azimuth_deg"])
+    assert heat["type"] == "heatmap" and heat["x"] == [m["azimuth_deg"] for m in modes]
+    assert heat["y"][0] == pytest.approx(hinge, abs=1e-12)
+    for j, x in enumerate(heat["y"]):
+        for i, m in enumerate(modes):
+            assert heat["z"][j][i] == pytest.approx(polyval(m["coefficients"], x), abs=CURVE_ABS_MM)
+    # Flap at the stations against azimuth, each with its U95 from the fit's budget.
+    stations = platform.get(f"/api/v1/sessions/{r['id']}/modes")["stations"]
+    assert stations == [0.3, 0.5, 0.7, 0.9]
+    for s in stations:
+        t = page.trace("stations-plot", f"station:{s}")
+        assert t["x"] == [m["azimuth_deg"] for m in modes]
+        for m, y, u in zip(modes, t["y"], t["error_y"]["array"], strict=True):
+            assert y == pytest.approx(polyval(m["coefficients"], s), abs=CURVE_ABS_MM)
+            assert u == pytest.approx(mode_u95(m, s), abs=CURVE_ABS_MM)
     low, high = min(m["rms_mm"] for m in r["modes"]), max(m["rms_mm"] for m in r["modes"])
     assert f"{low:.3f} to {high:.3f} mm" in page.page.text_content("#modes-rms")
-    page.screenshot("session-modes-all")
+    page.screenshot("session-modes-map")
+    # Other stations, typed in.
+    page.page.fill("#stations-input", "0.6")
+    page.page.press("#stations-input", "Enter")
+    page.wait_plotted("stations-plot", after=stations_rev)
+    data = page.plot_data("stations-plot")
+    assert [t["meta"] for t in data] == ["station:0.6"]
+    table = page.page.text_content("#modes-fit-table")
+    m0 = modes[0]
+    assert f"{polyval(m0['coefficients'], 0.6):.2f} \u00b1 {mode_u95(m0, 0.6):.2f}" in table
 
 
 def test_time_law_at_a_marker_and_at_r_over_R(page: Any, platform: Any) -> None:
@@ -137,17 +175,39 @@ def test_time_law_at_a_marker_and_at_r_over_R(page: Any, platform: Any) -> None:
         mean = page.trace("law-plot", "mean")
         assert mean["x"] == [x["azimuth_deg"] for x in means]
         assert mean["y"] == [x["flap_mm"] for x in means]
-        assert mean["error_y"]["array"] == [x["flap_std_mm"] for x in means]
+        assert mean["error_y"]["array"] == [x["flap_u95_mm"] for x in means]
         samples = page.trace("law-plot", "samples")
         series = law["series"]
         assert samples["y"] == series["flap_mm"]
         assert samples["x"] == [az0 + (n % m_per_rev) * step for n in range(len(series["flap_mm"]))]
+        hf = law["harmonic_fit"]
+        # The law is drawn to the order the data support (laws.json's order); all k are listed.
+        order = hf["order"] if hf["order"] is not None else len(hf["harmonics"])
         fit = page.trace("law-plot", "harmonic-fit")
         for x, y in zip(fit["x"], fit["y"], strict=True):
-            assert y == pytest.approx(harmonic_law(law["harmonic_fit"], x), abs=CURVE_ABS_MM)
+            assert y == pytest.approx(harmonic_law(hf, x, order), abs=CURVE_ABS_MM)
         spectrum = page.trace("spectrum-plot", "spectrum")
         assert spectrum["x"] == law["spectrum"]["per_rev"]
         assert spectrum["y"] == law["spectrum"]["amplitude_mm"]
+        # Each harmonic's amplitude with its U95 on the spectrum, and its noise floor.
+        hs = page.trace("spectrum-plot", "harmonics")
+        assert hs["x"] == [h["k"] for h in hf["harmonics"]]
+        assert hs["y"] == [h["amplitude_mm"] for h in hf["harmonics"]]
+        assert hs["error_y"]["array"] == [h["amplitude_u95_mm"] for h in hf["harmonics"]]
+        floor = page.trace("spectrum-plot", "noise-floor")
+        assert floor["y"] == [h["noise_floor_mm"] for h in hf["harmonics"]]
+        table = page.page.text_content("#harmonics-table")
+        for h in hf["harmonics"]:
+            verdict = (
+                "unknown"
+                if h["significant"] is None
+                else "significant"
+                if h["significant"]
+                else "within the noise"
+            )
+            assert verdict in table
+            if h["amplitude_u95_mm"] is not None:
+                assert f"{h['amplitude_mm']:.3f} \u00b1 {h['amplitude_u95_mm']:.3f}" in table
         assert f"{law['harmonic_fit']['rms_mm']:.3f} mm" in page.page.text_content("#law-rms")
 
     check_marker(tip)
@@ -190,7 +250,7 @@ def test_lead_lag_points_counts_and_csv(page: Any, platform: Any) -> None:
     ll = page.trace("leadlag-plot", "leadlag")
     assert ll["x"] == [x["azimuth_deg"] for x in r["leadlag"]]
     assert ll["y"] == [x["lag_deg"] for x in r["leadlag"]]
-    assert ll["error_y"]["array"] == [x["lag_std_deg"] for x in r["leadlag"]]
+    assert ll["error_y"]["array"] == [x["lag_u95_deg"] for x in r["leadlag"]]
     pts = page.trace("points-plot", "points")
     assert pts["x"] == [p["x_mm"] for p in r["points"]]
     assert pts["y"] == [p["y_mm"] for p in r["points"]]
@@ -260,14 +320,50 @@ def test_cyclic_deltas_with_their_sine_fit(page: Any, platform: Any) -> None:
     deltas = page.trace("cyclic-plot", f"deltas:{CYCLIC}")
     assert deltas["x"] == [d["azimuth_deg"] for d in entry["deltas"]]
     assert deltas["y"] == [d["delta_mm"] for d in entry["deltas"]]
+    assert deltas["error_y"]["array"] == [d["delta_u95_mm"] for d in entry["deltas"]]
     fit = page.trace("cyclic-plot", f"sine-fit:{CYCLIC}")
     for x, y in zip(fit["x"], fit["y"], strict=True):
         assert y == pytest.approx(cyclic_sine(entry["fit"], x), abs=CURVE_ABS_MM)
     assert f"r/R = {entry['r_over_R']:.2f}" in page.page.text_content("#cyclic-message")
     table = page.page.text_content("#cyclic-table")
-    assert f"{entry['fit']['amplitude_mm']:.2f}" in table and f"{entry['fit']['phase_deg']:.1f}" in table
+    f = entry["fit"]
+    u = "?" if f["amplitude_u95_mm"] is None else f"{f['amplitude_u95_mm']:.2f}"
+    assert f"{f['amplitude_mm']:.2f} \u00b1 {u}" in table and f"{f['phase_deg']:.1f} \u00b1" in table
     page.page.locator("#cyclic-section").scroll_into_view_if_needed()
     page.screenshot("session-cyclic")
+
+
+def test_the_quality_card_shows_what_the_results_rest_on(page: Any, platform: Any) -> None:
+    r = results(platform, DOWN)
+    calibration = r["campaign"]["calibration"]
+    hub = platform.get(f"/api/v1/campaigns/{platform.campaign_id}/hub_residuals")
+    open_session(page, r["id"])
+    page.page.wait_for_selector("#quality-residuals")
+
+    def cells(table_id: str) -> list[list[str]]:
+        return page.page.evaluate(
+            "(id) => [...document.querySelectorAll(`#${id} tbody tr`)].map(tr => [...tr.cells].map(c => c.textContent))",
+            table_id,
+        )
+
+    # Calibration: supplied solved (with its covariance): no per-view errors, each parameter's std.
+    assert calibration["report"] is None and calibration["std"]
+    assert page.page.is_visible("#quality-no-views")
+    std = dict(cells("quality-std"))
+    assert set(std) == set(calibration["std"])
+    assert all(float(std[k]) == pytest.approx(v, rel=1e-12) for k, v in calibration["std"].items())
+    # The hub frame's axis residual per marker, the detection's rejections by reason.
+    axis = cells("quality-axis")
+    assert [int(a[0]) for a in axis] == [m["marker_id"] for m in hub["residuals"]]
+    assert [a[1] for a in axis] == [f"{m['rms_mm']:.3f}" for m in hub["residuals"]]
+    rejected = dict(cells("quality-rejections"))
+    assert rejected == {k: str(v) for k, v in r["summary"]["rejected"].items()}
+    # The centres: the median and the largest reprojection residual of the session's points.
+    res = sorted(p["residual_px"] for p in r["points"])
+    centres = dict(cells("quality-residuals"))
+    assert centres["points"] == str(len(res)) and centres["largest"] == f"{res[-1]:.4f}"
+    page.page.locator("#quality-section").scroll_into_view_if_needed()
+    page.screenshot("session-quality")
 
 
 def test_reference_session_says_what_it_is(page: Any, platform: Any) -> None:
