@@ -116,8 +116,13 @@ class Storage:
             raise StorageError(f"stored file {key!r} does not match its recorded SHA-256; re-upload it")
         return data
 
-    def size(self, key: str) -> int:
-        return int(self.fs.size(self._path(key)))
+    def sizes(self, prefix: str) -> dict[str, int]:
+        """Every key under ``prefix`` with its size in bytes, from one listing."""
+        base = self._path(prefix.rstrip("/"))
+        if not self.fs.exists(base):
+            return {}
+        found = self.fs.find(base, detail=True)
+        return {posixpath.relpath(p, self.root): int(info["size"]) for p, info in sorted(found.items())}
 
     def open_write(self, key: str) -> IO[bytes]:
         """A file to write at ``key`` a piece at a time (an object store's is sent in blocks)."""

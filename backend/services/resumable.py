@@ -125,12 +125,12 @@ def parts(storage: Storage, upload: Upload) -> list[Part]:
     """The parts received whole and checked, by number."""
     found: dict[int, list[Part]] = {}
     prefix = f"{_base(upload.id)}/parts"
-    for key in storage.keys(prefix):
+    for key, size in storage.sizes(prefix).items():
         m = _PART.match(posixpath.basename(key))
         if m is None:
             continue
         number = int(m[1])
-        found.setdefault(number, []).append(Part(number, storage.size(key), m[2]))
+        found.setdefault(number, []).append(Part(number, size, m[2]))
     out = []
     for number in sorted(found):
         good = [p for p in found[number] if p.size == upload.expected_size(number)]
