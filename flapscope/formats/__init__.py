@@ -32,6 +32,7 @@ from flapscope.formats.models import (
     Rotor,
     Session,
     Target,
+    TrackSettings,
 )
 from flapscope.formats.parse import (
     parse_calibration,
@@ -57,6 +58,7 @@ __all__ = [
     "Session",
     "SessionEntry",
     "Target",
+    "TrackSettings",
     "ZipBundle",
     "check_relative_path",
     "open_bundle",

@@ -101,6 +101,17 @@ class Fields:
             return None
         return value
 
+    def boolean(
+        self, obj: dict[str, Any], key: str, where: str = "", *, required: bool = True
+    ) -> bool | None:
+        value = self._get(obj, key, where, required)
+        if value is _MISSING or (value is None and not required):
+            return None
+        if not isinstance(value, bool):
+            self.problem(self.join(where, key), f"must be true or false, not {_type_name(value)}")
+            return None
+        return value
+
     def number(
         self,
         obj: dict[str, Any],

@@ -43,20 +43,51 @@ class Rotor:
 
 @dataclass(frozen=True)
 class MarkerSpec:
-    """A marker of the layout drawing: nominal radius from the shaft, on blade ``blade``."""
+    """A marker of the layout drawing: nominal radius from the shaft, on blade ``blade``.
+
+    ``guide`` (optional, docs/formats.md): the marker names its blade. It sits on the blade
+    line like the others, at a radius where no other marked blade has a marker, so the blade
+    line that shows it is that blade, whatever the azimuth trigger says.
+    """
 
     id: int
     blade: int
     radius_mm: float
     diameter_mm: float
+    guide: bool = False
 
     def to_dict(self) -> dict[str, Any]:
-        return {
+        out: dict[str, Any] = {
             "id": self.id,
             "blade": self.blade,
             "radius_mm": self.radius_mm,
             "diameter_mm": self.diameter_mm,
         }
+        if self.guide:
+            out["guide"] = True
+        return out
+
+
+@dataclass(frozen=True)
+class TrackSettings:
+    """campaign.json ``track`` (optional, docs/formats.md): how blades are compared.
+
+    station_r_over_R: the station r_s / R of track heights and flap angles (default 0.95);
+    reference_blade: the blade splits are taken against (None: the blades' mean);
+    tolerance_mm: the split a test engineer acts on (the dashboard's tolerance line), or None.
+    """
+
+    station_r_over_R: float = 0.95
+    reference_blade: int | None = None
+    tolerance_mm: float | None = None
+
+    def to_dict(self) -> dict[str, Any]:
+        out: dict[str, Any] = {"station_r_over_R": self.station_r_over_R}
+        if self.reference_blade is not None:
+            out["reference_blade"] = self.reference_blade
+        if self.tolerance_mm is not None:
+            out["tolerance_mm"] = self.tolerance_mm
+        return out
 
 
 @dataclass(frozen=True)
@@ -71,6 +102,8 @@ class Campaign:
     # engineer states it; campaign.json ``"rig": {"distance_mm": ...}``. Never needed:
     # without it the distance is measured from the frames (flapscope.vision.scene).
     rig_distance_mm: float | None = None
+    # Optional: how the blades are compared (campaign.json ``"track": {...}``, docs/formats.md).
+    track: TrackSettings | None = None
 
     def to_dict(self) -> dict[str, Any]:
         out: dict[str, Any] = {
@@ -84,7 +117,26 @@ class Campaign:
         }
         if self.rig_distance_mm is not None:
             out["rig"] = {"distance_mm": self.rig_distance_mm}
+        if self.track is not None:
+            out["track"] = self.track.to_dict()
         return out
+
+    @property
+    def marked_blades(self) -> tuple[int, ...]:
+        """The blades that carry markers, ascending."""
+        return tuple(sorted({m.blade for m in self.markers}))
+
+    def blade_of(self, marker_id: int) -> int:
+        """The blade of marker ``marker_id``; KeyError for an id not in the layout."""
+        for m in self.markers:
+            if m.id == marker_id:
+                return m.blade
+        raise KeyError(marker_id)
+
+    @property
+    def track_settings(self) -> TrackSettings:
+        """``track`` as given, or the defaults."""
+        return self.track if self.track is not None else TrackSettings()
 
     def azimuth_deg(self, azimuth_index: int) -> float:
         """Rotor azimuth of an azimuth index, in the direction of rotation."""

@@ -32,6 +32,7 @@ from flapscope.formats.models import (
     Session,
     Target,
     TargetType,
+    TrackSettings,
 )
 
 DIST_LENGTHS = (4, 5, 8, 12, 14)
@@ -72,6 +73,7 @@ def parse_campaign(obj: dict[str, Any], file: str) -> Campaign:
             blade = f.integer(m, "blade", where, minimum=0)
             radius = f.number(m, "radius_mm", where, exclusive_minimum=0.0)
             diameter = f.number(m, "diameter_mm", where, exclusive_minimum=0.0)
+            guide = f.boolean(m, "guide", where, required=False)
             if mid is not None:
                 if mid in seen:
                     f.problem(f"{where}.id", f"{mid} is already the id of markers[{seen[mid]}]")
@@ -84,8 +86,15 @@ def parse_campaign(obj: dict[str, Any], file: str) -> Campaign:
                 )
             if None not in (mid, blade, radius, diameter):
                 markers.append(
-                    MarkerSpec(cast(int, mid), cast(int, blade), cast(float, radius), cast(float, diameter))
+                    MarkerSpec(
+                        cast(int, mid),
+                        cast(int, blade),
+                        cast(float, radius),
+                        cast(float, diameter),
+                        bool(guide),
+                    )
                 )
+        _check_guides(f, markers)
     azimuths = f.integer(obj, "azimuths_per_rev", minimum=1)
     azimuth0 = f.number(obj, "azimuth0_deg")
     calibration = f.path(obj, "calibration")
@@ -94,6 +103,7 @@ def parse_campaign(obj: dict[str, Any], file: str) -> Campaign:
     distance = None
     if rig_obj is not None:
         distance = f.number(rig_obj, "distance_mm", "rig", required=False, exclusive_minimum=0.0)
+    track = _track(f, obj, rotor)
     f.raise_if_any()
     return Campaign(
         name=cast(str, name),
@@ -103,6 +113,49 @@ def parse_campaign(obj: dict[str, Any], file: str) -> Campaign:
         azimuth0_deg=cast(float, azimuth0),
         calibration=cast(str, calibration),
         rig_distance_mm=distance,
+        track=track,
+    )
+
+
+#: How near (mm) another marked blade's marker may come to a guide's radius: the id tolerance.
+GUIDE_CLEARANCE_MM = 20.0
+
+
+def _check_guides(f: Fields, markers: list[MarkerSpec]) -> None:
+    """A guide names its blade: one a blade, at a radius no other marked blade has a marker near."""
+    guides = [(i, m) for i, m in enumerate(markers) if m.guide]
+    seen: dict[int, int] = {}
+    for i, g in guides:
+        if g.blade in seen:
+            f.problem(
+                f"markers[{i}].guide", f"blade {g.blade} already has a guide marker (id {seen[g.blade]})"
+            )
+            continue
+        seen[g.blade] = g.id
+        for m in markers:
+            if m.blade != g.blade and abs(m.radius_mm - g.radius_mm) < GUIDE_CLEARANCE_MM:
+                f.problem(
+                    f"markers[{i}].radius_mm",
+                    f"the guide marker's radius {g.radius_mm:g} is within {GUIDE_CLEARANCE_MM:g} mm of marker "
+                    f"{m.id} of blade {m.blade} ({m.radius_mm:g}): it could not tell its blade from that one",
+                )
+
+
+def _track(f: Fields, obj: dict[str, Any], rotor: Rotor | None) -> TrackSettings | None:
+    """campaign.json ``track`` (optional, docs/formats.md)."""
+    t = f.object(obj, "track", required=False)
+    if t is None:
+        return None
+    station = f.number(t, "station_r_over_R", "track", required=False, exclusive_minimum=0.0, maximum=1.0)
+    ref = t.get("reference_blade")
+    blade = None if ref is None else f.integer(t, "reference_blade", "track", minimum=0)
+    if blade is not None and rotor is not None and blade >= rotor.blade_count:
+        f.problem("track.reference_blade", f"{blade} is not a blade of a {rotor.blade_count}-blade rotor")
+    tol = f.number(t, "tolerance_mm", "track", required=False, exclusive_minimum=0.0)
+    if station is not None and rotor is not None and station * rotor.tip_radius_mm <= rotor.hinge_offset_mm:
+        f.problem("track.station_r_over_R", f"{station:g} R is inside the flap hinge")
+    return TrackSettings(
+        station_r_over_R=0.95 if station is None else station, reference_blade=blade, tolerance_mm=tol
     )
 
 

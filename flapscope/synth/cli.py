@@ -16,6 +16,8 @@ def _cmd_campaign(args: argparse.Namespace) -> int:
     from flapscope.synth.zoo import zoo_rig
 
     out = Path(args.out)
+    # Only a campaign of several marked blades names them (the one-blade call is as it was).
+    marked = {} if args.blades == 1 else {"marked_blades": args.blades}
     try:
         write_campaign(
             out,
@@ -24,12 +26,15 @@ def _cmd_campaign(args: argparse.Namespace) -> int:
             seed=args.seed,
             workers=args.workers,
             progress=not args.quiet,
-            rig=zoo_rig(args.rig, args.preset, seed=args.seed),
+            rig=zoo_rig(args.rig, args.preset, seed=args.seed, **marked),
         )
-    except (FileExistsError, ValueError) as exc:
+    except (FileExistsError, ValueError) as exc:  # a bad --blades too
         print(f"error: {exc}", file=sys.stderr)
         return 2
-    print(f"wrote {out} (rig {args.rig}, preset {args.preset}, seed {args.seed}); truth in {out / 'truth'}")
+    blades = "" if args.blades == 1 else f", {args.blades or 'all'} blades marked"
+    print(
+        f"wrote {out} (rig {args.rig}, preset {args.preset}, seed {args.seed}{blades}); truth in {out / 'truth'}"
+    )
     return 0
 
 
@@ -73,6 +78,16 @@ def register(subparsers: Any) -> None:
     )
     c.add_argument(
         "--revolutions", type=int, default=None, help="revolutions a session (default: the preset's)"
+    )
+    c.add_argument(
+        "--blades",
+        type=int,
+        default=1,
+        metavar="N",
+        help=(
+            "mark N blades (default 1, blade 0 alone, as the paper; 0: every blade): each flies with its own "
+            "pitch, lag and bending offsets, and blade 0 carries a guide marker (docs/synth-truth.md)"
+        ),
     )
     c.add_argument("--seed", type=int, default=0, help="random seed (default: 0)")
     c.add_argument("--workers", type=int, default=None, help="rendering processes (default: every core)")

@@ -244,6 +244,65 @@ class FlapConfig:
 
 
 @dataclass(frozen=True)
+class BladeOffsets:
+    """How one blade departs from the rotor's nominal blade in the measurement states.
+
+    ``pitch_deg``: a collective pitch offset (a pitch link out of adjustment), so the blade
+    flaps as the rotor would at that much more collective: the track split; ``lag_deg``:
+    an in-plane offset, positive behind the nominal azimuth (a drag difference, a trim tab);
+    ``bending_scale``: the blade's elastic (bending) flap over the nominal blade's (a softer
+    blade bends more). The reference state (the slow flat run) is the same for every blade.
+    """
+
+    pitch_deg: float = 0.0
+    lag_deg: float = 0.0
+    bending_scale: float = 1.0
+
+
+#: The offsets of blades 0..4 when several blades are marked: blade 0 is the nominal blade,
+#: on the paper's rotor the others split the track at 0.95 R by up to 1.3 mm (against the
+#: blades' mean) at 0 deg of collective and 4.6 mm at 8 deg.
+DEFAULT_BLADE_OFFSETS: tuple[BladeOffsets, ...] = (
+    BladeOffsets(),
+    BladeOffsets(pitch_deg=0.15, lag_deg=0.04, bending_scale=1.06),
+    BladeOffsets(pitch_deg=-0.12, lag_deg=-0.03, bending_scale=0.95),
+    BladeOffsets(pitch_deg=0.06, lag_deg=0.06, bending_scale=1.03),
+    BladeOffsets(pitch_deg=-0.05, lag_deg=-0.05, bending_scale=0.98),
+)
+
+
+@dataclass(frozen=True)
+class BladesConfig:
+    """Which blades carry markers, and how each blade differs from the others.
+
+    ``marked``: blades 0 .. marked - 1 carry the rotor's marker layout (1: blade 0 alone,
+    the paper's rig, rendered exactly as before: the unmarked blades follow blade 0's flap).
+    With more than one, every blade flaps by its own :class:`BladeOffsets` (``offsets``, by
+    blade; None: :data:`DEFAULT_BLADE_OFFSETS`) with its own revolution scatter, and
+    ``guide`` puts a guide marker on blade 0 one marker pitch inboard of its first marker
+    (campaign.json ``markers[].guide``, docs/formats.md), the marker that names blade 0.
+    """
+
+    marked: int = 1
+    guide: bool = True
+    offsets: tuple[BladeOffsets, ...] | None = None
+
+    @property
+    def several(self) -> bool:
+        return self.marked > 1
+
+    def offsets_of(self, blade: int) -> BladeOffsets:
+        """Blade ``blade``'s offsets (none for a rig with one marked blade)."""
+        if not self.several:
+            return BladeOffsets()
+        table = DEFAULT_BLADE_OFFSETS if self.offsets is None else self.offsets
+        return table[blade] if blade < len(table) else BladeOffsets()
+
+    def has_guide(self) -> bool:
+        return self.several and self.guide
+
+
+@dataclass(frozen=True)
 class State:
     """One run state of the rotor (a session)."""
 

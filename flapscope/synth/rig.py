@@ -3,7 +3,9 @@
 Every random draw comes from a stream keyed by (seed, what, session, revolution,
 azimuth), so a frame is the same whichever process renders it and whatever else is
 rendered. Sessions are keyed by the CRC-32 of their label, so a state's scatter does not
-depend on which other states a preset holds.
+depend on which other states a preset holds. Several marked blades
+(:mod:`flapscope.synth.blades`) each draw their revolution scatter from a stream of their
+own; blade 0's is the one-blade rig's, so blade 0 renders the same either way.
 """
 
 from __future__ import annotations
@@ -16,10 +18,12 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from flapscope.formats import Calibration, Campaign, MarkerSpec, Rotor, Target
+from flapscope.formats import Calibration, Campaign, MarkerSpec, Rotor
 from flapscope.formats.images import Image
-from flapscope.synth.blade import blade_outline, grip_outline, hub_outline, surface_frames
+from flapscope.synth.blade import SurfaceFrames, blade_outline, grip_outline, hub_outline, surface_frames
+from flapscope.synth.blades import MarkedBlade, marked_blades, offset_state, own_shape
 from flapscope.synth.config import (
+    BladesConfig,
     CampaignOptions,
     FlapConfig,
     RigConfig,
@@ -29,7 +33,7 @@ from flapscope.synth.config import (
     preset,
 )
 from flapscope.synth.flap import BladeShape, RevolutionScatter, ShapeBasis, blade_shape
-from flapscope.synth.geometry import build_geometry, project_points, view_centre
+from flapscope.synth.geometry import build_geometry, project_points
 from flapscope.synth.raster import (
     DiskPattern,
     Plane,
@@ -40,20 +44,16 @@ from flapscope.synth.raster import (
     render_plane,
     sky_image,
 )
-from flapscope.synth.targets import (
-    TargetPattern,
-    board_extent,
-    circle_radius_mm,
-    object_points,
-    target_outline,
-)
-from flapscope.synth.truth import CalibrationTruth, FrameTruth, RenderedFrame
+from flapscope.synth.rig_calibration import STREAM_CAL_NOISE, STREAM_CAL_POSE, CalibrationRendering
+from flapscope.synth.truth import FrameTruth, RenderedFrame
 
 F64 = NDArray[np.float64]
 
 # Random streams.
-STREAM_FRAME, STREAM_REVOLUTION, STREAM_CAMPAIGN, STREAM_CAL_POSE, STREAM_CAL_NOISE = 1, 2, 3, 4, 5
+STREAM_FRAME, STREAM_REVOLUTION, STREAM_CAMPAIGN = 1, 2, 3
+STREAM_BLADE_REVOLUTION = 6  # the revolution scatter of blades 1.. of a rig with several marked
 _OUTLINE_POINTS = 720
+__all__ = ["STREAM_CAL_NOISE", "STREAM_CAL_POSE", "STREAM_CAMPAIGN", "SyntheticRig", "session_key"]
 
 
 def session_key(label: str) -> int:
@@ -61,7 +61,7 @@ def session_key(label: str) -> int:
     return zlib.crc32(label.encode("utf-8"))
 
 
-class SyntheticRig:
+class SyntheticRig(CalibrationRendering):
     """Cameras, rotor and flap physics that render frames and calibration images.
 
     ``SyntheticRig.from_preset("paper" | "small", seed=0)`` or build it from configs.
@@ -77,6 +77,7 @@ class SyntheticRig:
         seed: int = 0,
         name: str = "synth",
         options: CampaignOptions | None = None,
+        blades: BladesConfig | None = None,
     ) -> None:
         self.rig = rig or RigConfig()
         self.rotor = rotor or RotorConfig()
@@ -90,17 +91,49 @@ class SyntheticRig:
             raise ValueError(f"state labels repeat: {labels}")
         self.geometry = build_geometry(self.rig, self.rotor)
         self.basis = ShapeBasis.of(self.rotor, self.flap)
-        self.marker_radii = np.array(self.rotor.marker_radii_mm(), dtype=np.float64)
-        self.marker_arc = self.marker_radii - self.rotor.hinge_offset_mm
-        self.marker_ids = np.arange(1, self.rotor.marker_count + 1, dtype=np.int64)
+        self.blades = blades or BladesConfig()
+        self.layouts: tuple[MarkedBlade, ...] = marked_blades(self.rotor, self.blades)
+        # Blade 0's markers (with its guide, if any), in id order: flap.csv's.
+        first = self.layouts[0]
+        self.marker_radii = first.radii_mm.copy()
+        self.marker_arc = first.arcs_mm.copy()
+        self.marker_ids = first.ids.copy()
+        self._marker_of = {
+            int(i): (lay.blade, float(a))
+            for lay in self.layouts
+            for i, a in zip(lay.ids, lay.arcs_mm, strict=True)
+        }
         refs = [s for s in self._states if s.role == "reference"]
         self.reference = refs[0] if refs else State.make(50, 0, role="reference")
         self._sky: Any = None
 
     @classmethod
-    def from_preset(cls, name: str, seed: int = 0) -> SyntheticRig:
+    def from_preset(cls, name: str, seed: int = 0, *, blades: BladesConfig | None = None) -> SyntheticRig:
         p = preset(name)
-        return cls(p.rig, p.rotor, p.flap, p.states, seed=seed, name=f"synth-{p.name}", options=p.options)
+        return cls(
+            p.rig,
+            p.rotor,
+            p.flap,
+            p.states,
+            seed=seed,
+            name=f"synth-{p.name}",
+            options=p.options,
+            blades=blades,
+        )
+
+    @property
+    def several(self) -> bool:
+        """Whether more than one blade is marked (each blade then flaps by its own offsets)."""
+        return self.blades.several
+
+    @property
+    def all_marker_ids(self) -> NDArray[np.int64]:
+        """Every marked blade's marker ids, ascending."""
+        return np.array(sorted(self._marker_of), dtype=np.int64)
+
+    def blade_of(self, marker_id: int) -> int:
+        """The blade of marker ``marker_id`` (KeyError for none)."""
+        return self._marker_of[int(marker_id)][0]
 
     def __getstate__(self) -> dict[str, Any]:
         state = dict(self.__dict__)
@@ -125,10 +158,12 @@ class SyntheticRig:
     @property
     def campaign(self) -> Campaign:
         r = self.rotor
-        markers = tuple(
-            MarkerSpec(int(i), 0, float(rad), r.marker_diameter_mm)
-            for i, rad in zip(self.marker_ids, self.marker_radii, strict=True)
-        )
+        specs = [
+            MarkerSpec(int(i), lay.blade, float(rad), r.marker_diameter_mm, int(i) == lay.guide_id)
+            for lay in self.layouts
+            for i, rad in zip(lay.ids, lay.radii_mm, strict=True)
+        ]
+        markers = tuple(sorted(specs, key=lambda m: m.id))
         return Campaign(
             name=self.name,
             rotor=Rotor(r.tip_radius_mm, r.hinge_offset_mm, r.blade_count, r.rotation),
@@ -168,27 +203,66 @@ class SyntheticRig:
         psi = self.rotor.azimuth_deg(azimuth_index) + jitter
         return blade_shape(self.flap, self.rotor, state, psi, self.revolution_scatter(state, revolution))
 
-    def true_flap_mm(self, state: State, azimuth_index: int, marker_ids: Sequence[int] | None = None) -> F64:
-        """Noise-free model flap (M,) mm of ``marker_ids`` (default all) at an azimuth."""
-        idx = self._marker_index(marker_ids)
-        s = self.marker_arc[idx]
-        z = self.basis.deflection(self.model_shape(state, azimuth_index), s)
-        z_ref = self.basis.deflection(self.model_shape(self.reference, azimuth_index), s)
-        return np.asarray(z - z_ref, dtype=np.float64)
+    def blade_azimuth_deg(self, azimuth_index: int, blade: int) -> float:
+        """Blade ``blade``'s nominal azimuth at an azimuth index: psi + blade * 360 / B."""
+        return self.rotor.azimuth_deg(azimuth_index) + blade * 360.0 / self.rotor.blade_count
 
-    def _marker_index(self, marker_ids: Sequence[int] | None) -> NDArray[np.int64]:
-        if marker_ids is None:
-            return np.arange(len(self.marker_ids))
-        ids = np.asarray(marker_ids, dtype=np.int64)
-        if np.any((ids < 1) | (ids > len(self.marker_ids))):
-            raise ValueError(f"marker ids must be 1..{len(self.marker_ids)}")
-        return ids - 1
+    def blade_model_shape(self, state: State, blade: int, psi_deg: float) -> BladeShape:
+        """Blade ``blade``'s noise-free shape at its own azimuth ``psi_deg`` (any angle)."""
+        if not self.several:
+            return blade_shape(self.flap, self.rotor, state, psi_deg)
+        return own_shape(self.flap, self.rotor, state, psi_deg, None, self.blades.offsets_of(blade))
+
+    def blade_frame_shape(self, state: State, revolution: int, azimuth_index: int, blade: int) -> BladeShape:
+        """Blade ``blade``'s shape in one frame, at its own azimuth (blade 0: :meth:`frame_shape`).
+
+        With one marked blade every blade is blade 0's shape turned to its place."""
+        shape0 = self.frame_shape(state, revolution, azimuth_index)
+        if blade == 0:
+            return shape0
+        psi = shape0.azimuth_deg + blade * 360.0 / self.rotor.blade_count
+        if not self.several:
+            return BladeShape(shape0.rigid_mm, shape0.elastic_mm, shape0.lag_deg, shape0.pitch_deg, psi)
+        off = self.blades.offsets_of(blade)
+        rng = self.rng(STREAM_BLADE_REVOLUTION, session_key(state.label), revolution, blade)
+        scatter = RevolutionScatter.draw(self.flap, offset_state(state, off), rng)
+        return own_shape(self.flap, self.rotor, state, psi, scatter, off)
+
+    def _frame_blades(
+        self, state: State, revolution: int, azimuth_index: int
+    ) -> list[tuple[BladeShape, int]]:
+        """Every blade's (shape, blade index for surface_frames) in one frame: with one marked
+        blade, blade 0's shape with each blade's index (today's rendering); with several, each
+        blade's own shape at its own azimuth with index 0."""
+        shape0 = self.frame_shape(state, revolution, azimuth_index)
+        if not self.several:
+            return [(shape0, b) for b in range(self.rotor.blade_count)]
+        return [(shape0, 0)] + [
+            (self.blade_frame_shape(state, revolution, azimuth_index, b), 0)
+            for b in range(1, self.rotor.blade_count)
+        ]
+
+    def true_flap_mm(
+        self, state: State, azimuth_index: int, marker_ids: Sequence[int] | NDArray[np.int64] | None = None
+    ) -> F64:
+        """Noise-free model flap (M,) mm of ``marker_ids`` (default blade 0's) at an azimuth."""
+        ids = self.marker_ids if marker_ids is None else np.asarray(marker_ids, dtype=np.int64)
+        bad = [int(i) for i in ids if int(i) not in self._marker_of]
+        if bad:
+            raise ValueError(
+                f"marker ids {bad} are not in the layout ({', '.join(map(str, self.all_marker_ids))})"
+            )
+        out = np.empty(len(ids))
+        for k, mid in enumerate(ids):
+            blade, arc = self._marker_of[int(mid)]
+            psi = self.blade_azimuth_deg(azimuth_index, blade)
+            s = np.array([arc])
+            z = self.basis.deflection(self.blade_model_shape(state, blade, psi), s)[0]
+            z_ref = self.basis.deflection(self.blade_model_shape(self.reference, blade, psi), s)[0]
+            out[k] = z - z_ref
+        return out
 
     # -- truth -----------------------------------------------------------------------------
-    def _to_camera(self, side: str, points_rig: F64) -> F64:
-        r, t = self.geometry.rig_to_camera(side)
-        return np.asarray(points_rig @ r.T + t, dtype=np.float64)
-
     def _hub_to_camera(self, side: str, points_hub: F64) -> F64:
         rh, th = self.hub_to_rig
         return self._to_camera(side, points_hub @ rh.T + th)
@@ -197,38 +271,79 @@ class SyntheticRig:
         self, state: State, revolution: int, azimuth_index: int, *, underexposed: Sequence[int] = ()
     ) -> FrameTruth:
         """Everything known about one frame's markers (no images are rendered)."""
-        shape = self.frame_shape(state, revolution, azimuth_index)
+        blades = self._frame_blades(state, revolution, azimuth_index)
         return self._truth(
-            state, revolution, azimuth_index, shape, underexposed, np.zeros((0, 2)), np.zeros((0, 2))
+            state, revolution, azimuth_index, blades, underexposed, np.zeros((0, 2)), np.zeros((0, 2))
         )
+
+    def _marked_frames(
+        self, blades: Sequence[tuple[BladeShape, int]]
+    ) -> list[tuple[MarkedBlade, SurfaceFrames]]:
+        """Each marked blade's markers' surface frames in one frame."""
+        return [
+            (
+                lay,
+                surface_frames(
+                    self.rotor, self.basis, blades[lay.blade][0], lay.arcs_mm, blade=blades[lay.blade][1]
+                ),
+            )
+            for lay in self.layouts
+        ]
 
     def _truth(
         self,
         state: State,
         revolution: int,
         azimuth_index: int,
-        shape: BladeShape,
+        blades: Sequence[tuple[BladeShape, int]],
         underexposed: Sequence[int],
         glints_left: F64,
         glints_right: F64,
     ) -> FrameTruth:
-        f = surface_frames(self.rotor, self.basis, shape, self.marker_arc)
+        shape = blades[0][0]
+        marked = self._marked_frames(blades)
+        ids = np.concatenate([lay.ids for lay, _ in marked])
+        order = np.argsort(ids, kind="stable")
+        ids = ids[order]
+        radii = np.concatenate([lay.radii_mm for lay, _ in marked])[order]
+        point, span, chord, normal = (
+            np.concatenate([getattr(f, k) for _, f in marked])[order]
+            for k in ("point", "span", "chord", "down")
+        )
+        if self.rig.viewpoint != "below":
+            normal = -normal
         rh, th = self.hub_to_rig
-        centre_rig = f.point @ rh.T + th
-        normal_rig = f.facing(self.rig.viewpoint) @ rh.T
-        ref_z = self.basis.deflection(self.model_shape(self.reference, azimuth_index), self.marker_arc)
+        centre_rig = point @ rh.T + th
+        normal_rig = normal @ rh.T
+        ref_z = np.concatenate(
+            [
+                self.basis.deflection(
+                    self.blade_model_shape(
+                        self.reference, lay.blade, self.blade_azimuth_deg(azimuth_index, lay.blade)
+                    ),
+                    lay.arcs_mm,
+                )
+                for lay, _ in marked
+            ]
+        )[order]
         out: dict[str, Any] = {}
         for side in ("left", "right"):
             cam = self.geometry.camera(side)
             c_cam = self._to_camera(side, centre_rig)
             out[f"uv_{side}"] = project_points(c_cam, cam)
-            cents, vis = self._disk_centroids(
-                side, f.point, f.span, f.chord, self.rotor.marker_diameter_mm / 2
-            )
+            cents, vis = self._disk_centroids(side, point, span, chord, self.rotor.marker_diameter_mm / 2)
             out[f"centroid_{side}"] = cents
             out[f"visible_{side}"] = vis
-        under = np.isin(self.marker_ids, np.asarray(list(underexposed), dtype=np.int64))
-        m = len(self.marker_ids)
+        under = np.isin(ids, np.asarray(list(underexposed), dtype=np.int64))
+        m = len(ids)
+        row_blade = np.concatenate([np.full(lay.ids.size, lay.blade, dtype=np.int64) for lay, _ in marked])[
+            order
+        ]
+        angles = np.array(
+            [[blades[b][0].azimuth_deg + blades[b][1] * 360.0 / self.rotor.blade_count, blades[b][0].lag_deg,
+              blades[b][0].pitch_deg] for b in row_blade],
+            dtype=np.float64,
+        ).reshape(m, 3)  # fmt: skip
         return FrameTruth(
             label=state.label,
             revolution=revolution,
@@ -237,11 +352,11 @@ class SyntheticRig:
             blade_azimuth_deg=shape.azimuth_deg,
             lag_deg=shape.lag_deg,
             pitch_deg=shape.pitch_deg,
-            marker_ids=self.marker_ids.copy(),
-            radius_mm=self.marker_radii.copy(),
+            marker_ids=ids,
+            radius_mm=radii,
             diameter_mm=np.full(m, self.rotor.marker_diameter_mm),
             centre_rig_mm=centre_rig,
-            centre_hub_mm=f.point.copy(),
+            centre_hub_mm=point.copy(),
             normal_rig=normal_rig,
             uv_left=out["uv_left"],
             uv_right=out["uv_right"],
@@ -249,19 +364,24 @@ class SyntheticRig:
             centroid_right=out["centroid_right"],
             visible_left=out["visible_left"],
             visible_right=out["visible_right"],
-            flap_mm=f.point[:, 2] - ref_z,
+            flap_mm=point[:, 2] - ref_z,
             underexposed=under,
             glints_left=glints_left,
             glints_right=glints_right,
+            blade=row_blade if self.several else None,
+            blade_angles_deg=angles if self.several else None,
         )
 
     def marker_outlines(self, state: State, revolution: int, azimuth_index: int, side: str) -> F64:
         """Projected outlines (M, 720, 2) px, (x, y), distorted, of one frame's marker disks
         in camera ``side`` ('left' or 'right'), rows in marker id order (no images rendered)."""
-        f = surface_frames(
-            self.rotor, self.basis, self.frame_shape(state, revolution, azimuth_index), self.marker_arc
+        marked = self._marked_frames(self._frame_blades(state, revolution, azimuth_index))
+        ids = np.concatenate([lay.ids for lay, _ in marked])
+        order = np.argsort(ids, kind="stable")
+        point, span, chord = (
+            np.concatenate([getattr(f, k) for _, f in marked])[order] for k in ("point", "span", "chord")
         )
-        return self._disk_outlines(side, f.point, f.span, f.chord, self.rotor.marker_diameter_mm / 2.0)
+        return self._disk_outlines(side, point, span, chord, self.rotor.marker_diameter_mm / 2.0)
 
     def _disk_outlines(self, side: str, centre_hub: F64, span: F64, chord: F64, radius: float) -> F64:
         """Projected outlines (M, K, 2) px of disks given in the hub frame."""
@@ -313,20 +433,25 @@ class SyntheticRig:
         """
         key = session_key(state.label)
         rng = self.rng(STREAM_FRAME, key, revolution, azimuth_index, 1)
-        shape = self.frame_shape(state, revolution, azimuth_index)
+        blades = self._frame_blades(state, revolution, azimuth_index)
         counts = (glints, glints) if isinstance(glints, int) else glints
         images: dict[str, Image] = {}
         glint_pos: dict[str, F64] = {}
         for side, count in zip(("left", "right"), counts, strict=True):
-            img, glint_pos[side] = self._render_side(side, shape, rng, count, underexposed)
+            img, glint_pos[side] = self._render_side(side, blades, rng, count, underexposed)
             images[side] = finish(img, self.rig, rng if noise else None, blur=blur)
         truth = self._truth(
-            state, revolution, azimuth_index, shape, underexposed, glint_pos["left"], glint_pos["right"]
+            state, revolution, azimuth_index, blades, underexposed, glint_pos["left"], glint_pos["right"]
         )
         return RenderedFrame(images["left"], images["right"], truth)
 
     def _render_side(
-        self, side: str, shape: BladeShape, rng: np.random.Generator, glints: int, underexposed: Sequence[int]
+        self,
+        side: str,
+        blades: Sequence[tuple[BladeShape, int]],
+        rng: np.random.Generator,
+        glints: int,
+        underexposed: Sequence[int],
     ) -> tuple[NDArray[np.float32], F64]:
         cam = self.geometry.camera(side)
         rig = self.rig
@@ -334,45 +459,50 @@ class SyntheticRig:
         face = -20.0 if rig.viewpoint == "below" else 20.0  # the face towards the cameras
         hub = self._hub_to_camera(side, hub_outline(self.rotor, face_z_mm=face))
         fill_polygon(img, project_points(hub, cam), rig.blade_dn)
-        for b in range(self.rotor.blade_count):
+        for shape, b in blades:
             for outline in (
                 grip_outline(self.rotor, self.basis, shape, blade=b),
                 blade_outline(self.rotor, self.basis, shape, blade=b),
             ):
                 fill_polygon(img, project_points(self._hub_to_camera(side, outline), cam), rig.blade_dn)
-        f = surface_frames(self.rotor, self.basis, shape, self.marker_arc)
         radius = self.rotor.marker_diameter_mm / 2.0
-        outlines = self._disk_outlines(side, f.point, f.span, f.chord, radius)
         r_c, _ = self.geometry.rig_to_camera(side)
         rh, _ = self.hub_to_rig
         to_cam = r_c @ rh
-        centres = self._hub_to_camera(side, f.point)
         under = set(int(i) for i in underexposed)
         h, w = img.shape
         margin = 3
-        for j, mid in enumerate(self.marker_ids):
-            o = outlines[j]
-            x0 = max(math.floor(o[:, 0].min()) - margin, 0)
-            y0 = max(math.floor(o[:, 1].min()) - margin, 0)
-            x1 = min(math.ceil(o[:, 0].max()) + margin + 1, w)
-            y1 = min(math.ceil(o[:, 1].max()) + margin + 1, h)
-            if x1 <= x0 or y1 <= y0:
-                continue
-            level = rig.marker_dn
-            if int(mid) in under:
-                level = rig.blade_dn + rig.underexposed_factor * (rig.marker_dn - rig.blade_dn)
-            pattern = DiskPattern(radius, level)
-            plane = Plane(centres[j], to_cam @ f.span[j], to_cam @ f.chord[j])
-            img[y0:y1, x0:x1] = render_plane(
-                cam, img[y0:y1, x0:x1], (x0, y0), plane, pattern, ss=rig.supersample, edges=rig.edge_test
-            )
+        for lay, f in self._marked_frames(blades):
+            outlines = self._disk_outlines(side, f.point, f.span, f.chord, radius)
+            centres = self._hub_to_camera(side, f.point)
+            for j, mid in enumerate(lay.ids):
+                o = outlines[j]
+                x0 = max(math.floor(o[:, 0].min()) - margin, 0)
+                y0 = max(math.floor(o[:, 1].min()) - margin, 0)
+                x1 = min(math.ceil(o[:, 0].max()) + margin + 1, w)
+                y1 = min(math.ceil(o[:, 1].max()) + margin + 1, h)
+                if x1 <= x0 or y1 <= y0:
+                    continue
+                level = rig.marker_dn
+                if int(mid) in under:
+                    level = rig.blade_dn + rig.underexposed_factor * (rig.marker_dn - rig.blade_dn)
+                pattern = DiskPattern(radius, level)
+                plane = Plane(centres[j], to_cam @ f.span[j], to_cam @ f.chord[j])
+                img[y0:y1, x0:x1] = render_plane(
+                    cam, img[y0:y1, x0:x1], (x0, y0), plane, pattern, ss=rig.supersample, edges=rig.edge_test
+                )
         pos = np.zeros((0, 2))
         if glints > 0:
-            pos = self._glints(side, shape, rng, glints, img)
+            pos = self._glints(side, blades, rng, glints, img)
         return img, pos
 
     def _glints(
-        self, side: str, shape: BladeShape, rng: np.random.Generator, count: int, img: NDArray[np.float32]
+        self,
+        side: str,
+        blades: Sequence[tuple[BladeShape, int]],
+        rng: np.random.Generator,
+        count: int,
+        img: NDArray[np.float32],
     ) -> F64:
         """Add ``count`` glints at random points of random blades; their centres (G, 2) px."""
         s0 = self.rotor.root_radius_mm - self.rotor.hinge_offset_mm
@@ -385,175 +515,10 @@ class SyntheticRig:
             v = rng.uniform(-0.7 * c, 0.2 * c)
             sigma = rng.uniform(0.7, 1.5)
             peak = rng.uniform(90.0, 200.0)
-            f = surface_frames(self.rotor, self.basis, shape, np.array([s]), blade=blade)
+            shape, index = blades[blade]
+            f = surface_frames(self.rotor, self.basis, shape, np.array([s]), blade=index)
             p = f.point + v * f.chord
             uv = project_points(self._hub_to_camera(side, p), cam)[0]
             add_glint(img, float(uv[0]), float(uv[1]), sigma, peak)
             out.append(uv)
         return np.array(out, dtype=np.float64).reshape(-1, 2)
-
-    # -- calibration -----------------------------------------------------------------------
-    def calibration_pose(self, index: int, target_type: str | None = None) -> tuple[F64, F64]:
-        """(R (3, 3), t (3,) mm), X_rig = R X_target + t, of calibration pair ``index``.
-
-        Poses spread over a 3 x 3 grid of the field, cells 850 mm apart in a 4600 mm field
-        (scaled with the rig's field across and down), +-200 mm (likewise scaled) about
-        the cell centres, at ``calibration_depth`` of the distance (the paper's rig:
-        4.5-5.5 m), about the point midway between the optical axes at that distance
-        (:func:`view_centre`); tilted 10-40 deg (the first one square on), rolled up to 15
-        deg. A draw that leaves the board partly outside either image is drawn again,
-        nearer the centre.
-        """
-        target = self.rig.target(target_type)
-        u0, v0, u1, v1 = board_extent(target)
-        centre_t = np.array([(u0 + u1) / 2, (v0 + v1) / 2, 0.0])
-        rl, cl = self.geometry.base_to_left
-        cells = [(0, 0), (-1, -1), (1, 1), (-1, 1), (1, -1), (0, -1), (0, 1), (-1, 0), (1, 0)]
-        cx, cy = cells[index % len(cells)]
-        across = self.rig.field_mm / 4600.0
-        down = self.rig.field_height_mm / 4600.0
-        near, far = self.rig.calibration_depth
-        d = self.rig.distance_mm
-        centre = view_centre(self.rig, d)
-        for attempt in range(200):
-            rng = self.rng(STREAM_CAL_POSE, index, attempt)
-            shrink = max(0.3, 1.0 - attempt / 60.0)
-            pos = np.array(
-                [
-                    centre[0] + shrink * (cx * 850.0 * across + rng.uniform(-200.0 * across, 200.0 * across)),
-                    centre[1] + shrink * (cy * 850.0 * down + rng.uniform(-200.0 * down, 200.0 * down)),
-                    rng.uniform(near * d, far * d),
-                ]
-            )
-            tilt = 0.0 if index == 0 else rng.uniform(10.0, self.rig.calibration_tilt_max_deg) * shrink
-            heading = rng.uniform(0.0, 2.0 * math.pi)
-            axis = np.array([math.cos(heading), math.sin(heading), 0.0]) * math.radians(tilt)
-            roll = math.radians(rng.uniform(-15.0, 15.0))
-            r_tb = _rodrigues(axis) @ _rodrigues(np.array([0.0, 0.0, roll]))
-            origin = pos - r_tb @ centre_t
-            r = rl @ r_tb
-            t = rl @ (origin - cl)
-            if self._outline_visible(target, r, t):
-                return r, t
-        raise RuntimeError(f"no pose keeps calibration target {index} inside both images")
-
-    def _outline_visible(self, target: Target, r: F64, t: F64) -> bool:
-        outline = target_outline(target) @ r.T + t
-        w, h = self.rig.image_size
-        for side in ("left", "right"):
-            pts = self._to_camera(side, outline)
-            if np.any(pts[:, 2] <= 0):
-                return False
-            uv = project_points(pts, self.geometry.camera(side))
-            if np.any(uv < 12) or np.any(uv[:, 0] > w - 13) or np.any(uv[:, 1] > h - 13):
-                return False
-        return True
-
-    def calibration_truth(self, index: int, target_type: str | None = None) -> CalibrationTruth:
-        """The truth of calibration pair ``index`` (no images rendered)."""
-        r, t = self.calibration_pose(index, target_type)
-        return self.target_truth(self.rig.target(target_type), r, t, index=index)
-
-    def target_truth(
-        self, target: Target, rotation: F64, translation: F64, *, index: int = -1
-    ) -> CalibrationTruth:
-        """The truth of ``target`` posed at X_rig = rotation X_target + translation."""
-        r = np.asarray(rotation, dtype=np.float64)
-        t = np.asarray(translation, dtype=np.float64)
-        obj = object_points(target)
-        pts_rig = obj @ r.T + t
-        uv: dict[str, F64] = {}
-        cents: dict[str, F64] = {}
-        for side in ("left", "right"):
-            cam = self.geometry.camera(side)
-            uv[side] = project_points(self._to_camera(side, pts_rig), cam)
-            if target.type == "chessboard":
-                cents[side] = uv[side].copy()
-            else:
-                a = np.linspace(0.0, 2.0 * math.pi, _OUTLINE_POINTS, endpoint=False)
-                rad = circle_radius_mm(target)
-                ring = (
-                    obj[:, None, :] + rad * np.stack([np.cos(a), np.sin(a), np.zeros_like(a)], axis=1)[None]
-                )
-                ring_rig = ring.reshape(-1, 3) @ r.T + t
-                px = project_points(self._to_camera(side, ring_rig), cam).reshape(
-                    len(obj), _OUTLINE_POINTS, 2
-                )
-                cents[side] = np.array([polygon_centroid(o)[0] for o in px])
-        return CalibrationTruth(
-            index,
-            target,
-            r,
-            t,
-            obj,
-            pts_rig,
-            uv["left"],
-            uv["right"],
-            cents["left"],
-            cents["right"],
-            self._outline_visible(target, r, t),
-        )
-
-    def render_calibration_pair(
-        self, index: int, target_type: str | None = None, *, noise: bool = True, blur: bool = True
-    ) -> tuple[Image, Image, CalibrationTruth]:
-        """Calibration pair ``index``: left, right (height, width) uint8 (uint16 for a
-        16-bit rig) and the truth."""
-        truth = self.calibration_truth(index, target_type)
-        left, right = self.render_target(
-            truth.target,
-            truth.rotation,
-            truth.translation,
-            rng=self.rng(STREAM_CAL_NOISE, index) if noise else None,
-            blur=blur,
-        )
-        return left, right, truth
-
-    def render_target(
-        self,
-        target: Target,
-        rotation: F64,
-        translation: F64,
-        *,
-        rng: np.random.Generator | None = None,
-        blur: bool = True,
-    ) -> tuple[Image, Image]:
-        """Images (left, right) of ``target`` posed at X_rig = rotation X_target + translation;
-        ``rng`` None renders without noise."""
-        r = np.asarray(rotation, dtype=np.float64)
-        t = np.asarray(translation, dtype=np.float64)
-        outline = target_outline(target) @ r.T + t
-        pattern = TargetPattern(target)
-        images = []
-        for side in ("left", "right"):
-            cam = self.geometry.camera(side)
-            r_c, t_c = self.geometry.rig_to_camera(side)
-            img = self.sky().copy()
-            uv = project_points(self._to_camera(side, outline), cam)
-            h, w = img.shape
-            x0, y0 = max(int(uv[:, 0].min()) - 3, 0), max(int(uv[:, 1].min()) - 3, 0)
-            x1, y1 = min(int(uv[:, 0].max()) + 4, w), min(int(uv[:, 1].max()) + 4, h)
-            if x1 > x0 and y1 > y0:
-                plane = Plane(r_c @ t + t_c, r_c @ r[:, 0], r_c @ r[:, 1])
-                img[y0:y1, x0:x1] = render_plane(
-                    cam,
-                    img[y0:y1, x0:x1],
-                    (x0, y0),
-                    plane,
-                    pattern,
-                    ss=self.rig.target_supersample,
-                    edges=self.rig.edge_test,
-                )
-            images.append(finish(img, self.rig, rng, blur=blur))
-        return images[0], images[1]
-
-
-def _rodrigues(rvec: F64) -> F64:
-    theta = float(np.linalg.norm(rvec))
-    if theta < 1e-15:
-        return np.eye(3)
-    k = rvec / theta
-    kx = np.array([[0.0, -k[2], k[1]], [k[2], 0.0, -k[0]], [-k[1], k[0], 0.0]])
-    return np.asarray(
-        np.eye(3) + math.sin(theta) * kx + (1.0 - math.cos(theta)) * (kx @ kx), dtype=np.float64
-    )

@@ -20,7 +20,12 @@ F64 = NDArray[np.float64]
 
 @dataclass(frozen=True, eq=False)
 class FrameTruth:
-    """The markers of blade 0 in one frame, M = marker count, rows in ``marker_ids`` order.
+    """The marked blades' markers in one frame, M = their count, rows in ``marker_ids`` order.
+
+    One marked blade (the paper's rig): blade 0's markers, and the scalars ``blade_azimuth_deg``,
+    ``lag_deg``, ``pitch_deg`` are its own. Several: every marked blade's markers, with
+    ``blade`` (M,) int64 each row's blade and ``blade_angles_deg`` (M, 3) its blade's actual
+    azimuth, lag and pitch (deg); the scalars stay blade 0's.
 
     - ``marker_ids`` (M,) int64; ``radius_mm`` (M,) nominal layout radius; ``diameter_mm`` (M,)
     - ``centre_rig_mm``, ``centre_hub_mm`` (M, 3): the disk centres, rig and hub frames
@@ -59,6 +64,8 @@ class FrameTruth:
     underexposed: NDArray[np.bool_]
     glints_left: F64
     glints_right: F64
+    blade: NDArray[np.int64] | None = None
+    blade_angles_deg: F64 | None = None
 
 
 @dataclass(frozen=True, eq=False)

@@ -40,6 +40,7 @@ from numpy.typing import NDArray
 from flapscope.formats import Target
 from flapscope.synth.config import (
     PRESETS,
+    BladesConfig,
     Distortion,
     FlapConfig,
     Preset,
@@ -419,20 +420,30 @@ def rig_names() -> tuple[str, ...]:
 
 
 def zoo_rig(
-    name: str, preset: str = "small", *, seed: int = 0, revolutions: int | None = None
+    name: str,
+    preset: str = "small",
+    *,
+    seed: int = 0,
+    revolutions: int | None = None,
+    marked_blades: int = 1,
 ) -> SyntheticRig:
     """The SyntheticRig of zoo rig ``name`` at ``preset`` "paper" (full size, Table 1's states)
     or "small" (reduced size, five states); ``revolutions`` None keeps the preset's (100,
     2). ``zoo_rig("paper", p)`` is ``SyntheticRig.from_preset(p)``: today's presets. The
     campaign is named ``synth-<rig>-<preset>`` (``synth-paper``, ``synth-small`` for the
-    paper rig)."""
+    paper rig). ``marked_blades`` > 1 marks that many blades (:class:`BladesConfig`: each
+    blade with its own offsets, blade 0 with a guide marker); 0 marks every blade."""
     try:
         z = RIGS[name]
     except KeyError:
         raise ValueError(f"unknown rig {name!r}; choose one of {', '.join(RIGS)}") from None
+    marked = z.rotor.blade_count if marked_blades == 0 else int(marked_blades)
+    blades = BladesConfig(marked=marked)
     if name == "paper" and revolutions is None:
-        return SyntheticRig.from_preset(preset, seed=seed)
+        if marked == 1:
+            return SyntheticRig.from_preset(preset, seed=seed)
+        return SyntheticRig.from_preset(preset, seed=seed, blades=blades)
     p = z.preset(preset, revolutions=revolutions)
     return SyntheticRig(
-        p.rig, p.rotor, p.flap, p.states, seed=seed, name=f"synth-{p.name}", options=p.options
+        p.rig, p.rotor, p.flap, p.states, seed=seed, name=f"synth-{p.name}", options=p.options, blades=blades
     )
