@@ -21,6 +21,7 @@ from typing import Any, Literal
 import numpy as np
 
 from flapscope.formats import Calibration, Campaign, Session
+from flapscope.vision.blade_lines import BladeSplit
 from flapscope.vision.markers import Image, detect_markers_many
 from flapscope.vision.measure import FrameError, StereoRig, measure_detections
 from flapscope.vision.scene import SceneError, ScenePrior, layout_pitch_mm, probe_scene
@@ -253,7 +254,9 @@ def diagnose(
     except SceneError as exc:
         findings.append(Finding("error", str(exc)))
         return Diagnosis(geometry, None, (), {}, tuple(findings))
-    options = scene.measure_options(rig, pitch_mm=layout_pitch_mm(campaign))
+    options = scene.measure_options(
+        rig, pitch_mm=layout_pitch_mm(campaign), blades=BladeSplit.of_campaign(campaign)
+    )
     checks: list[FrameCheck] = []
     for name, left, right in sized:
         det_l, det_r = detect_markers_many([left, right], options.detect)

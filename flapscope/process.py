@@ -50,6 +50,7 @@ from flapscope.pipeline.kinds import TABLE_KINDS
 SESSION_FILES: tuple[str, ...] = (
     *(k.file.split("/", 1)[1] for k in TABLE_KINDS if k.file is not None and k.file.startswith("<label>/")),
     "laws.json",
+    "rotor.json",
 )
 
 
@@ -151,6 +152,8 @@ def _write_session(out: Path, result: SessionResult | ReferenceResult) -> None:
         write_table(out / f"{kind}.csv", table)
     if isinstance(result, SessionResult):
         write_json(out / "laws.json", result.laws.to_dict())
+        if result.rotor is not None:
+            write_json(out / "rotor.json", result.rotor.to_dict())
 
 
 def process_campaign(

@@ -17,6 +17,7 @@ from flapscope.formats import Calibration, CalibrationImages, Campaign, Frame
 from flapscope.formats.bundle import Bundle
 from flapscope.formats.images import Image, ImageError, decode_image
 from flapscope.pipeline.errors import ProcessingError
+from flapscope.vision.blade_lines import BladeSplit
 from flapscope.vision.calibration import calibrate_stereo_images
 from flapscope.vision.measure import FrameError, FrameMeasurement, MeasureOptions, StereoRig, measure_pair
 from flapscope.vision.scene import SceneError, ScenePrior, layout_pitch_mm, probe_scene
@@ -119,7 +120,9 @@ class Measurer:
         if options is None:
             if scene is None:
                 raise ValueError("a Measurer needs the scene prior (measure_scene) or explicit options")
-            options = scene.measure_options(self.rig, pitch_mm=layout_pitch_mm(campaign))
+            options = scene.measure_options(
+                self.rig, pitch_mm=layout_pitch_mm(campaign), blades=BladeSplit.of_campaign(campaign)
+            )
         self.options = options
 
     def measure(

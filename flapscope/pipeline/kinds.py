@@ -12,9 +12,11 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
 
+from flapscope.analysis.blade_results import BladeResults, FlapBlades, LawsBlades, LeadLagBlades, ModesBlades
 from flapscope.analysis.cyclic_results import CyclicFits, CyclicMarkerDeltas, CyclicMarkerFits, CyclicResults
 from flapscope.analysis.laws import LawSeries, LawSpectra, PaperFits, TimeLaws
 from flapscope.analysis.modes import ModeSet
+from flapscope.analysis.track_tables import RotorResult, TrackHarmonics, TrackTable
 from flapscope.formats.tables import Table
 from flapscope.pipeline.summary import RunSummary, SessionSummary
 from flapscope.rotor.flap import FlapTable, FlapTableFull
@@ -136,6 +138,91 @@ TABLE_KINDS: tuple[TableKind, ...] = (
         "measurement",
         "One row per azimuth: the blade line's in-plane angle against the nominal azimuth, relative to the "
         "reference session.",
+    ),
+    TableKind(
+        "blades",
+        BladeResults,
+        "<label>/blades.csv",
+        "blades",
+        None,
+        "all",
+        "One row per marked blade: what its flap table and fits hold. Its JSON holds every marked blade's "
+        "flap table, mode fits, time laws and lead-lag (the kinds below are views of it) and how the blade "
+        "lines were told apart. flap.csv, modes.csv, laws.csv and leadlag.csv are the first marked blade's.",
+    ),
+    TableKind(
+        "flap_blades",
+        FlapBlades,
+        "<label>/flap_blades.csv",
+        "blades",
+        None,
+        "all",
+        "One row per marked blade, azimuth and marker: flap.csv's columns for every marked blade's markers, "
+        "then the blade and its own azimuth.",
+    ),
+    TableKind(
+        "modes_blades",
+        ModesBlades,
+        "<label>/modes_blades.csv",
+        "blades",
+        None,
+        "measurement",
+        "One row per marked blade and azimuth with a mode fit: modes.csv's columns, then the blade and its own "
+        "azimuth.",
+    ),
+    TableKind(
+        "laws_blades",
+        LawsBlades,
+        "<label>/laws_blades.csv",
+        "blades",
+        None,
+        "measurement",
+        "One row per marked blade, marker and harmonic: laws.csv's columns (phases against the blade's own "
+        "azimuth), then the blade.",
+    ),
+    TableKind(
+        "leadlag_blades",
+        LeadLagBlades,
+        "<label>/leadlag_blades.csv",
+        "blades",
+        None,
+        "all",
+        "One row per marked blade and azimuth: leadlag.csv's columns (the blade line's angle against the "
+        "blade's own azimuth, relative to its own in the reference session), then the blade and its own azimuth.",
+    ),
+    TableKind(
+        "rotor",
+        RotorResult,
+        "<label>/rotor.csv",
+        "rotor",
+        "<label>/rotor.json",
+        "measurement",
+        "One row per marked blade: its cone and 1/rev flap angles about the hinge, beta(psi) = atan2(h(r_s, "
+        "psi), r_s - e) = beta0 + beta1c cos psi + beta1s sin psi + ... (h its mode fit at the station r_s, "
+        "psi its own azimuth), its track and lag split, each with its U95 (type A over revolutions, Student "
+        "t). rotor.json adds the tip-path plane (cone and tilt from every blade's angles together) and holds "
+        "track.csv's and track_harmonics.csv's rows.",
+    ),
+    TableKind(
+        "track",
+        TrackTable,
+        "<label>/track.csv",
+        "rotor",
+        "<label>/rotor.json",
+        "measurement",
+        "One row per disk azimuth and marked blade: the blade's flap at the station when it is itself at "
+        "that azimuth, minus the blades' mean there (track_mm) or the reference blade's (split_mm), with "
+        "U95 and whether the split is within the noise; its lead-lag there.",
+    ),
+    TableKind(
+        "track_harmonics",
+        TrackHarmonics,
+        "<label>/track_harmonics.csv",
+        "rotor",
+        "<label>/rotor.json",
+        "measurement",
+        "One row per marked blade and harmonic k = 0 .. 4 of its split round the disk (k = 0 the mean "
+        "split), with the amplitude's U95.",
     ),
     TableKind(
         "hub_residuals",

@@ -14,6 +14,7 @@ from typing import Any
 import numpy as np
 
 from flapscope.formats import Campaign
+from flapscope.pipeline.blade_labels import BladeNamer, BladeNaming
 from flapscope.pipeline.errors import ProcessingError
 from flapscope.pipeline.frames import FramePoints
 from flapscope.rotor.points import PointTable
@@ -34,6 +35,8 @@ class Labelled:
     # (K, 3, 3) mm^2, rig frame: each point's covariance from the calibration's (systematic),
     # None when the calibration has no covariance or a frame was measured without it.
     cov_calib_mm2: Array | None = None
+    # Several marked blades: how the blade lines were named (None for one marked blade).
+    naming: BladeNaming | None = None
 
 
 def blade_markers(campaign: Campaign) -> tuple[int, list[int], float]:
@@ -51,12 +54,17 @@ def label_frames(
     *,
     bias: bool,
     rig: StereoRig | None,
+    x_axis: Array | None = None,
 ) -> Labelled:
     """The frames' points labelled against the axis (point, direction in the rig frame).
 
-    ``bias`` (with ``rig``): correct the centres' perspective bias first. Raises
-    ProcessingError when no frame has a marker whose radius matches the layout.
+    ``bias`` (with ``rig``): correct the centres' perspective bias first. With several marked
+    blades each frame's blade lines are named first (:mod:`flapscope.pipeline.blade_labels`;
+    ``x_axis``: the hub frame's X, when there is one). Raises ProcessingError when no frame
+    has a marker whose radius matches the layout.
     """
+    if len(campaign.marked_blades) > 1:
+        return _label_blades(frames, campaign, axis_point, axis_dir, bias=bias, rig=rig, x_axis=x_axis)
     blade, ids_of_blade, diameter = blade_markers(campaign)
     valid_ids = set(ids_of_blade)
     rev: list[int] = []
@@ -92,6 +100,21 @@ def label_frames(
         cov.append(m.cov_mm2[keep])
         res.append(m.residual_px[keep])
         cal.append(None if m.cov_calib_mm2 is None else m.cov_calib_mm2[keep])
+    return _labelled(rev, az, mid, xyz, cov, res, cal, unproven, empty)
+
+
+def _labelled(
+    rev: list[int],
+    az: list[int],
+    mid: list[int],
+    xyz: list[Array],
+    cov: list[Array],
+    res: list[Array],
+    cal: list[Array | None],
+    unproven: Counter[str],
+    empty: int,
+    naming: BladeNaming | None = None,
+) -> Labelled:
     if not xyz:
         raise ProcessingError(
             "no frame has a marker whose radius matches the campaign's layout: check campaign.json "
@@ -105,7 +128,68 @@ def label_frames(
         cov_mm2=np.concatenate(cov),
     )
     cov_calib = None if any(c is None for c in cal) else np.concatenate([c for c in cal if c is not None])
-    return Labelled(table, np.concatenate(res), dict(unproven), empty, cov_calib)
+    return Labelled(table, np.concatenate(res), dict(unproven), empty, cov_calib, naming)
+
+
+def _label_blades(
+    frames: Sequence[FramePoints],
+    campaign: Campaign,
+    axis_point: Array,
+    axis_dir: Array,
+    *,
+    bias: bool,
+    rig: StereoRig | None,
+    x_axis: Array | None,
+) -> Labelled:
+    """:func:`label_frames` for several marked blades: blade lines named, then ids per blade."""
+    diameter = float(np.mean([m.diameter_mm for m in campaign.markers]))
+    measured = []
+    for fp in frames:
+        m = fp.measurement
+        if bias and rig is not None and len(m):
+            m = refine_with_bias(m, axis_dir, diameter, rig)
+        measured.append(m)
+    namer = BladeNamer(campaign, axis_point, axis_dir, x_axis=x_axis)
+    named, naming = namer.name([(fp.azimuth_index, m) for fp, m in zip(frames, measured, strict=True)])
+    ids_of = {b: {m.id for m in campaign.markers if m.blade == b} for b in campaign.marked_blades}
+    rev: list[int] = []
+    az: list[int] = []
+    mid: list[int] = []
+    xyz: list[Array] = []
+    cov: list[Array] = []
+    res: list[Array] = []
+    cal: list[Array | None] = []
+    unproven: Counter[str] = Counter()
+    empty = 0
+    for fp, m, blades in zip(frames, measured, named, strict=True):
+        kept = 0
+        for b, rows in sorted(blades.items()):
+            if b not in ids_of:
+                unproven["unmarked_blade"] += int(rows.size)
+                continue
+            try:
+                a = assign_ids(m.xyz_rig_mm[rows], axis_point, axis_dir, campaign.markers, blade=b)
+            except ValueError:
+                unproven["too_many_points"] += int(rows.size)
+                continue
+            for k, v in a.unproven.items():
+                unproven[k] += v
+            keep = a.proven_mask & np.array([int(i) in ids_of[b] for i in a.ids], dtype=bool)
+            if not keep.any():
+                continue
+            sel = rows[keep]
+            n = int(keep.sum())
+            kept += n
+            rev.extend([fp.revolution] * n)
+            az.extend([fp.azimuth_index] * n)
+            mid.extend(int(i) for i in a.ids[keep])
+            xyz.append(m.xyz_rig_mm[sel])
+            cov.append(m.cov_mm2[sel])
+            res.append(m.residual_px[sel])
+            cal.append(None if m.cov_calib_mm2 is None else m.cov_calib_mm2[sel])
+        if not kept:
+            empty += 1
+    return _labelled(rev, az, mid, xyz, cov, res, cal, unproven, empty, naming)
 
 
 def sigma_along(axis: Array, cov: Array | None) -> Array | None:
@@ -127,4 +211,5 @@ def frame_counts(frames: Sequence[FramePoints], labelled: Labelled) -> dict[str,
         "points": len(labelled.points),
         "revolutions": len(set(int(r) for r in labelled.points.revolution)),
         "rejected": dict(sorted(rejected.items())),
+        **({} if labelled.naming is None else {"blade_naming": labelled.naming.to_dict()}),
     }

@@ -3,11 +3,12 @@
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
 
+from flapscope.analysis.blade_results import BladeResult, BladeResults, FlapBlades, LeadLagBlades
 from flapscope.formats import Campaign, Session
 from flapscope.formats.tables import Table
 from flapscope.pipeline.errors import ProcessingError
@@ -20,6 +21,7 @@ from flapscope.rotor.leadlag import LeadLagTable, lead_lag
 from flapscope.rotor.measured import MeasuredPoints
 from flapscope.rotor.points import PointTable
 from flapscope.rotor.shaft import axis_from_blade_lines
+from flapscope.vision.blade_lines import group_lines
 from flapscope.vision.measure import StereoRig
 
 MIN_REFERENCE_FRAMES = 3
@@ -44,15 +46,50 @@ class ReferenceResult:
     # (K,) mm: each point's standard deviation along the shaft from the calibration's
     # covariance (systematic), None without one.
     sigma_z_calib_mm: np.ndarray[Any, np.dtype[np.float64]] | None = None
+    # Several marked blades: marker id to blade, each blade's lead-lag (against its own
+    # azimuth; blade 0's is ``leadlag``) and how the blade lines were named. Empty with one.
+    blade_of: Mapping[int, int] = field(default_factory=dict)
+    blade_leadlag: Mapping[int, LeadLagTable] = field(default_factory=dict)
+    naming: Mapping[str, Any] | None = None
 
     @property
-    def flap_table(self) -> FlapTable:
-        """The reference's own flap table: zero by definition, with the heights' scatter."""
+    def all_flap_table(self) -> FlapTable:
+        """The reference's flap table of every marked blade's markers."""
         return self.heights.flap_table(
             tip_radius_mm=self.hub.tip_radius_mm,
             azimuths_per_rev=self.hub.azimuths_per_rev,
             azimuth0_deg=self.hub.azimuth0_deg,
         )
+
+    def blade_ids(self, blade: int) -> list[int]:
+        """The marker ids of ``blade`` the reference has heights of."""
+        return sorted({int(m) for m in self.heights.marker_id if self.blade_of.get(int(m), 0) == blade})
+
+    @property
+    def blades_seen(self) -> list[int]:
+        return sorted({self.blade_of.get(int(m), 0) for m in self.heights.marker_id})
+
+    @property
+    def flap_table(self) -> FlapTable:
+        """The reference's own flap table (blade 0's markers): zero by definition, with the heights' scatter."""
+        table = self.all_flap_table
+        if not self.blade_of:
+            return table
+        return table.select(np.isin(table.marker_id, self.blade_ids(min(self.blades_seen))))
+
+    @property
+    def blades(self) -> BladeResults:
+        """Every marked blade's flap table (zero) and lead-lag (blades.csv and its views)."""
+        table = self.all_flap_table
+        out = []
+        for b in self.blades_seen:
+            ll = self.blade_leadlag.get(b, self.leadlag if b == min(self.blades_seen) else None)
+            out.append(BladeResult(b, table.select(np.isin(table.marker_id, self.blade_ids(b))), leadlag=ll))
+        return BladeResults(tuple(out), self.blade_count, self.naming)
+
+    @property
+    def blade_count(self) -> int:
+        return int(self.counts.get("blade_count", 1))
 
     @property
     def points(self) -> MeasuredPoints:
@@ -62,7 +99,15 @@ class ReferenceResult:
     def tables(self) -> dict[str, Table]:
         """The session's tables by kind (each kind's CSV is ``<kind>.csv``)."""
         flap = self.flap_table
-        return {"flap": flap, "flap_full": flap.full(), "points": self.points}
+        blades = self.blades
+        return {
+            "flap": flap,
+            "flap_full": flap.full(),
+            "points": self.points,
+            "blades": blades,
+            "flap_blades": FlapBlades(blades),
+            "leadlag_blades": LeadLagBlades(blades),
+        }
 
     def summary(self) -> dict[str, Any]:
         """The session's part of summary.json that the pipeline knows (no frames skipped, no state)."""
@@ -86,6 +131,19 @@ class ReferenceResult:
             "sigma_z_calib_mm": None
             if self.sigma_z_calib_mm is None
             else [float(x) for x in self.sigma_z_calib_mm],
+            # Only with several marked blades (a one-blade reference's JSON is as it was).
+            **(
+                {
+                    "blade_of": [[int(m), int(b)] for m, b in sorted(self.blade_of.items())],
+                    "blade_leadlag": [
+                        {"blade": int(b), "leadlag": ll.to_dict()}
+                        for b, ll in sorted(self.blade_leadlag.items())
+                    ],
+                    "naming": None if self.naming is None else dict(self.naming),
+                }
+                if self.blade_of
+                else {}
+            ),
         }
 
     @classmethod
@@ -101,6 +159,11 @@ class ReferenceResult:
             sigma_z_calib_mm=None
             if data.get("sigma_z_calib_mm") is None
             else np.array(data["sigma_z_calib_mm"], dtype=np.float64),
+            blade_of={int(m): int(b) for m, b in data.get("blade_of", [])},
+            blade_leadlag={
+                int(e["blade"]): LeadLagTable.from_dict(e["leadlag"]) for e in data.get("blade_leadlag", [])
+            },
+            naming=None if data.get("naming") is None else dict(data["naming"]),
         )
 
 
@@ -124,16 +187,20 @@ def reference_result(
             f"reference session {session.label!r}: {len(frames)} usable frame(s); the hub frame needs "
             f"at least {MIN_REFERENCE_FRAMES} azimuths of one revolution (ideally every azimuth)"
         )
+    lines = [line for f in frames for line in group_lines(f.measurement.xyz_rig_mm, f.measurement.group)]
     try:
-        point, direction = axis_from_blade_lines([f.measurement.xyz_rig_mm for f in frames])
+        point, direction = axis_from_blade_lines(lines)
     except FitError as exc:
         raise ProcessingError(f"reference session {session.label!r}: {exc}") from exc
     _blade, ids_of_blade, _ = blade_markers(campaign)
     rotor = campaign.rotor
+    several = len(campaign.marked_blades) > 1
+    blade_of = {m.id: m.blade for m in campaign.markers} if several else {}
     hub: HubFrame | None = None
     labelled: Labelled | None = None
+    x_axis = None
     for _ in range(2):
-        labelled = label_frames(frames, campaign, point, direction, bias=bias, rig=rig)
+        labelled = label_frames(frames, campaign, point, direction, bias=bias, rig=rig, x_axis=x_axis)
         try:
             hub = build_hub_frame(
                 labelled.points,
@@ -143,13 +210,17 @@ def reference_result(
                 azimuth0_deg=campaign.azimuth0_deg,
                 rotation=rotor.rotation,
                 blade_marker_ids=ids_of_blade,
+                blade_of=blade_of or None,
             )
         except FitError as exc:
             raise ProcessingError(
                 f"reference session {session.label!r}: the hub frame cannot be built: {exc}"
             ) from exc
         point, direction = hub.origin_rig_mm, hub.axis_rig
+        x_axis = hub.R_hub_from_rig[0]
     assert hub is not None and labelled is not None
+    if labelled.naming is not None and labelled.naming.warning:
+        hub = replace(hub, warnings=(*hub.warnings, labelled.naming.warning))
     hub_points = hub.points_to_hub(labelled.points)
     heights = reference_heights(hub_points)
     try:
@@ -162,6 +233,23 @@ def reference_result(
         )
     except FitError:
         ll = None
+    blade_ll: dict[int, LeadLagTable] = {}
+    first = min(campaign.marked_blades)
+    for b in campaign.marked_blades if several else ():
+        try:
+            blade_ll[b] = lead_lag(
+                hub_points,
+                azimuths_per_rev=campaign.azimuths_per_rev,
+                azimuth0_deg=campaign.azimuth0_deg
+                + (b - first) % rotor.blade_count * 360.0 / rotor.blade_count,
+                rotation=rotor.rotation,
+                marker_ids=[m for m, bb in blade_of.items() if bb == b],
+            )
+        except FitError:
+            continue
+    counts = frame_counts(frames, labelled)
+    if several:
+        counts["blade_count"] = rotor.blade_count
     return ReferenceResult(
         session.label,
         hub,
@@ -169,6 +257,9 @@ def reference_result(
         ll,
         labelled.points,
         labelled.residual_px,
-        frame_counts(frames, labelled),
+        counts,
         sigma_along(hub.axis_rig, labelled.cov_calib_mm2),
+        blade_of=blade_of,
+        blade_leadlag=blade_ll,
+        naming=None if labelled.naming is None else labelled.naming.to_dict(),
     )

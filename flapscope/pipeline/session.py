@@ -8,8 +8,18 @@ from typing import Any
 
 import numpy as np
 
+from flapscope.analysis.blade_results import (
+    BladeResult,
+    BladeResults,
+    FlapBlades,
+    LawsBlades,
+    LeadLagBlades,
+    ModesBlades,
+)
 from flapscope.analysis.laws import TimeLaws, time_laws
 from flapscope.analysis.modes import ModeSet, fit_modes
+from flapscope.analysis.track import BladeInput, RotorGeometry
+from flapscope.analysis.track_tables import RotorResult, TrackHarmonics, TrackTable, rotor_result
 from flapscope.formats import Campaign, Session
 from flapscope.formats.tables import Table
 from flapscope.pipeline.errors import ProcessingError
@@ -46,6 +56,9 @@ class SessionResult:
     hub: HubFrame
     counts: dict[str, Any] = field(default_factory=dict)
     sigma_z_calib_mm: np.ndarray[Any, np.dtype[np.float64]] | None = None  # as ReferenceResult's
+    # Every marked blade's own results, and the blades compared (track, cone, tip-path plane).
+    blades: BladeResults | None = None
+    rotor: RotorResult | None = None
 
     @property
     def flap_table(self) -> FlapTable:
@@ -68,6 +81,26 @@ class SessionResult:
             "paper_fit": self.laws.paper_fits(),
             "series": self.laws.series(),
             "leadlag": LeadLagTable.empty() if self.leadlag is None else self.leadlag,
+            **(
+                {}
+                if self.blades is None
+                else {
+                    "blades": self.blades,
+                    "flap_blades": FlapBlades(self.blades),
+                    "modes_blades": ModesBlades(self.blades),
+                    "laws_blades": LawsBlades(self.blades),
+                    "leadlag_blades": LeadLagBlades(self.blades),
+                }
+            ),
+            **(
+                {}
+                if self.rotor is None
+                else {
+                    "rotor": self.rotor,
+                    "track": TrackTable(self.rotor),
+                    "track_harmonics": TrackHarmonics(self.rotor),
+                }
+            ),
         }
 
     def summary(self) -> dict[str, Any]:
@@ -101,15 +134,22 @@ def session_result(
     bias: bool = True,
     order: int = 4,
     n_boot: int = 100,
+    station_r_over_R: float | None = None,
+    reference_blade: int | None = None,
 ) -> SessionResult:
-    """Flap, mode fits, time laws and lead-lag of a measurement session against the reference."""
+    """Flap, mode fits, time laws and lead-lag of a measurement session against the reference;
+    with them every marked blade's own and the blades compared at the station
+    ``station_r_over_R`` against ``reference_blade`` (None: campaign.json ``track``'s, or
+    0.95 R against the blades' mean)."""
     if not frames:
         raise ProcessingError(f"session {session.label!r}: no usable frame")
     hub = reference.hub
-    labelled = label_frames(frames, campaign, hub.origin_rig_mm, hub.axis_rig, bias=bias, rig=rig)
+    labelled = label_frames(
+        frames, campaign, hub.origin_rig_mm, hub.axis_rig, bias=bias, rig=rig, x_axis=hub.R_hub_from_rig[0]
+    )
     hub_points = hub.points_to_hub(labelled.points)
     try:
-        flap = compute_flap(
+        all_flap = compute_flap(
             hub_points,
             reference.heights,
             tip_radius_mm=campaign.rotor.tip_radius_mm,
@@ -118,6 +158,13 @@ def session_result(
         )
     except FitError as exc:
         raise ProcessingError(f"session {session.label!r}: {exc}") from exc
+    _, ids_of_blade, _ = blade_markers(campaign)
+    several = len(campaign.marked_blades) > 1
+    flap = all_flap.of_markers(ids_of_blade) if several else all_flap
+    if len(flap.table) == 0:
+        raise ProcessingError(
+            f"session {session.label!r}: no marker of blade {min(campaign.marked_blades)} was measured"
+        )
     modes = fit_modes(
         flap.table,
         hinge_offset_mm=campaign.rotor.hinge_offset_mm,
@@ -125,7 +172,6 @@ def session_result(
         samples=flap.samples,
         n_boot=n_boot,
     )
-    _, ids_of_blade, _ = blade_markers(campaign)
     try:
         ll: LeadLagTable | None = lead_lag(
             hub_points,
@@ -143,8 +189,25 @@ def session_result(
         flap.table, collective_deg=session.collective_deg, rotation=campaign.rotor.rotation
     )
     counts["warnings"] = [coning] if coning else []
+    if labelled.naming is not None and labelled.naming.warning:
+        counts["warnings"].append(labelled.naming.warning)
     laws = time_laws(
         flap, ids_of_blade, azimuths_per_rev=campaign.azimuths_per_rev, azimuth0_deg=campaign.azimuth0_deg
+    )
+    first = BladeResult(min(campaign.marked_blades), flap.table, modes, laws, ll)
+    blade_results = [first]
+    if several:
+        blade_results += [
+            _blade_result(campaign, b, all_flap, hub_points, reference, order=order, n_boot=n_boot)
+            for b in campaign.marked_blades[1:]
+        ]
+    blades = BladeResults(
+        tuple(blade_results),
+        campaign.rotor.blade_count,
+        None if labelled.naming is None else labelled.naming.to_dict(),
+    )
+    rotor = _rotor(
+        campaign, blades, all_flap, station_r_over_R=station_r_over_R, reference_blade=reference_blade
     )
     return SessionResult(
         session.label,
@@ -157,7 +220,86 @@ def session_result(
         hub,
         counts,
         sigma_along(hub.axis_rig, labelled.cov_calib_mm2),
+        blades,
+        rotor,
     )
+
+
+def _blade_result(
+    campaign: Campaign,
+    blade: int,
+    all_flap: FlapResult,
+    hub_points: PointTable,
+    reference: ReferenceResult,
+    *,
+    order: int,
+    n_boot: int,
+) -> BladeResult:
+    """One more marked blade's flap, mode fits, time laws (against its own azimuth) and lead-lag."""
+    ids = [m.id for m in campaign.markers if m.blade == blade]
+    flap = all_flap.of_markers(ids)
+    offset = (
+        (blade - min(campaign.marked_blades))
+        % campaign.rotor.blade_count
+        * 360.0
+        / campaign.rotor.blade_count
+    )
+    psi0 = campaign.azimuth0_deg + offset
+    if len(flap.table) == 0:
+        return BladeResult(blade, flap.table)
+    modes = fit_modes(
+        flap.table,
+        hinge_offset_mm=campaign.rotor.hinge_offset_mm,
+        order=order,
+        samples=flap.samples,
+        n_boot=n_boot,
+    )
+    laws = time_laws(flap, ids, azimuths_per_rev=campaign.azimuths_per_rev, azimuth0_deg=psi0)
+    try:
+        ll: LeadLagTable | None = lead_lag(
+            hub_points,
+            azimuths_per_rev=campaign.azimuths_per_rev,
+            azimuth0_deg=psi0,
+            rotation=campaign.rotor.rotation,
+            marker_ids=ids,
+            reference=reference.blade_leadlag.get(blade),
+        )
+    except FitError:
+        ll = None
+    return BladeResult(blade, flap.table, modes, laws, ll)
+
+
+def _rotor(
+    campaign: Campaign,
+    blades: BladeResults,
+    all_flap: FlapResult,
+    *,
+    station_r_over_R: float | None,
+    reference_blade: int | None,
+) -> RotorResult | None:
+    """The blades compared (None when no blade has a mode fit)."""
+    settings = campaign.track_settings
+    station = settings.station_r_over_R if station_r_over_R is None else station_r_over_R
+    ref = settings.reference_blade if reference_blade is None else reference_blade
+    rotor = campaign.rotor
+    geo = RotorGeometry(
+        rotor.tip_radius_mm,
+        rotor.hinge_offset_mm,
+        rotor.blade_count,
+        campaign.azimuths_per_rev,
+        campaign.azimuth0_deg,
+        first_blade=min(campaign.marked_blades),
+    )
+    inputs = []
+    for r in blades.blades:
+        if r.modes is None or not r.modes.fits:
+            continue
+        ids = [int(m) for m in np.unique(r.flap.marker_id)]
+        inputs.append(BladeInput(r.blade, r.modes, all_flap.of_markers(ids).samples, r.leadlag))
+    if not inputs:
+        return None
+    marked = {r.blade for r in inputs}
+    return rotor_result(inputs, geo, station_r_over_R=station, reference_blade=ref if ref in marked else None)
 
 
 def coning_warning(table: FlapTable, *, collective_deg: float, rotation: str) -> str | None:

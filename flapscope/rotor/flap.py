@@ -8,7 +8,7 @@ says how many revolutions were used and rejected, and how uncertain its mean is.
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -228,6 +228,16 @@ class FlapResult:
     table: FlapTable
     samples: FlapSamples
     missing_reference: tuple[tuple[int, int], ...]
+
+    def of_markers(self, marker_ids: Sequence[int]) -> FlapResult:
+        """The part of the result of ``marker_ids`` (one blade's markers)."""
+        ids = [int(m) for m in marker_ids]
+        keep = set(ids)
+        return FlapResult(
+            self.table.select(np.isin(self.table.marker_id, ids)),
+            self.samples.select(np.isin(self.samples.marker_id, ids)),
+            tuple(k for k in self.missing_reference if k[1] in keep),
+        )
 
     def to_dict(self) -> dict[str, Any]:
         return {

@@ -238,6 +238,7 @@ def origin_height(
     tip_radius_mm: float,
     hinge_offset_mm: float,
     order: int = 2,
+    blade_of: Mapping[int, int] | None = None,
 ) -> tuple[float, float]:
     """The paper's origin height along the axis: (mean, std over azimuths), mm from ``axis.point_mm``.
 
@@ -246,6 +247,8 @@ def origin_height(
     the revolutions), and evaluated at r_hinge/R; the values are averaged over azimuths
     (paper, section 1.2, Fig. 4). An azimuth with fewer than ``order + 2`` markers (one
     residual degree of freedom) is skipped; FitError ``too_few_points`` if all are.
+    ``blade_of`` (marker id to blade, several marked blades): one polynomial per azimuth and
+    blade, all of them averaged: the origin is every blade's, not one blade's.
     """
     n = unit(axis.direction)
     d = points.xyz_mm - axis.point_mm
@@ -253,8 +256,13 @@ def origin_height(
     r = np.sqrt(np.maximum(np.sum(d**2, axis=1) - z**2, 0.0)) / tip_radius_mm
     x_h = hinge_offset_mm / tip_radius_mm
     values = []
-    for az in points.azimuth_indices():
-        sel_az = points.azimuth_index == az
+    blade = (
+        np.zeros(len(points), dtype=np.int64)
+        if blade_of is None
+        else np.array([blade_of.get(int(m), -1) for m in points.marker_id], dtype=np.int64)
+    )
+    for az, b in sorted({(int(a), int(bb)) for a, bb in zip(points.azimuth_index, blade, strict=True)}):
+        sel_az = (points.azimuth_index == az) & (blade == b)
         mids = np.unique(points.marker_id[sel_az])
         if mids.size < order + 2:
             continue
@@ -318,6 +326,7 @@ def build_hub_frame(
     seed: int = 0,
     reject_factor: float = 3.0,
     strict_rotation: bool = False,
+    blade_of: Mapping[int, int] | None = None,
 ) -> HubFrame:
     """The hub frame from the reference session's points (rig frame, mm).
 
@@ -339,7 +348,9 @@ def build_hub_frame(
        warning in the result (or FitError ``rotation_mismatch`` if ``strict_rotation``).
 
     blade_marker_ids: the marked blade's markers (default: all markers), used for the
-    origin and X; the axis uses every marker. Raises FitError when the reference
+    origin and X; the axis uses every marker. ``blade_of`` (marker id to blade, a campaign
+    with several marked blades): the origin from every blade (:func:`origin_height`); X and
+    the sense of rotation stay blade_marker_ids' (blade 0's). Raises FitError when the reference
     session cannot define a frame (too few markers or positions, degenerate data).
     """
     if azimuths_per_rev < 1:
@@ -396,7 +407,12 @@ def build_hub_frame(
         up = direction
     axis = AxisEstimate(direction, axis.point_mm, axis.marker_ids, axis.method)
     z0, z_scatter = origin_height(
-        blade, axis, tip_radius_mm=tip_radius_mm, hinge_offset_mm=hinge_offset_mm, order=origin_order
+        blade if blade_of is None else used,
+        axis,
+        tip_radius_mm=tip_radius_mm,
+        hinge_offset_mm=hinge_offset_mm,
+        order=origin_order,
+        blade_of=blade_of,
     )
     origin = axis.point_mm + z0 * direction
 

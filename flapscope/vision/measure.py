@@ -18,6 +18,7 @@ from numpy.typing import NDArray
 
 from flapscope.formats import Calibration
 from flapscope.vision.bias import correct_bias
+from flapscope.vision.blade_lines import BladeSplit, match_blades
 from flapscope.vision.calibration_uncertainty import calibration_point_covariance
 from flapscope.vision.disks import Camera
 from flapscope.vision.markers import Detections, DetectOptions, Image, detect_markers_many
@@ -49,6 +50,9 @@ class MeasureOptions:
     max_residual_px: float = 1.0  # a pair reprojecting worse than this is dropped
     wide_match: MatchOptions | None = None
     prior: str = ""
+    # Several marked blades: group each image's markers by blade line and match line to
+    # line (flapscope.vision.blade_lines); None matches one blade's line, as ever.
+    blades: BladeSplit | None = None
 
     @classmethod
     def for_marker_size(cls, diameter_px: float, **changes: Any) -> MeasureOptions:
@@ -90,6 +94,8 @@ class FrameMeasurement:
     centres; rejected: refusals by reason (detection and matching); cov_calib_mm2 (N, 3, 3)
     mm^2 from the calibration's parameter covariance, when the calibration has one: the
     same error in every frame (systematic), never to be averaged down over frames.
+    group (N,) int64: with several marked blades, the blade line each point was matched on
+    (0, 1, ...: stage 2 tells which blade it is); None for a frame matched as one blade.
     """
 
     uv_left: FloatArray
@@ -100,6 +106,7 @@ class FrameMeasurement:
     sigma_px: FloatArray
     rejected: dict[str, int]
     cov_calib_mm2: FloatArray | None = None
+    group: NDArray[np.int64] | None = None
 
     def __len__(self) -> int:
         return int(self.xyz_rig_mm.shape[0])
@@ -115,6 +122,8 @@ class FrameMeasurement:
             "sigma_px": self.sigma_px.tolist(),
             "rejected": {str(k): int(v) for k, v in self.rejected.items()},
             "cov_calib_mm2": None if self.cov_calib_mm2 is None else self.cov_calib_mm2.tolist(),
+            # Only a frame of several blades has groups (a one-blade frame's JSON is as it was).
+            **({} if self.group is None else {"group": [int(g) for g in self.group]}),
         }
 
     @classmethod
@@ -132,6 +141,7 @@ class FrameMeasurement:
             sigma_px=arr("sigma_px", (n, 2)),
             rejected={str(k): int(v) for k, v in dict(data.get("rejected", {})).items()},
             cov_calib_mm2=None if data.get("cov_calib_mm2") is None else arr("cov_calib_mm2", (n, 3, 3)),
+            group=None if data.get("group") is None else np.asarray(data["group"], dtype=np.int64).reshape(n),
         )
 
 
@@ -171,21 +181,14 @@ def measure_detections(
     rect = rig.rectification
     el = rect.epipolar_left(left.centres)
     er = rect.epipolar_right(right.centres)
-    m = match_markers(
-        el,
-        er,
-        sigma_left=left.sigma_px,
-        sigma_right=right.sigma_px,
-        options=opts.match,
-        camera=rect.epipolar_camera,
-    )
-    for k, v in m.rejected.items():
+    m_left, m_right, group, why = _match(el, er, left, right, rig, opts.match, opts.blades)
+    for k, v in why.items():
         rejected[f"match:{k}"] += v
-    if m.left.size < opts.min_points:
+    if m_left.size < opts.min_points:
         raise _no_pairs(left, right, el, er, rig, opts, dict(rejected))
-    uv_l = left.centres[m.left]
-    uv_r = right.centres[m.right]
-    sig = np.stack([left.sigma_px[m.left], right.sigma_px[m.right]], axis=1)
+    uv_l = left.centres[m_left]
+    uv_r = right.centres[m_right]
+    sig = np.stack([left.sigma_px[m_left], right.sigma_px[m_right]], axis=1)
     xyz, res, cov = triangulate_pairs(uv_l, uv_r, sig, rig, opts.triangulation)
     good = (res <= opts.max_residual_px) & (xyz[:, 2] > 0)
     if not good.all():
@@ -206,7 +209,38 @@ def measure_detections(
         sig[good],
         {k: v for k, v in rejected.items() if v},
         cov_calib,
+        None if group is None else group[good],
     )
+
+
+def _match(
+    el: FloatArray,
+    er: FloatArray,
+    left: Detections,
+    right: Detections,
+    rig: StereoRig,
+    options: MatchOptions,
+    split: BladeSplit | None,
+) -> tuple[NDArray[np.intp], NDArray[np.intp], NDArray[np.int64] | None, dict[str, int]]:
+    """(left indices, right indices, groups or None, refusals) of one frame's pairs."""
+    camera = rig.rectification.epipolar_camera
+    if split is None:
+        m = match_markers(
+            el, er, sigma_left=left.sigma_px, sigma_right=right.sigma_px, options=options, camera=camera
+        )
+        return m.left, m.right, None, m.rejected
+    b = match_blades(
+        el,
+        er,
+        scale_left=left.axes[:, 0] / split.diameter_mm,
+        scale_right=right.axes[:, 0] / split.diameter_mm,
+        split=split,
+        sigma_left=left.sigma_px,
+        sigma_right=right.sigma_px,
+        options=options,
+        camera=camera,
+    )
+    return b.left, b.right, b.group, b.rejected
 
 
 def _no_pairs(
@@ -220,19 +254,12 @@ def _no_pairs(
 ) -> FrameError:
     """The error of a frame without pairs: whether pairs exist that only the depth window refused."""
     if opts.wide_match is not None:
-        wide = match_markers(
-            el,
-            er,
-            sigma_left=left.sigma_px,
-            sigma_right=right.sigma_px,
-            options=opts.wide_match,
-            camera=rig.rectification.epipolar_camera,
-        )
-        if wide.left.size:
-            z = rig.rectification.depth_mm(el[wide.left, 0] - er[wide.right, 0])
+        w_left, w_right, _, _ = _match(el, er, left, right, rig, opts.wide_match, opts.blades)
+        if w_left.size:
+            z = rig.rectification.depth_mm(el[w_left, 0] - er[w_right, 0])
             return FrameError(
                 "outside_depth_prior",
-                f"{wide.left.size} marker pair(s) fit the epipolar geometry at depths "
+                f"{w_left.size} marker pair(s) fit the epipolar geometry at depths "
                 f"{float(z.min()):.0f}-{float(z.max()):.0f} mm, outside the scene prior ({opts.prior}): "
                 "if the rig was moved, state its distance in campaign.json (rig.distance_mm) or "
                 "measure the scene again from this session's frames",
@@ -305,4 +332,5 @@ def refine_with_bias(
         measurement.sigma_px,
         dict(measurement.rejected),
         measurement.cov_calib_mm2,
+        measurement.group,
     )

@@ -33,6 +33,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from flapscope.formats import Calibration, Campaign
+from flapscope.vision.blade_lines import BladeSplit, group_lines
 from flapscope.vision.markers import DetectOptions, Image, detect_markers_many
 from flapscope.vision.measure import FrameError, MeasureOptions, StereoRig, measure_detections
 from flapscope.vision.stereo import MatchOptions
@@ -114,14 +115,18 @@ class ScenePrior:
             self.near_mm, self.far_mm, pitch_mm=pitch_mm, max_disparity_slope=self.max_disparity_slope
         )
 
-    def measure_options(self, rig: StereoRig, *, pitch_mm: float | None) -> MeasureOptions:
-        """The per-frame options of this prior, with what a refusal should name."""
+    def measure_options(
+        self, rig: StereoRig, *, pitch_mm: float | None, blades: BladeSplit | None = None
+    ) -> MeasureOptions:
+        """The per-frame options of this prior, with what a refusal should name; ``blades``:
+        the campaign's :class:`BladeSplit` when it marks several blades."""
         return MeasureOptions(
             detect=self.detect_options(),
             match=self.match_options(rig, pitch_mm=pitch_mm),
             wide_match=epipolar_only(rig, pitch_mm=pitch_mm),
             prior=self.describe(),
             max_residual_px=_max_residual(rig.calibration),
+            blades=blades,
         )
 
     def to_dict(self) -> dict[str, Any]:
@@ -211,6 +216,7 @@ def _probe_at(
     detect: DetectOptions,
     match: MatchOptions,
     max_residual_px: float,
+    blades: BladeSplit | None = None,
 ) -> _Probed:
     depth: list[FloatArray] = []
     diam: list[FloatArray] = []
@@ -219,7 +225,7 @@ def _probe_at(
     residuals: list[FloatArray] = []
     problems: list[str] = []
     framed = 0
-    opts = MeasureOptions(detect=detect, match=match, max_residual_px=max_residual_px)
+    opts = MeasureOptions(detect=detect, match=match, max_residual_px=max_residual_px, blades=blades)
     rect = rig.rectification
     for left, right in frames:
         det_l, det_r = detect_markers_many([left, right], detect)
@@ -238,9 +244,10 @@ def _probe_at(
             idx = np.argmin(np.linalg.norm(det.centres[None, :, :] - uv[:, None, :], axis=2), axis=1)
             diam.append(det.axes[idx, 0])
             ratio.append(det.axes[idx, 1] / np.maximum(det.axes[idx, 0], 1e-9))
-        if len(m) >= 3:
-            s = el @ _line_direction(el)
-            slopes.append(abs(float(np.polyfit(s - s.mean(), d, 1)[0])))
+        for line in group_lines(np.column_stack([el, d]), m.group):  # one blade line at a time
+            if len(line) >= 3:
+                s = line[:, :2] @ _line_direction(line[:, :2])
+                slopes.append(abs(float(np.polyfit(s - s.mean(), line[:, 2], 1)[0])))
     res = _cat(residuals)
     return _Probed(
         _cat(depth),
@@ -313,7 +320,7 @@ def probe_scene(
             min_axis_ratio=PROBE_MIN_AXIS_RATIO,
             min_contrast_dn=CONTRAST_8BIT_DN * white / 255.0,
         )
-        probed = _probe_at(frames, stereo, detect, wide, max_res)
+        probed = _probe_at(frames, stereo, detect, wide, max_res, BladeSplit.of_campaign(campaign))
         tried.append(f"{size:.0f} px: {probed.pairs} pairs")
         if best is None or (probed.pairs, -probed.residual_px) > (best.pairs, -best.residual_px):
             best, best_size = probed, size
