@@ -23,6 +23,8 @@ def _cmd_process(args: argparse.Namespace) -> int:
             workers=args.workers,
             progress=not args.quiet,
             mode_order=args.order,
+            station_r_over_R=args.track_station,
+            reference_blade=None if args.track_reference in (None, "mean") else int(args.track_reference),
         )
     except FormatError as exc:
         print(f"{args.campaign_dir}: cannot be processed, {len(exc.issues)} problem(s):", file=sys.stderr)
@@ -118,6 +120,22 @@ def _at_least_one(text: str) -> int:
     return value
 
 
+def _station(text: str) -> float:
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+    if not 0.0 < v <= 1.0:
+        raise argparse.ArgumentTypeError(f"{text}: the station r/R must be in (0, 1]")
+    return v
+
+
+def _reference(text: str) -> str:
+    if text == "mean" or (text.isdigit() and int(text) >= 0):
+        return text
+    raise argparse.ArgumentTypeError(f"{text!r}: give a blade number (0, 1, ...) or 'mean'")
+
+
 def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p = sub.add_parser(
         "process",
@@ -127,8 +145,9 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
             "campaign folder (formats.md, Exports layout). Calibrates from the images when "
             "the campaign has no solved calibration. Writes OUT_DIR/<label>/flap.csv (the "
             "spec's columns), modes.csv, laws.json, leadlag.csv and points.csv for each "
-            "session, and OUT_DIR/cyclic.csv, hub_frame.json and summary.json. Bad frames "
-            "are reported and skipped."
+            "session (with several marked blades, each blade's in flap_blades.csv and friends, "
+            "and the blades compared in track.csv and rotor.json), and OUT_DIR/cyclic.csv, "
+            "tpp.csv, hub_frame.json and summary.json. Bad frames are reported and skipped."
         ),
     )
     p.add_argument("campaign_dir", metavar="CAMPAIGN_DIR", help="campaign folder or zip archive")
@@ -138,6 +157,20 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     )
     p.add_argument(
         "--order", type=_at_least_one, default=4, help="polynomial order of the flap mode fits (default 4)"
+    )
+    p.add_argument(
+        "--track-station",
+        type=_station,
+        default=None,
+        metavar="R_OVER_R",
+        help="the station r/R of track heights and flap angles (default: campaign.json track, or 0.95)",
+    )
+    p.add_argument(
+        "--track-reference",
+        type=_reference,
+        default=None,
+        metavar="BLADE|mean",
+        help="split the track against this blade, or 'mean' the blades' mean (default: campaign.json track, or mean)",
     )
     p.add_argument("--quiet", action="store_true", help="no progress bars")
     p.set_defaults(handler=_cmd_process)

@@ -43,6 +43,7 @@ from flapscope.pipeline import (
     session_result,
     session_summary,
     solve_calibration,
+    tip_path_planes,
 )
 from flapscope.pipeline.kinds import TABLE_KINDS
 
@@ -163,8 +164,13 @@ def process_campaign(
     workers: int | None = None,
     progress: bool = True,
     mode_order: int = 4,
+    station_r_over_R: float | None = None,
+    reference_blade: int | None = None,
 ) -> dict[str, Any]:
     """Process every session of a campaign folder into ``out_dir``; the summary.json content.
+
+    ``station_r_over_R``, ``reference_blade``: where and against which blade the blades are
+    compared (None: campaign.json ``track``'s, or 0.95 R against the blades' mean).
 
     Raises FormatError (the folder does not follow the spec), ProcessingError (no reference
     session, or one that cannot give a hub frame) or CalibrationError.
@@ -223,7 +229,16 @@ def process_campaign(
                 continue
             frames, skipped = measure_session(entry, pool, progress=progress)
             try:
-                result = session_result(campaign, entry.session, frames, reference, rig=rig, order=mode_order)
+                result = session_result(
+                    campaign,
+                    entry.session,
+                    frames,
+                    reference,
+                    rig=rig,
+                    order=mode_order,
+                    station_r_over_R=station_r_over_R,
+                    reference_blade=reference_blade,
+                )
             except ProcessingError as exc:
                 sessions_out.append(
                     session_summary(
@@ -243,6 +258,9 @@ def process_campaign(
     for table in (cyclic, cyclic.fits(), cyclic.marker_fits(), cyclic.marker_deltas()):
         write_table(out_dir / f"{table.KIND}.csv", table)
     write_json(out_dir / "cyclic.json", cyclic.to_dict())
+    tpp = tip_path_planes(measured)
+    write_table(out_dir / "tpp.csv", tpp)
+    write_json(out_dir / "tpp.json", tpp.to_dict())
     summary = RunSummary(
         campaign=campaign.name,
         out=str(out_dir),

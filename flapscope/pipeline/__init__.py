@@ -24,7 +24,7 @@ from __future__ import annotations
 from flapscope.analysis.cyclic_results import CyclicResults
 from flapscope.doctor import Diagnosis, diagnose
 from flapscope.formats.exports import FLAP_COLUMNS, csv_text
-from flapscope.pipeline.campaign import cyclic_deltas
+from flapscope.pipeline.campaign import cyclic_deltas, tip_path_planes
 from flapscope.pipeline.errors import ProcessingError
 from flapscope.pipeline.frames import (
     FrameError,
@@ -67,4 +67,5 @@ __all__ = [
     "session_summary",
     "solve_calibration",
     "table_from_dict",
+    "tip_path_planes",
 ]

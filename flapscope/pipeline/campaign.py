@@ -1,4 +1,5 @@
-"""Across a campaign's sessions: cyclic-pitch deltas of each cyclic session against its 0-cyclic base."""
+"""Across a campaign's sessions: cyclic-pitch deltas of each cyclic session against its 0-cyclic base,
+and the tip-path plane against collective and cyclic."""
 
 from __future__ import annotations
 
@@ -6,6 +7,8 @@ from collections.abc import Sequence
 
 from flapscope.analysis.cyclic import SessionDescriptor
 from flapscope.analysis.cyclic_results import DEFAULT_R_OVER_R, CyclicResults, cyclic_campaign
+from flapscope.analysis.tpp import TppCampaign, tpp_campaign
+from flapscope.analysis.track_tables import RotorResult
 from flapscope.formats import Campaign, Session
 from flapscope.pipeline.session import SessionResult, flap_table_of
 from flapscope.rotor.flap import FlapTable
@@ -29,3 +32,17 @@ def cyclic_deltas(
         hinge_offset_mm=campaign.rotor.hinge_offset_mm,
         r_over_R=r_over_R,
     )
+
+
+def tip_path_planes(results: Sequence[tuple[Session, SessionResult | RotorResult]]) -> TppCampaign:
+    """tpp.csv: each measurement session's tip-path plane, and the cyclic sessions' deltas of it.
+
+    results: each session with its result or its rotor result (as the platform stores it);
+    a session without a blade comparison is left out.
+    """
+    pairs = []
+    for s, r in results:
+        rotor = r if isinstance(r, RotorResult) else r.rotor
+        if rotor is not None:
+            pairs.append((SessionDescriptor.from_session(s), rotor))
+    return tpp_campaign(pairs)

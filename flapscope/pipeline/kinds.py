@@ -16,6 +16,7 @@ from flapscope.analysis.blade_results import BladeResults, FlapBlades, LawsBlade
 from flapscope.analysis.cyclic_results import CyclicFits, CyclicMarkerDeltas, CyclicMarkerFits, CyclicResults
 from flapscope.analysis.laws import LawSeries, LawSpectra, PaperFits, TimeLaws
 from flapscope.analysis.modes import ModeSet
+from flapscope.analysis.tpp import TppCampaign
 from flapscope.analysis.track_tables import RotorResult, TrackHarmonics, TrackTable
 from flapscope.formats.tables import Table
 from flapscope.pipeline.summary import RunSummary, SessionSummary
@@ -272,6 +273,17 @@ TABLE_KINDS: tuple[TableKind, ...] = (
         "cyclic.json",
         "campaign",
         "One row per cyclic session, marker and azimuth: the marker's delta and its fit there.",
+    ),
+    TableKind(
+        "tpp",
+        TppCampaign,
+        "tpp.csv",
+        "tpp",
+        "tpp.json",
+        "campaign",
+        "One row per measurement session with a blade comparison: the tip-path plane's cone and tilt with "
+        "their U95 against the session's collective and cyclic, its largest track split, and for a cyclic "
+        "session the plane's change from its 0-cyclic base (the cyclic deltas of the tip-path plane).",
     ),
     TableKind(
         "sessions",
