@@ -7,7 +7,7 @@ from typing import Any
 from fastapi import FastAPI
 from sqlalchemy import text
 
-from backend.api import campaigns, compare, docs, jobs, pages, sessions
+from backend.api import campaigns, compare, docs, jobs, pages, rotor, sessions
 from backend.api.common import bound_limits
 from backend.db import Database, Sender
 from backend.deps import NoUnknownQuery, Platform, PlatformDep
@@ -51,7 +51,7 @@ def create_app(settings: Settings | None = None, *, sender: Sender | None = None
     app.state.platform = platform
     install_handlers(app)
     # Every API route refuses a query parameter it does not declare.
-    for module in (campaigns, sessions, jobs, compare):
+    for module in (campaigns, sessions, rotor, jobs, compare):
         app.include_router(module.router, dependencies=[NoUnknownQuery])
 
     @app.get(

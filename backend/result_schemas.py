@@ -522,6 +522,14 @@ class SessionKind(StrEnum):
     hub_residuals = "hub_residuals"
     summary = "summary"
     spectra = "spectra"  # the spectrum's former name, kept working
+    blades = "blades"
+    flap_blades = "flap_blades"
+    modes_blades = "modes_blades"
+    laws_blades = "laws_blades"
+    leadlag_blades = "leadlag_blades"
+    rotor = "rotor"
+    track = "track"
+    track_harmonics = "track_harmonics"
 
 
 class CampaignKind(StrEnum):
@@ -533,3 +541,11 @@ class CampaignKind(StrEnum):
     cyclic_marker_fits = "cyclic_marker_fits"
     cyclic_marker_deltas = "cyclic_marker_deltas"
     sessions = "sessions"
+    tpp = "tpp"
+
+
+# The blade comparisons' models live in their own module, which builds on the ones above:
+# imported last, so that it finds them defined.
+from backend.rotor_schemas import ROTOR_KIND_MODELS  # noqa: E402
+
+KIND_MODELS.update(ROTOR_KIND_MODELS)

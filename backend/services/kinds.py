@@ -24,7 +24,7 @@ from sqlalchemy.orm import Session as DB
 from backend import repository as repo
 from backend.errors import Conflict, NotFound
 from backend.models import Campaign, Session
-from backend.services.campaign_results import CYCLIC
+from backend.services.campaign_results import CYCLIC, TPP
 from backend.states import CalibrationKind, FrameStatus, Role, SessionStatus
 from flapscope.formats.exports import FLAP_COLUMNS, csv_text, rows_csv_text
 from flapscope.formats.tables import Table
@@ -44,9 +44,31 @@ SESSION_KINDS: tuple[str, ...] = (
     "leadlag",
     "hub_residuals",
     "summary",
+    "blades",
+    "flap_blades",
+    "modes_blades",
+    "laws_blades",
+    "leadlag_blades",
+    "rotor",
+    "track",
+    "track_harmonics",
 )
 #: Kinds only a measurement session has; hub_residuals only the reference has.
-MEASUREMENT_KINDS = frozenset({"modes", "laws", "spectrum", "paper_fit", "series", "leadlag"})
+MEASUREMENT_KINDS = frozenset(
+    {
+        "modes",
+        "laws",
+        "spectrum",
+        "paper_fit",
+        "series",
+        "leadlag",
+        "modes_blades",
+        "laws_blades",
+        "rotor",
+        "track",
+        "track_harmonics",
+    }
+)
 REFERENCE_KINDS = frozenset({"hub_residuals"})
 #: The kinds of a whole campaign (hub_residuals: its reference's), as `flapscope process` writes them.
 CAMPAIGN_KINDS: tuple[str, ...] = (
@@ -55,6 +77,7 @@ CAMPAIGN_KINDS: tuple[str, ...] = (
     "cyclic_fits",
     "cyclic_marker_fits",
     "cyclic_marker_deltas",
+    "tpp",
     "sessions",
 )
 #: The old names of routes that stay working: spectra is the spectrum kind.
@@ -204,6 +227,23 @@ def _cyclic(db: DB, campaign: Campaign) -> Any:
     )
 
 
+def _tpp(db: DB, campaign: Campaign) -> Any:
+    row = repo.get_campaign_result(db, campaign.id, TPP)
+    if row is not None:
+        return row.data
+    fitted = [
+        s
+        for s in repo.list_sessions(db, campaign.id)
+        if s.role == Role.MEASUREMENT and s.status == SessionStatus.SUCCEEDED
+    ]
+    if not fitted:
+        return {"format": "flapscope.tpp/1", "sessions": []}
+    raise Conflict(
+        f"campaign {campaign.name!r} has no tip-path planes stored: its sessions were fitted before they "
+        f"were; reprocess one of them (POST /api/v1/sessions/{fitted[0].id}/reprocess)"
+    )
+
+
 def run_summary(db: DB, campaign: Campaign) -> dict[str, Any]:
     """summary.json of the campaign as it stands (``RunSummary.to_dict()``): each session's stored
     summary (a failed one's error), the calibration, the scene, the cyclic fits."""
@@ -242,6 +282,8 @@ def campaign_stored(db: DB, campaign: Campaign, kind: str) -> Any:
         return stored(db, ref, kind)
     if json_kind == CYCLIC:
         return _cyclic(db, campaign)
+    if json_kind == TPP:
+        return _tpp(db, campaign)
     return run_summary(db, campaign)
 
 

@@ -80,6 +80,7 @@ def tpp_campaign(results: Sequence[tuple[SessionDescriptor, RotorResult]]) -> Tp
         t = rotor.tip_path_plane
         splits = [abs(b["split_mm"]) for b in rotor.blades if b.get("split_mm") is not None]
         rows[d.label] = {
+            **{c.name: None for c in COLUMNS},  # every key, null where a session has no value
             "label": d.label,
             "rotor_speed_rpm": d.rotor_speed_rpm,
             "collective_deg": d.collective_deg,

@@ -51,6 +51,7 @@ class ReferenceResult:
     blade_of: Mapping[int, int] = field(default_factory=dict)
     blade_leadlag: Mapping[int, LeadLagTable] = field(default_factory=dict)
     naming: Mapping[str, Any] | None = None
+    blade_count: int = 1  # the rotor's blades
 
     @property
     def all_flap_table(self) -> FlapTable:
@@ -87,9 +88,6 @@ class ReferenceResult:
             out.append(BladeResult(b, table.select(np.isin(table.marker_id, self.blade_ids(b))), leadlag=ll))
         return BladeResults(tuple(out), self.blade_count, self.naming)
 
-    @property
-    def blade_count(self) -> int:
-        return int(self.counts.get("blade_count", 1))
 
     @property
     def points(self) -> MeasuredPoints:
@@ -131,6 +129,7 @@ class ReferenceResult:
             "sigma_z_calib_mm": None
             if self.sigma_z_calib_mm is None
             else [float(x) for x in self.sigma_z_calib_mm],
+            "blade_count": self.blade_count,
             # Only with several marked blades (a one-blade reference's JSON is as it was).
             **(
                 {
@@ -164,6 +163,7 @@ class ReferenceResult:
                 int(e["blade"]): LeadLagTable.from_dict(e["leadlag"]) for e in data.get("blade_leadlag", [])
             },
             naming=None if data.get("naming") is None else dict(data["naming"]),
+            blade_count=int(data.get("blade_count", 1)),
         )
 
 
@@ -247,9 +247,6 @@ def reference_result(
             )
         except FitError:
             continue
-    counts = frame_counts(frames, labelled)
-    if several:
-        counts["blade_count"] = rotor.blade_count
     return ReferenceResult(
         session.label,
         hub,
@@ -257,9 +254,10 @@ def reference_result(
         ll,
         labelled.points,
         labelled.residual_px,
-        counts,
+        frame_counts(frames, labelled),
         sigma_along(hub.axis_rig, labelled.cov_calib_mm2),
         blade_of=blade_of,
         blade_leadlag=blade_ll,
         naming=None if labelled.naming is None else labelled.naming.to_dict(),
+        blade_count=rotor.blade_count,
     )

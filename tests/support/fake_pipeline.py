@@ -16,16 +16,28 @@ from typing import Any
 
 import numpy as np
 
+from flapscope.analysis.blade_results import (
+    BladeResult,
+    BladeResults,
+    FlapBlades,
+    LawsBlades,
+    LeadLagBlades,
+    ModesBlades,
+)
+from flapscope.analysis.cyclic import SessionDescriptor
 from flapscope.analysis.cyclic_results import CyclicResults
 from flapscope.analysis.laws import TimeLaws
 from flapscope.analysis.modes import ModeSet
+from flapscope.analysis.tpp import TppCampaign, tpp_campaign
+from flapscope.analysis.track import BladeInput, RotorGeometry
+from flapscope.analysis.track_tables import RotorResult, TrackHarmonics, TrackTable, rotor_result
 from flapscope.formats import Calibration, CalibrationImages, Campaign, Session
 from flapscope.formats.exports import FLAP_COLUMNS
 from flapscope.formats.images import ImageError, decode_image
 from flapscope.formats.parse import parse_calibration
 from flapscope.formats.tables import Table
 from flapscope.pipeline.summary import FrameCounts, SessionSummary, SkippedFrame
-from flapscope.rotor.flap import FlapTable
+from flapscope.rotor.flap import FlapSamples, FlapTable
 from flapscope.rotor.hub import HubFrame
 from flapscope.rotor.leadlag import LeadLagTable
 from flapscope.rotor.measured import MeasuredPoints
@@ -296,9 +308,23 @@ class ReferenceResult:
     def points(self) -> MeasuredPoints:
         return _points(self.flap_table.rows())
 
+    @property
+    def leadlag(self) -> LeadLagTable:
+        return _leadlag(sorted(self.azimuth_deg.items()), [0, 1], relative=False)
+
     def tables(self) -> dict[str, Table]:
         flap = self.flap_table
-        return {"flap": flap, "flap_full": flap.full(), "points": self.points}
+        blades = BladeResults(
+            (BladeResult(0, flap, leadlag=self.leadlag),), int(self.rotor.get("blade_count", 4)), None
+        )
+        return {
+            "flap": flap,
+            "flap_full": flap.full(),
+            "points": self.points,
+            "blades": blades,
+            "flap_blades": FlapBlades(blades),
+            "leadlag_blades": LeadLagBlades(blades),
+        }
 
     def to_dict(self) -> dict[str, Any]:
         return {
@@ -371,6 +397,7 @@ def reference_result(
         "tip_radius_mm": campaign.rotor.tip_radius_mm,
         "hinge_offset_mm": campaign.rotor.hinge_offset_mm,
         "rotation": campaign.rotor.rotation,
+        "blade_count": campaign.rotor.blade_count,
     }
     return ReferenceResult(
         levels, markers, {a: campaign.azimuth_deg(a) for a in levels}, rotor, _counts(frames)
@@ -385,10 +412,40 @@ class SessionResult:
     tip_radius_mm: float
     hinge_r_over_R: float
     counts: dict[str, Any] = field(default_factory=dict)
+    blade_count: int = 4
 
     @property
     def flap_table(self) -> FlapTable:
         return _flap_table(self.rows, self.tip_radius_mm)
+
+    @property
+    def samples(self) -> FlapSamples:
+        """Every row's flap once a revolution, a little higher each revolution."""
+        n = len(self.revolutions)
+        rows = self.rows
+        return FlapSamples(
+            revolution=np.array([rev for rev in self.revolutions for _ in rows], dtype=np.int64),
+            azimuth_index=np.array([r["azimuth_index"] for _ in range(n) for r in rows], dtype=np.int64),
+            marker_id=np.array([r["marker_id"] for _ in range(n) for r in rows], dtype=np.int64),
+            r_mm=np.array([r["r_mm"] for _ in range(n) for r in rows], dtype=np.float64),
+            flap_mm=np.array([r["flap_mm"] + 0.01 * k for k in range(n) for r in rows], dtype=np.float64),
+            used=np.ones(n * len(rows), dtype=np.bool_),
+        )
+
+    @property
+    def blades(self) -> BladeResults:
+        return BladeResults(
+            (BladeResult(0, self.flap_table, self.modes, self.laws, self.leadlag),), self.blade_count, None
+        )
+
+    @property
+    def rotor(self) -> RotorResult:
+        """The real comparison of the stand-in's one blade (its modes and samples)."""
+        geo = RotorGeometry(self.tip_radius_mm, self.hinge_r_over_R * self.tip_radius_mm, self.blade_count,
+                            self.azimuths_per_rev)  # fmt: skip
+        return rotor_result(
+            [BladeInput(0, self.modes, self.samples, self.leadlag)], geo, station_r_over_R=0.95
+        )
 
     @property
     def points(self) -> MeasuredPoints:
@@ -412,23 +469,7 @@ class SessionResult:
     @property
     def leadlag(self) -> LeadLagTable:
         azimuths = sorted({(r["azimuth_index"], r["azimuth_deg"]) for r in self.rows})
-        return LeadLagTable.from_dict(
-            {
-                "azimuth_index": [a for a, _ in azimuths],
-                "azimuth_deg": [d for _, d in azimuths],
-                "lag_deg": [0.0 for _ in azimuths],
-                "lag_std_deg": [0.0 for _ in azimuths],
-                "n_used": [len(self.revolutions) for _ in azimuths],
-                "n_rejected": [0 for _ in azimuths],
-                "samples": {
-                    "revolution": [rev for rev in self.revolutions for _ in azimuths],
-                    "azimuth_index": [a for _ in self.revolutions for a, _ in azimuths],
-                    "lag_deg": [0.0 for _ in self.revolutions for _ in azimuths],
-                    "used": [True for _ in self.revolutions for _ in azimuths],
-                },
-                "relative_to_reference": True,
-            }
-        )
+        return _leadlag(azimuths, self.revolutions, relative=True)
 
     def tables(self) -> dict[str, Table]:
         laws = self.laws
@@ -442,7 +483,47 @@ class SessionResult:
             "paper_fit": laws.paper_fits(),
             "series": laws.series(),
             "leadlag": self.leadlag,
+            "blades": self.blades,
+            "flap_blades": FlapBlades(self.blades),
+            "modes_blades": ModesBlades(self.blades),
+            "laws_blades": LawsBlades(self.blades),
+            "leadlag_blades": LeadLagBlades(self.blades),
+            "rotor": self.rotor,
+            "track": TrackTable(self.rotor),
+            "track_harmonics": TrackHarmonics(self.rotor),
         }
+
+
+def _leadlag(
+    azimuths: Sequence[tuple[int, float]], revolutions: Sequence[int], *, relative: bool
+) -> LeadLagTable:
+    return LeadLagTable.from_dict(
+        {
+            "azimuth_index": [a for a, _ in azimuths],
+            "azimuth_deg": [d for _, d in azimuths],
+            "lag_deg": [0.0 for _ in azimuths],
+            "lag_std_deg": [0.0 for _ in azimuths],
+            "n_used": [len(revolutions) for _ in azimuths],
+            "n_rejected": [0 for _ in azimuths],
+            "samples": {
+                "revolution": [rev for rev in revolutions for _ in azimuths],
+                "azimuth_index": [a for _ in revolutions for a, _ in azimuths],
+                "lag_deg": [0.0 for _ in revolutions for _ in azimuths],
+                "used": [True for _ in revolutions for _ in azimuths],
+            },
+            "relative_to_reference": relative,
+        }
+    )
+
+
+def tip_path_planes(results: Sequence[tuple[Session, SessionResult | RotorResult]]) -> TppCampaign:
+    """The real tpp table of the stand-in's comparisons."""
+    return tpp_campaign(
+        [
+            (SessionDescriptor.from_session(s), r if isinstance(r, RotorResult) else r.rotor)
+            for s, r in results
+        ]
+    )
 
 
 def session_result(
@@ -465,6 +546,7 @@ def session_result(
         campaign.rotor.tip_radius_mm,
         campaign.rotor.hinge_offset_mm / campaign.rotor.tip_radius_mm,
         _counts(frames),
+        campaign.rotor.blade_count,
     )
 
 

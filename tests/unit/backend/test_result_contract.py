@@ -75,15 +75,18 @@ def run(
     out["reference.hub_residuals"] = ref.hub.to_dict()
     out["reference.summary"] = summaries[0].to_dict()
     results = []
+    rotors = []
     for session, frames in measured:
         result = pipeline.session_result(campaign, session, frames, ref, rig=rig)
         results.append((session, result.flap_table))
+        rotors.append((session, result.rotor))
         for kind, table in result.tables().items():
             out[f"measurement.{kind}"] = table.to_dict()
         summaries.append(pipeline.session_summary(session, result, frames_used=len(frames)))
         out["measurement.summary"] = summaries[-1].to_dict()
     cyclic = pipeline.cyclic_deltas(campaign, results)
     out["cyclic"] = cyclic.to_dict()
+    out["tpp"] = pipeline.tip_path_planes(rotors).to_dict()
     out["sessions"] = RunSummary(
         campaign.name, "out", False, None, scene, tuple(summaries), cyclic, 1, 0.0
     ).to_dict()
@@ -145,6 +148,8 @@ def test_the_stand_in_gives_every_kind_with_the_real_keys_and_types(
     for key in real:
         role, kind = key.split(".") if "." in key else ("campaign", key)
         for view in (k.kind for k in TABLE_KINDS if k.json == kind):
+            if role == "reference" and table_kind(view).sessions == "measurement":
+                continue  # a view of the blades' JSON that only measurement sessions fill (modes_blades)
             real_rows, fake_rows = (table_from_dict(view, d[key]).rows() for d in (real, fake))
             assert real_rows and fake_rows, (role, view)
             assert shape_mismatches(real_rows, fake_rows, f"{role}.{view} rows") == []
@@ -173,6 +178,8 @@ def test_the_api_models_document_every_field_of_the_real_results(
             k.kind for k in TABLE_KINDS if k.json == kind and (k.kind != k.json or k.kind == "flap")
         ):
             rows = table_from_dict(view, data).rows()
+            if not rows and key.startswith("reference.") and table_kind(view).sessions == "measurement":
+                continue  # modes_blades and laws_blades: the reference has no fits
             row_model = KIND_MODELS[view].__args__[0]
             assert list(row_model.model_fields) == list(rows[0]), view
             TypeAdapter(KIND_MODELS[view]).validate_python(rows)
