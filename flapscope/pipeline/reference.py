@@ -88,7 +88,6 @@ class ReferenceResult:
             out.append(BladeResult(b, table.select(np.isin(table.marker_id, self.blade_ids(b))), leadlag=ll))
         return BladeResults(tuple(out), self.blade_count, self.naming)
 
-
     @property
     def points(self) -> MeasuredPoints:
         """The session's points in the hub and rig frames (points.csv)."""
