@@ -1,9 +1,11 @@
 // `/campaigns/{id}`: the campaign's rotor and calibration, its sessions as a table of states
-// (live while any is processing), uploads with progress, and its cyclic-pitch deltas.
+// (live while any is processing), uploads with progress, its cyclic-pitch deltas and its
+// tip-path planes against collective and cyclic.
 
 import { API, getJSON, sleep } from "./api.js";
 import { breadcrumbs, csvLink, fmt, fmtCollective, h, mountHeader, pathId, showMessage, stageText, statusBadge, table } from "./dom.js";
 import { drawCyclic } from "./figures.js";
+import { drawTppCollective, drawTppCyclic } from "./rotor-figures.js";
 import { normCyclic } from "./shapes.js";
 import { followJobs, mountUpload } from "./upload.js";
 
@@ -12,6 +14,7 @@ const campaignId = pathId();
 const selected = new Set();
 let polling = false;
 let lastCyclic = "";
+let lastTpp = "";
 
 function busy(campaign) {
   return campaign.calibration.status === "pending" || campaign.sessions.some((s) => s.status === "pending" || s.status === "processing");
@@ -166,6 +169,54 @@ async function renderCyclic(campaign) {
   note.textContent = [where ? `Flap minus the flap at 0 cyclic, at r/R = ${fmt(where.r_over_R, 2)}, with the sine fit d0 sin(\u03c8 + d2) + d3.` : "", ...notes].join(" ");
 }
 
+// The tip-path plane of every measurement session: against collective and against cyclic,
+// and the cyclic sessions' deltas of it (tpp.json).
+async function renderTpp() {
+  let raw;
+  try {
+    raw = await getJSON(`${API}/campaigns/${encodeURIComponent(campaignId)}/tpp`);
+  } catch {
+    return;
+  }
+  const key = JSON.stringify(raw);
+  if (key === lastTpp) return;
+  lastTpp = key;
+  const section = document.getElementById("tpp-section");
+  const rows = raw.sessions || [];
+  if (!rows.length) {
+    section.hidden = true;
+    return;
+  }
+  section.hidden = false;
+  await drawTppCollective("tpp-collective-plot", rows);
+  await drawTppCyclic("tpp-cyclic-plot", rows);
+  const pm = (v, u) => (v === null ? "\u2013" : u === null ? fmt(v, 3) : `${fmt(v, 3)} \u00b1 ${fmt(u, 3)}`);
+  const holder = document.getElementById("tpp-table");
+  holder.replaceChildren(
+    table(
+      [
+        { key: "label", label: "Session" },
+        { key: "collective_deg", label: "Collective (deg)", numeric: true, format: (v) => fmt(v, 1) },
+        { key: "cyclic_deg", label: "Cyclic (deg)", numeric: true, format: (v) => fmt(v, 1) },
+        { key: "cone_deg", label: "cone \u00b1 U95 (deg)", numeric: true, format: (v, r) => pm(v, r.cone_u95_deg) },
+        { key: "tilt_1c_deg", label: "tilt 1c \u00b1 U95 (deg)", numeric: true, format: (v, r) => pm(v, r.tilt_1c_u95_deg) },
+        { key: "tilt_1s_deg", label: "tilt 1s \u00b1 U95 (deg)", numeric: true, format: (v, r) => pm(v, r.tilt_1s_u95_deg) },
+        { key: "split_max_mm", label: "largest split (mm)", numeric: true, format: (v) => fmt(v, 2) },
+        { key: "delta_tilt_deg", label: "\u0394 tilt from base (deg)", numeric: true, format: (v) => fmt(v, 3) },
+        { key: "delta_per_cyclic", label: "\u0394 tilt per deg of cyclic", numeric: true, format: (v) => fmt(v, 3) },
+        { key: "base_label", label: "base (0 cyclic)", format: (v, r) => v ?? r.reason ?? "\u2013" },
+      ],
+      rows,
+      { caption: "One row a measurement session (tpp.csv)" },
+    ),
+  );
+  holder.querySelector("table").id = "tpp-rows";
+  if (!section.querySelector(".csv-links")) {
+    const href = `${API}/campaigns/${encodeURIComponent(campaignId)}/tpp.csv`;
+    section.append(h("ul", { class: "csv-links" }, h("li", {}, csvLink(href, "tpp.csv: the tip-path plane of every session"))));
+  }
+}
+
 function renderDownloads() {
   const list = document.getElementById("campaign-downloads");
   if (list.children.length) return;
@@ -196,6 +247,7 @@ async function refresh() {
   renderSessions(campaign);
   renderDownloads();
   await renderCyclic(campaign);
+  await renderTpp();
   return campaign;
 }
 

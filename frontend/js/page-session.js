@@ -1,5 +1,6 @@
 // `/sessions/{id}`: one session's state and status, and its results: flap modes per azimuth,
-// time laws, cyclic deltas, lead-lag, hub-frame points, counts and CSV downloads. While the
+// time laws, cyclic deltas, the marked blades compared (track, cone, tip-path plane),
+// lead-lag, hub-frame points, counts and CSV downloads. While the
 // session is pending or processing the page polls it and redraws as results come in.
 
 import { API, getJSON, getToken, postEmpty, sleep } from "./api.js";
@@ -7,6 +8,7 @@ import { breadcrumbs, clearMessage, fmt, fmtCollective, h, mountHeader, pathId, 
 import { drawCyclic, drawLeadlag, drawPoints } from "./figures.js";
 import { normCyclic, normLaws, normLeadlag, normModes, normPoints } from "./shapes.js";
 import { renderCounts, renderCsvLinks, renderFlapTable } from "./session-tables.js";
+import { RotorView } from "./rotor-view.js";
 import { LawView, ModesView } from "./session-views.js";
 
 const POLL_MS = 2000;
@@ -16,6 +18,7 @@ const enc = encodeURIComponent;
 const state = { session: null, campaign: null, results: null, signature: "" };
 const modesView = new ModesView();
 const lawView = new LawView();
+const rotorView = new RotorView();
 
 function running(session) {
   return session.status === "pending" || session.status === "processing";
@@ -107,7 +110,7 @@ async function fetchResults(session) {
   const base = `${API}/sessions/${enc(session.id)}`;
   const fits = hasFits(session);
   const tables = hasTables(session);
-  const [flap, points, summary, modes, laws, leadlag, cyclic] = await Promise.all([
+  const [flap, points, summary, modes, laws, leadlag, cyclic, rotor] = await Promise.all([
     getJSON(`${base}/flap`),
     tables ? getJSON(`${base}/points`) : null,
     tables ? getJSON(`${base}/summary`) : null,
@@ -117,6 +120,8 @@ async function fetchResults(session) {
     session.role === "measurement" && fits
       ? getJSON(`${API}/campaigns/${enc(session.campaign_id)}/cyclic`).catch((err) => ({ error: err.message }))
       : null,
+    // Fitted before the blades were compared: no rotor section (reprocess the session for one).
+    fits ? getJSON(`${base}/rotor`).catch(() => null) : null,
   ]);
   return {
     flap,
@@ -127,6 +132,7 @@ async function fetchResults(session) {
     leadlag: normLeadlag(leadlag),
     cyclic: cyclic && cyclic.error ? [] : normCyclic(cyclic),
     cyclicError: cyclic && cyclic.error ? cyclic.error : null,
+    rotor,
     fits,
   };
 }
@@ -185,11 +191,13 @@ async function renderResults() {
   container.hidden = false;
   const measurement = session.role === "measurement" && results.fits;
   for (const id of ["modes-section", "law-section", "cyclic-section", "leadlag-section"]) document.getElementById(id).hidden = !measurement;
+  if (!measurement) document.getElementById("rotor-section").hidden = true;
   const hinge = hingeOf(campaign);
   if (measurement) {
     await modesView.render({ rows: results.flap, modes: results.modes, hinge, provisional: session.provisional });
     await lawView.render({ rows: results.flap, laws: results.laws, modes: results.modes, azimuthsPerRev: session.azimuths_per_rev, azimuth0: (campaign && campaign.spec.azimuth0_deg) || 0 });
     await renderCyclic(session, results.cyclic, results.cyclicError);
+    await rotorView.render({ rotor: results.rotor, campaign });
     const llMessage = document.getElementById("leadlag-message");
     if (results.leadlag.length) {
       clearMessage(llMessage);
@@ -279,6 +287,7 @@ function main() {
   mountHeader("");
   modesView.bind();
   lawView.bind();
+  rotorView.bind();
   follow();
 }
 

@@ -101,6 +101,22 @@ export function renderCsvLinks(list, session, results) {
       [`${base}/leadlag.csv`, "leadlag.csv: lead-lag per azimuth"],
     );
     if (results.cyclic.length) links.push([`${API}/campaigns/${enc(session.campaign_id)}/cyclic.csv`, "cyclic.csv: the campaign's cyclic deltas"]);
+    if (results.rotor) {
+      links.push(
+        [`${base}/track.csv`, "track.csv: each blade's track split round the disk, with U95"],
+        [`${base}/rotor.csv`, "rotor.csv: each blade's cone, flap angles and splits, with U95"],
+        [`${base}/track_harmonics.csv`, "track_harmonics.csv: harmonics of each blade's split"],
+        [`${base}/modes_blades.csv`, "modes_blades.csv: every blade's mode fits"],
+        [`${base}/laws_blades.csv`, "laws_blades.csv: every blade's time laws"],
+      );
+    }
+  }
+  if (results.rotor || session.role === "reference") {
+    links.push(
+      [`${base}/blades.csv`, "blades.csv: the marked blades and how they were told apart"],
+      [`${base}/flap_blades.csv`, "flap_blades.csv: every blade's flap"],
+      [`${base}/leadlag_blades.csv`, "leadlag_blades.csv: every blade's lead-lag"],
+    );
   }
   if (session.role === "reference") links.push([`${base}/hub_residuals.csv`, "hub_residuals.csv: the hub frame's markers"]);
   const items = links.map(([href, label]) => h("li", {}, csvLink(href, label)));

@@ -2,7 +2,8 @@
 reference, 4 deg collective approached from below and from above, and 4 deg (down) with 1 deg
 cyclic), so that it has cyclic deltas and a sweep with both approaches; and a fifth state,
 8 deg collective, rendered beside them but left out of the campaign upload (the upload test
-sends it through the page)."""
+sends it through the page). Every blade is marked (blade 0 with its guide marker), so that the
+pages compare them; campaign.json sets a track-split tolerance of ``TOLERANCE_MM``."""
 
 from __future__ import annotations
 
@@ -13,7 +14,7 @@ from dataclasses import replace
 from pathlib import Path
 
 from flapscope.synth.campaign import write_campaign
-from flapscope.synth.config import State, preset
+from flapscope.synth.config import BladesConfig, State, preset
 from flapscope.synth.rig import SyntheticRig
 
 REFERENCE = "50rpm-col0"
@@ -23,6 +24,7 @@ CYCLIC = "750rpm-col4-down-cyc1.0"
 UPLOADED = "750rpm-col8"  # rendered, but uploaded through the page by the upload test
 STREAMED_FROM = UP  # its frames are streamed again, pair by pair, as a new session
 REVOLUTIONS = 2
+TOLERANCE_MM = 2.5
 
 
 def write_e2e_campaign(out: Path) -> Path:
@@ -43,10 +45,12 @@ def write_e2e_campaign(out: Path) -> Path:
         seed=0,
         name="synth-e2e",
         options=replace(p.options, revolutions=REVOLUTIONS),
+        blades=BladesConfig(marked=4),
     )
     write_campaign(out, preset="small", revolutions=REVOLUTIONS, seed=0, workers=2, rig=rig)
     spec = json.loads((out / "campaign.json").read_text())
     spec["calibration"] = "calibration.json"
+    spec["track"] = {"station_r_over_R": 0.95, "tolerance_mm": TOLERANCE_MM}
     (out / "campaign.json").write_text(json.dumps(spec, indent=2) + "\n")
     return out
 
