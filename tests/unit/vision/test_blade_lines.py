@@ -6,6 +6,8 @@ import numpy as np
 import pytest
 
 from flapscope.pipeline.frames import Measurer, measure_scene
+from flapscope.pipeline.labelling import label_frames
+from flapscope.synth.config import BladesConfig
 from flapscope.synth.rig import SyntheticRig
 from flapscope.synth.zoo import zoo_rig
 from flapscope.vision.blade_lines import BladeSplit, blade_groups
@@ -84,3 +86,30 @@ def test_a_frame_with_a_blade_hidden_keeps_the_others() -> None:
     for b in (0, 1, 3):
         assert int((blade == b).sum()) >= 0.95 * int((f.truth.blade == b).sum())
     assert meas.rejected.get("match:no_blade_partner", 0) >= int((f.truth.blade == 2).sum()) - 2
+
+
+def test_two_of_four_blades_marked() -> None:
+    # Blades 0 and 1 carry markers, 2 and 3 are bare: the split keeps the marked ones apart and
+    # stage 2 names them from their places (the bare blades' places hold no line).
+    rig = SyntheticRig.from_preset("small", blades=BladesConfig(marked=2))
+    split = BladeSplit.of_campaign(rig.campaign)
+    assert split is not None and split.blades == 2
+    m = _measurer(rig)
+    state = next(s for s in rig.states if s.label == "750rpm-col8")
+    frames, truths = [], []
+    for az in (0, 4, 9, 13):
+        f = rig.render_frame(state, 0, az)
+        frames.append(m.measure(f.left, f.right, revolution=0, azimuth_index=az))
+        truths.append(f.truth)
+    r, t = rig.hub_to_rig
+    lab = label_frames(frames, rig.campaign, t, r[:, 2], bias=False, rig=None, x_axis=r[:, 0])
+    assert lab.naming is not None and lab.naming.by == "guide" and set(lab.naming.frames_by_blade) == {0, 1}
+    blade_of = {s.id: s.blade for s in rig.campaign.markers}
+    for f, truth in zip(frames, truths, strict=True):
+        sel = (lab.points.revolution == f.revolution) & (lab.points.azimuth_index == f.azimuth_index)
+        xyz = lab.points.xyz_mm[sel]
+        nearest = truth.marker_ids[
+            np.linalg.norm(xyz[:, None, :] - truth.centre_rig_mm[None], axis=2).argmin(axis=1)
+        ]
+        np.testing.assert_array_equal(lab.points.marker_id[sel], nearest)
+        assert {blade_of[int(i)] for i in nearest} == {0, 1}
