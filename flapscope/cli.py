@@ -56,7 +56,9 @@ def _cmd_validate(args: argparse.Namespace) -> int:
         f"{r.blade_count} blades, {r.rotation}"
     )
     blades = sorted({m.blade for m in c.markers})
-    print(f"  markers: {len(c.markers)} on blade(s) {', '.join(map(str, blades))}")
+    guides = [m for m in c.markers if m.guide]
+    named = "".join(f"; guide marker {m.id} names blade {m.blade}" for m in guides)
+    print(f"  markers: {len(c.markers)} on blade(s) {', '.join(map(str, blades))}{named}")
     print(f"  azimuths a revolution: {c.azimuths_per_rev}, azimuth 0 at {c.azimuth0_deg:g} deg")
     if isinstance(cb.calibration, CalibrationImages):
         t = cb.calibration.target
