@@ -43,6 +43,7 @@ from flapscope.pipeline import (
     session_result,
     session_summary,
     solve_calibration,
+    tip_path_planes,
 )
 from flapscope.pipeline.kinds import TABLE_KINDS
 
@@ -51,6 +52,7 @@ SESSION_FILES: tuple[str, ...] = (
     *(k.file.split("/", 1)[1] for k in TABLE_KINDS if k.file is not None and k.file.startswith("<label>/")),
     "laws.json",
     "torsion.json",
+    "rotor.json",
 )
 
 
@@ -154,6 +156,8 @@ def _write_session(out: Path, result: SessionResult | ReferenceResult) -> None:
         write_json(out / "laws.json", result.laws.to_dict())
         if result.torsion is not None:
             write_json(out / "torsion.json", result.torsion.to_dict())
+        if result.rotor is not None:
+            write_json(out / "rotor.json", result.rotor.to_dict())
 
 
 def process_campaign(
@@ -163,8 +167,13 @@ def process_campaign(
     workers: int | None = None,
     progress: bool = True,
     mode_order: int = 4,
+    station_r_over_R: float | None = None,
+    reference_blade: int | None = None,
 ) -> dict[str, Any]:
     """Process every session of a campaign folder into ``out_dir``; the summary.json content.
+
+    ``station_r_over_R``, ``reference_blade``: where and against which blade the blades are
+    compared (None: campaign.json ``track``'s, or 0.95 R against the blades' mean).
 
     Raises FormatError (the folder does not follow the spec), ProcessingError (no reference
     session, or one that cannot give a hub frame) or CalibrationError.
@@ -223,7 +232,16 @@ def process_campaign(
                 continue
             frames, skipped = measure_session(entry, pool, progress=progress)
             try:
-                result = session_result(campaign, entry.session, frames, reference, rig=rig, order=mode_order)
+                result = session_result(
+                    campaign,
+                    entry.session,
+                    frames,
+                    reference,
+                    rig=rig,
+                    order=mode_order,
+                    station_r_over_R=station_r_over_R,
+                    reference_blade=reference_blade,
+                )
             except ProcessingError as exc:
                 sessions_out.append(
                     session_summary(
@@ -243,6 +261,9 @@ def process_campaign(
     for table in (cyclic, cyclic.fits(), cyclic.marker_fits(), cyclic.marker_deltas()):
         write_table(out_dir / f"{table.KIND}.csv", table)
     write_json(out_dir / "cyclic.json", cyclic.to_dict())
+    tpp = tip_path_planes(measured)
+    write_table(out_dir / "tpp.csv", tpp)
+    write_json(out_dir / "tpp.json", tpp.to_dict())
     summary = RunSummary(
         campaign=campaign.name,
         out=str(out_dir),

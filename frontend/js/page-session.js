@@ -1,5 +1,6 @@
 // `/sessions/{id}`: one session's state and status, and its results: flap modes per azimuth,
-// time laws, cyclic deltas, lead-lag, hub-frame points, counts and CSV downloads. While the
+// time laws, cyclic deltas, the marked blades compared (track, cone, tip-path plane),
+// lead-lag, hub-frame points, counts and CSV downloads. While the
 // session is pending or processing the page polls it and redraws as results come in.
 
 import { API, getJSON, getToken, postEmpty, sleep } from "./api.js";
@@ -7,6 +8,7 @@ import { breadcrumbs, clearMessage, fmt, fmtCollective, h, mountHeader, pathId, 
 import { drawCyclic, drawLeadlag, drawPoints } from "./figures.js";
 import { normCyclic, normLaws, normLeadlag, normModes, normPoints } from "./shapes.js";
 import { renderCounts, renderCsvLinks, renderFlapTable } from "./session-tables.js";
+import { RotorView } from "./rotor-view.js";
 import { LawView, ModesView } from "./session-views.js";
 import { TorsionView, hasTorsionStations, normTorsion } from "./session-torsion.js";
 
@@ -18,6 +20,7 @@ const state = { session: null, campaign: null, results: null, signature: "" };
 const modesView = new ModesView();
 const lawView = new LawView();
 const torsionView = new TorsionView();
+const rotorView = new RotorView();
 
 function running(session) {
   return session.status === "pending" || session.status === "processing";
@@ -111,7 +114,7 @@ async function fetchResults(session) {
   const tables = hasTables(session);
   // Only a layout with torsion stations has the torsion kind: no request for one without.
   const torsion = fits && hasTorsionStations(state.campaign && state.campaign.spec.markers);
-  const [flap, points, summary, modes, laws, leadlag, cyclic, twist] = await Promise.all([
+  const [flap, points, summary, modes, laws, leadlag, cyclic, twist, rotor] = await Promise.all([
     getJSON(`${base}/flap`),
     tables ? getJSON(`${base}/points`) : null,
     tables ? getJSON(`${base}/summary`) : null,
@@ -122,6 +125,8 @@ async function fetchResults(session) {
       ? getJSON(`${API}/campaigns/${enc(session.campaign_id)}/cyclic`).catch((err) => ({ error: err.message }))
       : null,
     torsion ? getJSON(`${base}/torsion`).catch((err) => ({ error: err.message })) : null,
+    // Fitted before the blades were compared: no rotor section (reprocess the session for one).
+    fits ? getJSON(`${base}/rotor`).catch(() => null) : null,
   ]);
   return {
     torsion: twist && !twist.error ? normTorsion(twist) : null,
@@ -134,6 +139,7 @@ async function fetchResults(session) {
     leadlag: normLeadlag(leadlag),
     cyclic: cyclic && cyclic.error ? [] : normCyclic(cyclic),
     cyclicError: cyclic && cyclic.error ? cyclic.error : null,
+    rotor,
     fits,
   };
 }
@@ -205,13 +211,17 @@ async function renderResults() {
   container.hidden = false;
   const measurement = session.role === "measurement" && results.fits;
   for (const id of ["modes-section", "law-section", "cyclic-section", "leadlag-section"]) document.getElementById(id).hidden = !measurement;
-  if (!measurement) document.getElementById("torsion-section").hidden = true;
+  if (!measurement) {
+    document.getElementById("torsion-section").hidden = true;
+    document.getElementById("rotor-section").hidden = true;
+  }
   const hinge = hingeOf(campaign);
   if (measurement) {
     await modesView.render({ rows: results.flap, modes: results.modes, hinge, provisional: session.provisional });
     await lawView.render({ rows: results.flap, laws: results.laws, modes: results.modes, azimuthsPerRev: session.azimuths_per_rev, azimuth0: (campaign && campaign.spec.azimuth0_deg) || 0 });
     await renderCyclic(session, results.cyclic, results.cyclicError);
     await renderTorsion(results);
+    await rotorView.render({ rotor: results.rotor, campaign });
     const llMessage = document.getElementById("leadlag-message");
     if (results.leadlag.length) {
       clearMessage(llMessage);
@@ -302,6 +312,7 @@ function main() {
   modesView.bind();
   lawView.bind();
   torsionView.bind();
+  rotorView.bind();
   follow();
 }
 
