@@ -19,6 +19,7 @@ import pytest
 
 from flapscope.analysis.cyclic_results import CyclicResults
 from flapscope.analysis.modes import ModeSet
+from flapscope.analysis.tpp import TppCampaign
 from flapscope.formats import parse_calibration, read_campaign
 from flapscope.formats.exports import FLAP_COLUMNS, csv_text, format_cell
 from flapscope.formats.tables import Column, FixedColumns, Row, Table
@@ -30,6 +31,7 @@ from flapscope.pipeline import (
     reference_result,
     session_result,
     session_summary,
+    tip_path_planes,
 )
 from flapscope.pipeline.kinds import TABLE_KINDS, table_from_dict, table_kind
 from flapscope.pipeline.results_doc import results_markdown
@@ -47,6 +49,7 @@ class Live:
     results: dict[str, SessionResult]
     cyclic: CyclicResults
     run: RunSummary
+    tpp: TppCampaign
 
 
 @pytest.fixture(scope="module")
@@ -80,6 +83,7 @@ def live(small_campaign: Path) -> Live:
     )
     sessions = [(cb.session(label).session, r) for label, r in results.items()]
     cyc = cyclic_deltas(cb.campaign, sessions)
+    tpp = tip_path_planes(sessions)
     run = RunSummary(
         campaign=cb.campaign.name,
         out="out",
@@ -91,7 +95,7 @@ def live(small_campaign: Path) -> Live:
         workers=1,
         wall_s=1.5,
     )
-    return Live(reference, results, cyc, run)
+    return Live(reference, results, cyc, run, tpp)
 
 
 def every_table(live: Live) -> list[tuple[str, Table]]:
@@ -106,6 +110,7 @@ def every_table(live: Live) -> list[tuple[str, Table]]:
         ("cyclic fits", c.fits()),
         ("cyclic marker fits", c.marker_fits()),
         ("cyclic marker deltas", c.marker_deltas()),
+        ("tpp", live.tpp),
         ("run", live.run),
         *((f"summary {s.label}", s) for s in live.run.sessions),
     ]
