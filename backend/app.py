@@ -8,7 +8,7 @@ from fastapi import FastAPI
 from fastapi.responses import JSONResponse
 from sqlalchemy import text
 
-from backend.api import campaigns, compare, docs, jobs, pages, resumable, sessions
+from backend.api import campaigns, compare, docs, jobs, pages, resumable, rotor, sessions
 from backend.api.common import bound_limits
 from backend.db import Database, Sender
 from backend.deps import NoUnknownQuery, Platform, PlatformDep, Probe
@@ -71,7 +71,7 @@ def create_app(settings: Settings | None = None, *, sender: Sender | None = None
     app.add_middleware(RequestIdMiddleware)
     install_handlers(app)
     # Every API route refuses a query parameter it does not declare.
-    for module in (campaigns, sessions, jobs, compare, resumable):
+    for module in (campaigns, sessions, rotor, jobs, compare, resumable):
         app.include_router(module.router, dependencies=[NoUnknownQuery])
 
     @app.get(

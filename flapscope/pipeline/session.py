@@ -8,8 +8,18 @@ from typing import Any
 
 import numpy as np
 
+from flapscope.analysis.blade_results import (
+    BladeResult,
+    BladeResults,
+    FlapBlades,
+    LawsBlades,
+    LeadLagBlades,
+    ModesBlades,
+)
 from flapscope.analysis.laws import TimeLaws, time_laws
 from flapscope.analysis.modes import ModeSet, fit_modes
+from flapscope.analysis.track import BladeInput, RotorGeometry
+from flapscope.analysis.track_tables import RotorResult, TrackHarmonics, TrackTable, rotor_result
 from flapscope.formats import Campaign, Session
 from flapscope.formats.tables import Table
 from flapscope.pipeline.errors import ProcessingError
@@ -51,6 +61,9 @@ class SessionResult:
     sigma_z_calib_mm: np.ndarray[Any, np.dtype[np.float64]] | None = None  # as ReferenceResult's
     # Elastic twist (torsion.csv) when the layout has torsion stations (flapscope.pipeline.torsion).
     torsion: TorsionTable | None = None
+    # Every marked blade's own results, and the blades compared (track, cone, tip-path plane).
+    blades: BladeResults | None = None
+    rotor: RotorResult | None = None
 
     @property
     def flap_table(self) -> FlapTable:
@@ -74,6 +87,26 @@ class SessionResult:
             "series": self.laws.series(),
             "leadlag": LeadLagTable.empty() if self.leadlag is None else self.leadlag,
             **({} if self.torsion is None else {"torsion": self.torsion}),
+            **(
+                {}
+                if self.blades is None
+                else {
+                    "blades": self.blades,
+                    "flap_blades": FlapBlades(self.blades),
+                    "modes_blades": ModesBlades(self.blades),
+                    "laws_blades": LawsBlades(self.blades),
+                    "leadlag_blades": LeadLagBlades(self.blades),
+                }
+            ),
+            **(
+                {}
+                if self.rotor is None
+                else {
+                    "rotor": self.rotor,
+                    "track": TrackTable(self.rotor),
+                    "track_harmonics": TrackHarmonics(self.rotor),
+                }
+            ),
         }
 
     def summary(self) -> dict[str, Any]:
@@ -114,8 +147,13 @@ def session_result(
     order: int = 4,
     n_boot: int = 100,
     paper_fit: bool = True,
+    station_r_over_R: float | None = None,
+    reference_blade: int | None = None,
 ) -> SessionResult:
-    """Flap, mode fits, time laws and lead-lag of a measurement session against the reference.
+    """Flap, mode fits, time laws and lead-lag of a measurement session against the reference;
+    with them every marked blade's own and the blades compared at the station
+    ``station_r_over_R`` against ``reference_blade`` (None: campaign.json ``track``'s, or
+    0.95 R against the blades' mean).
 
     ``n_boot``: bootstrap resamples of each mode fit (0: none); ``paper_fit``: make the
     paper's free-sine fit of each marker too (:func:`flapscope.analysis.laws.time_laws`).
@@ -124,12 +162,19 @@ def session_result(
         raise ProcessingError(f"session {session.label!r}: no usable frame")
     hub = reference.hub
     labelled = label_frames(
-        frames, campaign, hub.origin_rig_mm, hub.axis_rig, bias=bias, rig=rig, axis_is_up=True
+        frames,
+        campaign,
+        hub.origin_rig_mm,
+        hub.axis_rig,
+        bias=bias,
+        rig=rig,
+        axis_is_up=True,
+        x_axis=hub.R_hub_from_rig[0],
     )
     hub_points = hub.points_to_hub(labelled.points)
     jac_hub = None if labelled.jac_calib is None else hub_jacobian(hub, labelled.jac_calib)
     try:
-        flap = compute_flap(
+        all_flap = compute_flap(
             hub_points,
             reference.heights,
             tip_radius_mm=campaign.rotor.tip_radius_mm,
@@ -141,6 +186,11 @@ def session_result(
         )
     except FitError as exc:
         raise ProcessingError(f"session {session.label!r}: {exc}") from exc
+    blade, ids_of_blade, _ = blade_markers(campaign)
+    several = len(campaign.marked_blades) > 1
+    flap = all_flap.of_markers(ids_of_blade) if several else all_flap
+    if len(flap.table) == 0:
+        raise ProcessingError(f"session {session.label!r}: no marker of blade {blade} was measured")
     # The flap mode is the pitch axis's: markers off it move with the pitch, not only the flap.
     on_axis = axis_markers(campaign)
     modes = fit_modes(
@@ -150,7 +200,6 @@ def session_result(
         samples=flap.samples.select(np.isin(flap.samples.marker_id, on_axis)),
         n_boot=n_boot,
     )
-    _, ids_of_blade, _ = blade_markers(campaign)
     try:
         ll: LeadLagTable | None = lead_lag(
             hub_points,
@@ -170,6 +219,8 @@ def session_result(
         flap.table, collective_deg=session.collective_deg, rotation=campaign.rotor.rotation
     )
     counts["warnings"] = [coning] if coning else []
+    if labelled.naming is not None and labelled.naming.warning:
+        counts["warnings"].append(labelled.naming.warning)
     laws = time_laws(
         flap,
         ids_of_blade,
@@ -177,10 +228,24 @@ def session_result(
         azimuth0_deg=campaign.azimuth0_deg,
         paper_fit=paper_fit,
     )
-    blade, _, _ = blade_markers(campaign)
     torsion, torsion_warning = session_torsion(campaign, session, hub_points, reference, blade=blade)
     if torsion_warning:
         counts["warnings"].append(torsion_warning)
+    first = BladeResult(blade, flap.table, modes, laws, ll)
+    blade_results = [first]
+    if several:
+        blade_results += [
+            _blade_result(campaign, b, all_flap, hub_points, reference, order=order, n_boot=n_boot)
+            for b in campaign.marked_blades[1:]
+        ]
+    blades = BladeResults(
+        tuple(blade_results),
+        campaign.rotor.blade_count,
+        None if labelled.naming is None else labelled.naming.to_dict(),
+    )
+    rotor = _rotor(
+        campaign, blades, all_flap, station_r_over_R=station_r_over_R, reference_blade=reference_blade
+    )
     return SessionResult(
         session.label,
         flap,
@@ -193,7 +258,89 @@ def session_result(
         counts,
         sigma_along(hub.axis_rig, labelled.cov_calib_mm2),
         torsion,
+        blades,
+        rotor,
     )
+
+
+def _blade_result(
+    campaign: Campaign,
+    blade: int,
+    all_flap: FlapResult,
+    hub_points: PointTable,
+    reference: ReferenceResult,
+    *,
+    order: int,
+    n_boot: int,
+) -> BladeResult:
+    """One more marked blade's flap, mode fits, time laws (against its own azimuth) and lead-lag."""
+    ids = [m.id for m in campaign.markers if m.blade == blade]
+    on_axis = axis_markers(campaign, blade)  # as blade 0's: the pitch axis's flap and lead-lag
+    flap = all_flap.of_markers(ids)
+    offset = (
+        (blade - min(campaign.marked_blades))
+        % campaign.rotor.blade_count
+        * 360.0
+        / campaign.rotor.blade_count
+    )
+    psi0 = campaign.azimuth0_deg + offset
+    if len(flap.table) == 0:
+        return BladeResult(blade, flap.table)
+    modes = fit_modes(
+        axis_table(flap.table, on_axis),
+        hinge_offset_mm=campaign.rotor.hinge_offset_mm,
+        order=order,
+        samples=flap.samples.select(np.isin(flap.samples.marker_id, on_axis)),
+        n_boot=n_boot,
+    )
+    laws = time_laws(flap, ids, azimuths_per_rev=campaign.azimuths_per_rev, azimuth0_deg=psi0)
+    try:
+        ll: LeadLagTable | None = lead_lag(
+            hub_points,
+            azimuths_per_rev=campaign.azimuths_per_rev,
+            azimuth0_deg=psi0,
+            rotation=campaign.rotor.rotation,
+            marker_ids=on_axis,
+            reference=reference.blade_leadlag.get(blade),
+        )
+    except FitError:
+        ll = None
+    return BladeResult(blade, flap.table, modes, laws, ll)
+
+
+def _rotor(
+    campaign: Campaign,
+    blades: BladeResults,
+    all_flap: FlapResult,
+    *,
+    station_r_over_R: float | None,
+    reference_blade: int | None,
+) -> RotorResult | None:
+    """The blades compared (None when no blade has a mode fit)."""
+    settings = campaign.track_settings
+    station = settings.station_r_over_R if station_r_over_R is None else station_r_over_R
+    ref = settings.reference_blade if reference_blade is None else reference_blade
+    rotor = campaign.rotor
+    geo = RotorGeometry(
+        rotor.tip_radius_mm,
+        rotor.hinge_offset_mm,
+        rotor.blade_count,
+        campaign.azimuths_per_rev,
+        campaign.azimuth0_deg,
+        first_blade=min(campaign.marked_blades),
+    )
+    inputs = []
+    for r in blades.blades:
+        if r.modes is None or not r.modes.fits:
+            continue
+        # The pitch axis's markers, as the blade's mode fits (markers off it pitch too).
+        on_axis = set(axis_markers(campaign, r.blade))
+        ids = [int(m) for m in np.unique(r.flap.marker_id) if int(m) in on_axis]
+        inputs.append(BladeInput(r.blade, r.modes, all_flap.of_markers(ids).samples, r.leadlag))
+    if not inputs:
+        return None
+    marked = {r.blade for r in inputs}
+    return rotor_result(inputs, geo, station_r_over_R=station, reference_blade=ref if ref in marked else None)
 
 
 def coning_warning(table: FlapTable, *, collective_deg: float, rotation: str) -> str | None:

@@ -214,8 +214,9 @@ class RotorConfig:
     shaft_tilt_heading_deg: float = 35.0
     hub_offset_mm: tuple[float, float] = (38.0, -24.0)
     x_heading_deg: float = 25.0
-    # Markers off the pitch axis on blade 0 (radius_mm, chord_mm; campaign.json markers[].chord_mm),
-    # ids after the line's, and how the blade twists (None: a rigid pitch, no built-in twist).
+    # Markers off the pitch axis (radius_mm, chord_mm; campaign.json markers[].chord_mm) on every
+    # marked blade, ids after its line's, and how the blades twist (None: a rigid pitch, no
+    # built-in twist).
     chord_markers: tuple[tuple[float, float], ...] = ()
     torsion: TorsionConfig | None = None
 
@@ -229,7 +230,8 @@ class RotorConfig:
         return tuple(self.first_marker_radius_mm + j * self.marker_pitch_mm for j in range(self.marker_count))
 
     def marker_layout_mm(self) -> tuple[tuple[float, ...], tuple[float, ...]]:
-        """(radii, chords) of every marker of blade 0 in id order: the line's, then ``chord_markers``."""
+        """(radii, chords) of every marker of a marked blade in id order: the line's, then
+        ``chord_markers`` (flapscope.synth.blades adds blade 0's guide, when it has one)."""
         radii = self.marker_radii_mm() + tuple(r for r, _ in self.chord_markers)
         chords = (0.0,) * self.marker_count + tuple(c for _, c in self.chord_markers)
         return radii, chords
@@ -274,6 +276,65 @@ class FlapConfig:
     lag_scatter_deg: float = 0.01
     azimuth_jitter_deg: float = 0.02
     tuning_radius_mm: float = 2040.0
+
+
+@dataclass(frozen=True)
+class BladeOffsets:
+    """How one blade departs from the rotor's nominal blade in the measurement states.
+
+    ``pitch_deg``: a collective pitch offset (a pitch link out of adjustment), so the blade
+    flaps as the rotor would at that much more collective: the track split; ``lag_deg``:
+    an in-plane offset, positive behind the nominal azimuth (a drag difference, a trim tab);
+    ``bending_scale``: the blade's elastic (bending) flap over the nominal blade's (a softer
+    blade bends more). The reference state (the slow flat run) is the same for every blade.
+    """
+
+    pitch_deg: float = 0.0
+    lag_deg: float = 0.0
+    bending_scale: float = 1.0
+
+
+#: The offsets of blades 0..4 when several blades are marked: blade 0 is the nominal blade,
+#: on the paper's rotor the others split the track at 0.95 R by up to 1.3 mm (against the
+#: blades' mean) at 0 deg of collective and 4.6 mm at 8 deg.
+DEFAULT_BLADE_OFFSETS: tuple[BladeOffsets, ...] = (
+    BladeOffsets(),
+    BladeOffsets(pitch_deg=0.15, lag_deg=0.04, bending_scale=1.06),
+    BladeOffsets(pitch_deg=-0.12, lag_deg=-0.03, bending_scale=0.95),
+    BladeOffsets(pitch_deg=0.06, lag_deg=0.06, bending_scale=1.03),
+    BladeOffsets(pitch_deg=-0.05, lag_deg=-0.05, bending_scale=0.98),
+)
+
+
+@dataclass(frozen=True)
+class BladesConfig:
+    """Which blades carry markers, and how each blade differs from the others.
+
+    ``marked``: blades 0 .. marked - 1 carry the rotor's marker layout (1: blade 0 alone,
+    the paper's rig, rendered exactly as before: the unmarked blades follow blade 0's flap).
+    With more than one, every blade flaps by its own :class:`BladeOffsets` (``offsets``, by
+    blade; None: :data:`DEFAULT_BLADE_OFFSETS`) with its own revolution scatter, and
+    ``guide`` puts a guide marker on blade 0 one marker pitch inboard of its first marker
+    (campaign.json ``markers[].guide``, docs/formats.md), the marker that names blade 0.
+    """
+
+    marked: int = 1
+    guide: bool = True
+    offsets: tuple[BladeOffsets, ...] | None = None
+
+    @property
+    def several(self) -> bool:
+        return self.marked > 1
+
+    def offsets_of(self, blade: int) -> BladeOffsets:
+        """Blade ``blade``'s offsets (none for a rig with one marked blade)."""
+        if not self.several:
+            return BladeOffsets()
+        table = DEFAULT_BLADE_OFFSETS if self.offsets is None else self.offsets
+        return table[blade] if blade < len(table) else BladeOffsets()
+
+    def has_guide(self) -> bool:
+        return self.several and self.guide
 
 
 @dataclass(frozen=True)

@@ -70,6 +70,7 @@ def torsion_rig(rig: SyntheticRig, **kwargs: object) -> SyntheticRig:
         seed=rig.seed,
         name=f"{rig.name}-torsion",
         options=rig.options,
+        blades=rig.blades,
     )
 
 
@@ -90,9 +91,10 @@ def torsion_truth(rig: SyntheticRig, frames: Sequence[FrameTruth]) -> list[dict[
     elastic twist plus the backlash's offset of the collective) and its elastic part; over the
     frames, the mean section pitch less the command, the reference session's mean section pitch,
     and their difference ``twist_expected_deg``: what a perfect pipeline's mean twist (before
-    its 2-sigma rejection) converges to. No rows for a layout without stations.
+    its 2-sigma rejection) converges to. No rows for a layout without stations. Blade 0's
+    stations only (every marked blade carries them, but torsion.csv is blade 0's, as flap.csv).
     """
-    stations = torsion_stations(rig.campaign.markers)
+    stations = torsion_stations(rig.campaign.markers, blade=0)
     if not stations:
         return []
     index = {int(m): j for j, m in enumerate(rig.marker_ids)}

@@ -19,22 +19,11 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-from support.csv_bytes import check_every_csv_is_the_bytes_of_flapscope_process
 from support.flap_tables import ABS_MM, COLUMNS, REL, assert_same_table, parse_flap_csv
+from support.platform_checks import check_every_csv_is_the_bytes_of_flapscope_process, upload
 from support.stack import Stack
 
 pytestmark = pytest.mark.integration
-
-
-def upload(stack: Stack, data: bytes) -> dict[str, Any]:
-    with stack.client() as c:
-        r = c.post(
-            "/api/v1/campaigns", content=data, headers={"Content-Type": "application/zip", **stack.auth}
-        )
-    assert r.status_code == 201, r.text
-    created = dict(r.json())
-    stack.wait_jobs([s["job_id"] for s in created["sessions"]])
-    return created
 
 
 def api_flap(stack: Stack, session_id: str) -> list[dict[str, Any]]:

@@ -13,7 +13,7 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-from support.csv_bytes import check_every_csv_is_the_bytes_of_flapscope_process
+from support.platform_checks import check_every_csv_is_the_bytes_of_flapscope_process
 from support.s3 import S3Server
 from support.stack import Stack, platform_env
 

@@ -1,5 +1,4 @@
-"""Every CSV the platform serves for an uploaded campaign, against the files `flapscope process`
-wrote for the same folder: byte for byte (both are csv_text of the same typed result)."""
+"""Checks of a running platform against `flapscope process`: an upload, and every CSV byte for byte."""
 
 from __future__ import annotations
 
@@ -9,6 +8,18 @@ from pathlib import Path
 from typing import Any
 
 from flapscope.pipeline.kinds import TABLE_KINDS
+from support.stack import Stack
+
+
+def upload(stack: Stack, data: bytes) -> dict[str, Any]:
+    with stack.client() as c:
+        r = c.post(
+            "/api/v1/campaigns", content=data, headers={"Content-Type": "application/zip", **stack.auth}
+        )
+    assert r.status_code == 201, r.text
+    created = dict(r.json())
+    stack.wait_jobs([s["job_id"] for s in created["sessions"]])
+    return created
 
 
 def check_every_csv_is_the_bytes_of_flapscope_process(
