@@ -22,7 +22,7 @@ from flapscope.formats.tables import Column, expand_columns
 
 _INTS = {"azimuth_index", "marker_id", "n_used", "n_rejected", "blade", "k", "azimuths", "order", "n_markers",
          "dof", "n_boot", "n_samples", "blades"}  # fmt: skip
-_FLAGS = {"within_noise", "split_within_noise", "lag_within_noise", "interpolated"}
+_FLAGS = {"within_noise", "split_within_noise", "lag_within_noise", "interpolated", "significant"}
 _TEXTS = {"named_by", "label", "base_label", "collective_approach", "reason"}
 
 
@@ -31,6 +31,8 @@ class _Out(BaseModel):
 
 
 def _type(name: str) -> Any:
+    if name == "dominant" or name.endswith("_dominant"):  # the budget's largest part, by name
+        return str | None
     if name in _INTS:
         return int | None
     if name in _FLAGS:

@@ -21,7 +21,7 @@ from typing import Any, ClassVar, Self
 from flapscope.analysis.laws import TimeLaws
 from flapscope.analysis.modes import ModeSet
 from flapscope.formats.tables import Column, FixedColumns, Row, expand_columns
-from flapscope.rotor.flap import FLAP_TABLE_COLUMNS, FlapTable
+from flapscope.rotor.flap import FlapTable
 from flapscope.rotor.leadlag import LeadLagTable
 
 _BLADE = Column("blade", "", "the blade (campaign.json markers[].blade), 0 the lowest-numbered marked blade")
@@ -159,10 +159,10 @@ class _BladeView(FixedColumns):
 
 @dataclass(frozen=True)
 class FlapBlades(_BladeView):
-    """flap_blades.csv: flap.csv's columns for every marked blade's markers, then the blade."""
+    """flap_blades.csv: flap.csv's columns (its uncertainty too) for every marked blade's markers, then the blade."""
 
     KIND: ClassVar[str] = "flap_blades"
-    COLUMNS: ClassVar[tuple[Column, ...]] = (*FLAP_TABLE_COLUMNS, _BLADE, _BLADE_PSI)
+    COLUMNS: ClassVar[tuple[Column, ...]] = (*FlapTable.COLUMNS, _BLADE, _BLADE_PSI)
 
     def rows(self) -> list[Row]:
         out: list[Row] = []

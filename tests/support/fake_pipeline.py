@@ -555,7 +555,7 @@ def _leadlag(
                 "used": [True for _ in revolutions for _ in azimuths],
             },
             "relative_to_reference": relative,
-            **({"errors": _errors(len(azimuths), "lag", u=0.01)} if relative else {}),
+            "errors": _errors(len(azimuths), "lag", u=0.01),
         }
     )
 
