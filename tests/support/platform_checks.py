@@ -7,6 +7,7 @@ import zipfile
 from pathlib import Path
 from typing import Any
 
+from flapscope.formats import parse_campaign
 from flapscope.pipeline.kinds import TABLE_KINDS
 from support.stack import Stack
 
@@ -42,9 +43,15 @@ def check_every_csv_is_the_bytes_of_flapscope_process(
         assert r.status_code == 200, (path.name, r.text)
         assert r.content == path.read_bytes(), f"{path.name} differs from flapscope process's"
         compared.append(path.name)
-    # Every kind `flapscope process` writes was compared (a measurement session has them all).
+    # Every kind `flapscope process` writes was compared (a measurement session has them all;
+    # a kind that needs a marker layout, as torsion, when the campaign's layout has what it needs).
+    r = c.get(f"/api/v1/campaigns/{created['id']}")
+    assert r.status_code == 200, r.text
+    campaign = parse_campaign(r.json()["spec"], "campaign.json")
     files = {p.split("/")[-1] for p in compared}
-    assert files == {f"{k.kind}.csv" for k in TABLE_KINDS if k.file is not None}, files
+    assert files == {f"{k.kind}.csv" for k in TABLE_KINDS if k.file is not None and k.applies_to(campaign)}, (
+        files
+    )
     r = c.get(f"/api/v1/campaigns/{created['id']}/export.zip")
     assert r.status_code == 200
     with zipfile.ZipFile(io.BytesIO(r.content)) as zf:
