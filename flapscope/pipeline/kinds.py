@@ -158,7 +158,8 @@ TABLE_KINDS: tuple[TableKind, ...] = (
         "<label>/torsion.json",
         "measurement",
         "One row per azimuth and torsion station (markers of one blade at two or more chord positions, "
-        "campaign.json markers[].chord_mm; only for a layout that has them): the section's pitch, its "
+        "campaign.json markers[].chord_mm; only for a layout that has them; with several marked blades the "
+        "first marked blade's, as flap.csv): the section's pitch, its "
         "elastic twist against the reference session and the commanded pitch with its U95, flap and "
         "in-plane offset of the pitch axis, and the station's harmonic law and the azimuth's first-mode "
         "fit along the span at that row (torsion.json holds the laws' harmonics, the commanded against "
