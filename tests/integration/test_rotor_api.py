@@ -3,7 +3,8 @@ and processed by a real Celery worker on PostgreSQL + Redis, serves rotor.json, 
 per-blade tables and tpp.csv, every CSV byte for byte the file `flapscope process` writes.
 
 The paper rig at its small size, every blade marked (support.blade_campaigns), the reference
-and the 8 deg state at two revolutions, the true calibration.
+and the 8 deg state at one revolution (the values' U95 are empty then: none is needed to
+compare bytes), the true calibration.
 """
 
 from __future__ import annotations
@@ -28,7 +29,7 @@ pytestmark = pytest.mark.integration
 def blade_campaign(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
     """The campaign and `flapscope process`'s exports of it."""
     root = tmp_path_factory.mktemp("blades")
-    write_blade_campaign(root / "campaign", "paper", ("50rpm-col0", "750rpm-col8"))
+    write_blade_campaign(root / "campaign", "paper", ("50rpm-col0", "750rpm-col8"), revolutions=1)
     r = subprocess.run(
         [
             sys.executable,

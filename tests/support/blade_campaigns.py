@@ -21,7 +21,9 @@ from flapscope.synth.zoo import zoo_rig
 REVOLUTIONS = 2
 
 
-def blade_rig(name: str, labels: tuple[str, ...], *, seed: int = 5) -> SyntheticRig:
+def blade_rig(
+    name: str, labels: tuple[str, ...], *, seed: int = 5, revolutions: int = REVOLUTIONS
+) -> SyntheticRig:
     """Zoo rig ``name`` (small) with every blade marked and the states ``labels``."""
     z = zoo_rig(name, "small", seed=seed, marked_blades=0)
     states = tuple(s for s in z.states if s.label in labels)
@@ -32,15 +34,17 @@ def blade_rig(name: str, labels: tuple[str, ...], *, seed: int = 5) -> Synthetic
         states,
         seed=seed,
         name=f"blades-{name}",
-        options=replace(z.options, revolutions=REVOLUTIONS, drop_rate=0.0),
+        options=replace(z.options, revolutions=revolutions, drop_rate=0.0),
         blades=z.blades,
     )
 
 
-def write_blade_campaign(out: Path, name: str, labels: tuple[str, ...]) -> SyntheticRig:
+def write_blade_campaign(
+    out: Path, name: str, labels: tuple[str, ...], *, revolutions: int = REVOLUTIONS
+) -> SyntheticRig:
     """Render the campaign into ``out``, its campaign.json pointing at the true calibration."""
-    rig = blade_rig(name, labels)
-    write_campaign(out, preset="small", revolutions=REVOLUTIONS, seed=rig.seed, workers=2, rig=rig)
+    rig = blade_rig(name, labels, revolutions=revolutions)
+    write_campaign(out, preset="small", revolutions=revolutions, seed=rig.seed, workers=2, rig=rig)
     camp = json.loads((out / "campaign.json").read_text())
     camp["calibration"] = "calibration.json"
     (out / "campaign.json").write_text(json.dumps(camp, indent=2))

@@ -254,6 +254,5 @@ def test_every_csv_with_a_json_file_is_its_table_rebuilt_from_that_json(
                 "<label>", label
             )
             checked += 1
-    assert (
-        checked == (4 + 3) * len(measured) + 6
-    )  # laws.json: 4 kinds; rotor.json: rotor, track, track_harmonics
+    # laws.json: 4 kinds; rotor.json: rotor, track, track_harmonics; the campaign's 6 and tpp.json's.
+    assert checked == (4 + 3) * len(measured) + 6 + 1
