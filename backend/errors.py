@@ -86,6 +86,9 @@ class ServiceUnavailable(FlapscopeError):
         self.retry_after_s = retry_after_s
 
 
+FASTAPI_BODY_PARSE_DETAIL = "There was an error parsing the body"
+
+
 def printable(text: str) -> str:
     """``text`` as JSON can carry it: lone surrogates (which UTF-8 cannot encode) escaped."""
     return text.encode("utf-8", "backslashreplace").decode("utf-8")
@@ -147,13 +150,21 @@ def install_handlers(app: FastAPI) -> None:
     async def _validation(request: Request, exc: RequestValidationError) -> JSONResponse:
         issues = []
         for e in exc.errors():
-            where = ".".join(str(p) for p in e.get("loc", ()) if p != "body")
+            loc = tuple(e.get("loc", ()))
+            if e.get("type") == "json_invalid":
+                where = f"body (at character {loc[-1]})" if len(loc) > 1 else "body"
+            else:
+                where = ".".join(str(p) for p in loc if p != "body") or "body"
             issues.append(f"{where}: {e.get('msg', 'invalid')}")
         detail = "invalid request: " + "; ".join(capped(issues, 10))
         return _answer(request, 422, detail, issues)
 
     @app.exception_handler(StarletteHTTPException)
     async def _http(request: Request, exc: StarletteHTTPException) -> JSONResponse:
+        if exc.status_code == 400 and exc.detail == FASTAPI_BODY_PARSE_DETAIL:
+            # FastAPI answers a body it cannot decode at all (not UTF-8, say) with a bare 400, while
+            # JSON it decodes but cannot parse is a 422: both are the same fault of the client's.
+            return _answer(request, 422, "invalid request: the body is not JSON text in UTF-8")
         return _answer(request, exc.status_code, str(exc.detail), **dict(exc.headers or {}))
 
     async def _database(request: Request, exc: Exception) -> JSONResponse:

@@ -132,6 +132,26 @@ def test_a_stream_opened_with_text_the_database_cannot_keep_is_a_422(
     assert rows(pg_api) == before
 
 
+@pytest.mark.parametrize(
+    ("route", "names"), [("/api/v1/uploads", "body"), ("/api/v1/campaigns/{cid}/streams", "session.json")]
+)
+@pytest.mark.parametrize("body", [b"\xff\xfe", b"{\"kind\": \"campaign\"", b""])
+def test_a_json_body_that_is_not_json_text_is_a_documented_422(
+    pg_api: Api, tmp_path: Path, route: str, names: str, body: bytes
+) -> None:
+    """Bytes that are not UTF-8 (which FastAPI alone answers with an undocumented 400), JSON cut
+    short, and no body at all: each a 422 naming the body, nothing kept."""
+    cid = campaign_id(pg_api, tmp_path)
+    before = rows(pg_api)
+    r = pg_api.client.post(
+        route.format(cid=cid), content=body, headers={"Content-Type": "application/json", **pg_api.auth}
+    )
+    assert r.status_code == 422, r.text
+    assert names in r.json()["detail"], r.json()
+    assert r.json()["request_id"] == r.headers["X-Request-ID"]
+    assert rows(pg_api) == before
+
+
 def test_a_database_that_cannot_be_reached_is_a_json_503_with_retry_after(tmp_path: Path) -> None:
     """Every read and write while PostgreSQL refuses connections (nothing listens on the port)."""
     from support.platform import Recorder, TestClient, settings_for
