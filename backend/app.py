@@ -13,6 +13,7 @@ from backend.api.common import bound_limits
 from backend.db import Database, Sender
 from backend.deps import NoUnknownQuery, Platform, PlatformDep, Probe
 from backend.errors import DB_UNAVAILABLE, RETRY_AFTER_S, install_handlers
+from backend.readshare import ReadShareMiddleware
 from backend.requestid import RequestIdMiddleware
 from backend.schemas import Health
 from backend.settings import Settings, get_settings
@@ -48,7 +49,9 @@ def create_app(settings: Settings | None = None, *, sender: Sender | None = None
     """The API; ``sender`` replaces the Celery broker (tests record what would be sent: that
     broker is always up)."""
     settings = settings or get_settings()
-    database = Database.from_url(settings.resolved_database_url, sender or celery_sender(settings))
+    database = Database.from_url(
+        settings.resolved_database_url, sender or celery_sender(settings), pool_size=settings.db_pool_size
+    )
     platform = Platform(
         settings=settings,
         database=database,
@@ -68,7 +71,9 @@ def create_app(settings: Settings | None = None, *, sender: Sender | None = None
         redoc_url=None,
     )
     app.state.platform = platform
-    app.add_middleware(RequestIdMiddleware)
+    if settings.read_share:
+        app.add_middleware(ReadShareMiddleware, max_bytes=settings.read_share_max_bytes)
+    app.add_middleware(RequestIdMiddleware)  # outside the sharing: every answer names its own request
     install_handlers(app)
     # Every API route refuses a query parameter it does not declare.
     for module in (campaigns, sessions, rotor, jobs, compare, resumable):

@@ -47,8 +47,13 @@ Sender = Callable[[TaskMessage], None]
 READ_ONLY = "flapscope_read_only"  # the execution option of a read-only transaction
 
 
-def make_engine(url: str, *, foreign_keys: bool = True) -> Engine:
+def make_engine(url: str, *, foreign_keys: bool = True, pool_size: int | None = None) -> Engine:
     """An engine for ``url``; a SQLite file's folder is created.
+
+    ``pool_size``: a server database's connections kept open, and never more (the API's
+    threads wait for one rather than open and close connections past it under load: each new
+    PostgreSQL connection starts a server process). None: SQLAlchemy's default (5, and 10 more
+    opened and closed as needed).
 
     ``foreign_keys=False`` leaves SQLite's foreign keys off (for migrations: batch mode copies
     tables, and dropping the old copy would cascade). The pragma must be set on connect: it
@@ -78,7 +83,9 @@ def make_engine(url: str, *, foreign_keys: bool = True) -> Engine:
             conn.exec_driver_sql("BEGIN" if read else "BEGIN IMMEDIATE")
 
         return engine
-    return create_engine(url, pool_pre_ping=True)
+    if pool_size is None:
+        return create_engine(url, pool_pre_ping=True)
+    return create_engine(url, pool_pre_ping=True, pool_size=pool_size, max_overflow=0, pool_timeout=60)
 
 
 @dataclass
@@ -93,8 +100,8 @@ class Database:
         self.factory = sessionmaker(self.engine, expire_on_commit=False)
 
     @classmethod
-    def from_url(cls, url: str, sender: Sender | None = None) -> Database:
-        return cls(make_engine(url), sender)
+    def from_url(cls, url: str, sender: Sender | None = None, *, pool_size: int | None = None) -> Database:
+        return cls(make_engine(url, pool_size=pool_size), sender)
 
     @contextmanager
     def transaction(self, *, read_only: bool = False) -> Iterator[Session]:

@@ -348,6 +348,14 @@ def fits_of_kind(db: DB, session_ids: Sequence[str], kind: str) -> dict[str, Fit
     return {f.session_id: f for f in db.scalars(stmt)}
 
 
+def provisional_flags(db: DB, session_ids: Sequence[str], kind: str) -> dict[str, bool]:
+    """For each session that has ``kind`` stored, whether it is provisional (its JSON not read)."""
+    stmt = select(Fit.session_id, Fit.provisional).where(
+        Fit.session_id.in_(list(session_ids)), Fit.kind == kind
+    )
+    return {sid: bool(p) for sid, p in db.execute(stmt).all()}
+
+
 def fit_kinds(db: DB, session_ids: Sequence[str]) -> dict[str, dict[str, bool]]:
     """For each session, the kinds of result it has stored, each with its provisional flag."""
     stmt = select(Fit.session_id, Fit.kind, Fit.provisional).where(Fit.session_id.in_(list(session_ids)))

@@ -69,6 +69,15 @@ class Settings(BaseSettings):
     # Upload bodies are written here as they arrive, checked from here, and removed after.
     spool_dir: Path | None = Field(default=None, description="default var/spool")
 
+    # Reads under load: the API's database connections, kept open (its threads wait for one).
+    db_pool_size: int = Field(default=12, gt=0, le=200, description="the API's database connections")
+    # The worker's niceness (added to its own, 0 to 19): on a machine it shares with the API,
+    # the API's reads stay quick while frames are measured.
+    worker_nice: int = Field(default=10, ge=0, le=19, description="niceness the worker adds to its own")
+    # Identical GETs share one answer while it is made (backend/readshare.py), up to this size.
+    read_share: bool = Field(default=True, description="share identical GETs' answers while they are made")
+    read_share_max_bytes: int = Field(default=8 * MiB, gt=0, description="the largest answer shared")
+
     # Lists: a page without `limit` has the default size; a `limit` above the maximum is a 422.
     default_page_size: int = Field(default=100, gt=0, description="items a list route gives without ?limit=")
     max_page_size: int = Field(default=1000, gt=0, description="the largest ?limit= a list route takes")

@@ -7,8 +7,16 @@ import sys
 
 
 def main(argv: list[str]) -> None:
+    import os
+
+    from backend.settings import get_settings
     from workers.celery_app import app
 
+    # Processing yields the CPU to the API's reads where both share a machine (the demo, one box):
+    # on a machine of its own a worker loses nothing by it. Its pool processes inherit it.
+    nice = get_settings().worker_nice
+    if nice:
+        os.nice(nice)
     app.worker_main(argv)
 
 

@@ -32,10 +32,32 @@ def _plotly_js() -> Path | None:
     return path if path.is_file() else None
 
 
+_PAGES: dict[Path, tuple[tuple[int, int], bytes]] = {}
+
+
+def _page_bytes(path: Path) -> bytes | None:
+    """The page's bytes, read again only when the file changes (its mtime and size)."""
+    try:
+        st = path.stat()
+    except OSError:
+        return None
+    stamp = (st.st_mtime_ns, st.st_size)
+    kept = _PAGES.get(path)
+    if kept is not None and kept[0] == stamp:
+        return kept[1]
+    try:
+        body = path.read_bytes()
+    except OSError:
+        return None
+    _PAGES[path] = (stamp, body)
+    return body
+
+
 def _page(name: str, folder: Path) -> Response:
     for candidate in (folder / f"{name}.html", folder / "index.html"):
-        if candidate.is_file():
-            return FileResponse(candidate, media_type="text/html")
+        body = _page_bytes(candidate)
+        if body is not None:
+            return Response(body, media_type="text/html")
     return HTMLResponse(_PLACEHOLDER)
 
 
@@ -44,19 +66,19 @@ def mount(app: FastAPI, folder: Path = FRONTEND) -> None:
     router = APIRouter(include_in_schema=False)
 
     @router.get("/")
-    def index() -> Response:
+    async def index() -> Response:
         return _page("index", folder)
 
     @router.get("/campaigns/{campaign_id}")
-    def campaign_page(campaign_id: str) -> Response:
+    async def campaign_page(campaign_id: str) -> Response:
         return _page("campaign", folder)
 
     @router.get("/sessions/{session_id}")
-    def session_page(session_id: str) -> Response:
+    async def session_page(session_id: str) -> Response:
         return _page("session", folder)
 
     @router.get("/compare")
-    def compare_page() -> Response:
+    async def compare_page() -> Response:
         return _page("compare", folder)
 
     plotly_js = _plotly_js()

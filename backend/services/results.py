@@ -50,12 +50,11 @@ def sessions_out(db: DB, sessions: Sequence[Session]) -> list[SessionOut]:
     ids = [s.id for s in sessions]
     stats = repo.frame_stats(db, ids)
     jobs = repo.latest_jobs(db, ids)
-    results = repo.fits_of_kind(db, ids, "flap")
+    provisional = repo.provisional_flags(db, ids, "flap")
     out = []
     for session in sessions:
         counts, revolutions = stats[session.id]
         job = jobs.get(session.id)
-        result = results.get(session.id)
         out.append(
             SessionOut(
                 id=session.id,
@@ -70,7 +69,7 @@ def sessions_out(db: DB, sessions: Sequence[Session]) -> list[SessionOut]:
                 azimuths_per_rev=session.azimuths_per_rev,
                 streaming=session.streaming,
                 open=session.open,
-                provisional=bool(result is not None and result.provisional),
+                provisional=provisional.get(session.id, False),
                 frames=FrameCounts(total=sum(counts.values()), revolutions=revolutions, **counts),
                 job=job_out(job) if job is not None else None,
                 created_at=session.created_at,
