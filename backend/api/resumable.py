@@ -145,10 +145,13 @@ async def put_part(
     platform: PlatformDep,
     _token: WriteToken,
     x_part_sha256: Annotated[str, Header(description="the part's SHA-256, hex")],
-    content_length: Annotated[int | None, Header()] = None,
 ) -> PartOut:
+    # Content-Length is HTTP's own (the server refuses a malformed one before any route runs),
+    # not a parameter of this route's: read here, not declared in the OpenAPI schema.
+    sent = request.headers.get("content-length", "")
+    declared = int(sent) if sent.isdigit() else None
     part = await resumable.put_part(
-        platform.storage, upload_id, number, x_part_sha256, request.stream(), declared=content_length
+        platform.storage, upload_id, number, x_part_sha256, request.stream(), declared=declared
     )
     return PartOut(number=part.number, size=part.size, sha256=part.sha256)
 
