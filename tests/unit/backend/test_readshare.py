@@ -5,6 +5,7 @@ shared answer carries an ETag that a 304 honours (backend/readshare.py)."""
 from __future__ import annotations
 
 import asyncio
+import threading
 from pathlib import Path
 from typing import Any
 
@@ -62,7 +63,24 @@ class Counted:
 
 
 def run(coro: Any) -> Any:
-    return asyncio.run(coro)
+    """``coro`` run to its end on a loop of its own, in a thread of its own: another test of the
+    same process may hold a running loop in this thread (Playwright's sync API does)."""
+    out: list[Any] = []
+    failed: list[BaseException] = []
+
+    def target() -> None:
+        try:
+            out.append(asyncio.run(coro))
+        except BaseException as exc:  # raised again in the test's own thread
+            failed.append(exc)
+
+    thread = threading.Thread(target=target)
+    thread.start()
+    thread.join(timeout=60)
+    if failed:
+        raise failed[0]
+    assert out, "the requests did not finish within 60 s"
+    return out[0]
 
 
 def test_identical_concurrent_reads_run_once_and_each_names_its_own_request() -> None:
