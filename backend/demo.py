@@ -109,7 +109,8 @@ class Children:
             n = self.restarts.get(name, 0)
             if n >= self.MAX_RESTARTS:
                 raise RuntimeError(
-                    f"the {name} stopped (exit {proc.returncode}) {n + 1} times; its log ends:\n" + "\n".join(tail)
+                    f"the {name} stopped (exit {proc.returncode}) {n + 1} times; its log ends:\n"
+                    + "\n".join(tail)
                 )
             self.restarts[name] = n + 1
             say(f"the {name} stopped (exit {proc.returncode}); starting it again")

@@ -188,7 +188,8 @@ def install_handlers(app: FastAPI) -> None:
         # Nobody reads this answer: the client left (or the server is stopping) and the work was given up.
         log.info("%s %s: given up: %s", request.method, request.url.path, exc or "the client left")
         return JSONResponse(
-            _body(request, "the request was given up: the client left or the server is stopping"), status_code=499
+            _body(request, "the request was given up: the client left or the server is stopping"),
+            status_code=499,
         )
 
     app.add_exception_handler(Cancelled, _gone)

@@ -33,6 +33,7 @@ from sqlalchemy.orm import DeclarativeBase, Mapped, mapped_column
 from backend.states import (
     CalibrationKind,
     CalibrationStatus,
+    FrameSource,
     FrameStatus,
     JobKind,
     JobStatus,
@@ -149,7 +150,11 @@ class Session(Base):
 
 
 class Frame(Base):
-    """One stereo pair of a session, its raw images in storage, and its stage-1 status."""
+    """One stereo pair of a session, its raw images in storage, and its stage-1 status.
+
+    A pair measured by the stream client (``source`` 'points') has no images: no keys, its
+    paths name its slot, and both checksums are the SHA-256 of the measurement item as
+    received (docs/platform.md, "Live streams"); ``crops`` lists the audit crops kept of it."""
 
     __tablename__ = "frames"
     __table_args__ = (
@@ -163,8 +168,8 @@ class Frame(Base):
     time_s: Mapped[float | None] = mapped_column(Float)
     left_path: Mapped[str] = mapped_column(String(500))
     right_path: Mapped[str] = mapped_column(String(500))
-    left_key: Mapped[str] = mapped_column(String(500))
-    right_key: Mapped[str] = mapped_column(String(500))
+    left_key: Mapped[str | None] = mapped_column(String(500), comment="null: no image kept (source points)")
+    right_key: Mapped[str | None] = mapped_column(String(500), comment="null: no image kept (source points)")
     left_sha256: Mapped[str] = mapped_column(String(64))
     right_sha256: Mapped[str] = mapped_column(String(64))
     status: Mapped[FrameStatus] = mapped_column(
@@ -172,6 +177,32 @@ class Frame(Base):
     )
     error: Mapped[str | None] = mapped_column(Text)
     n_points: Mapped[int | None] = mapped_column(Integer)
+    source: Mapped[FrameSource] = mapped_column(
+        EnumText(FrameSource, 10),
+        default=FrameSource.IMAGES,
+        server_default=FrameSource.IMAGES.value,
+        comment="images: measured by a worker; points: measured by the stream client",
+    )
+    crops: Mapped[list[Any] | None] = mapped_column(
+        comment="[{side, x, y, width, height, key, sha256}] of the audit crops sent with it"
+    )
+
+
+class LiveRevolution(Base):
+    """One revolution of a streamed session fitted alone (flapscope.pipeline.live), kept while
+    it streams and after: ``id`` grows with every fit, the live route's ``since`` cursor."""
+
+    __tablename__ = "live_revolutions"
+    __table_args__ = (
+        UniqueConstraint("session_id", "revolution", name="uq_live_revolutions_session_id_revolution"),
+    )
+
+    id: Mapped[int] = mapped_column(Integer, primary_key=True, autoincrement=True)
+    session_id: Mapped[str] = mapped_column(ForeignKey("sessions.id", ondelete="CASCADE"), index=True)
+    revolution: Mapped[int] = mapped_column(Integer)
+    data: Mapped[dict[str, Any]] = mapped_column(comment="LiveRevolution.to_dict()")
+    completed_at: Mapped[datetime] = mapped_column(comment="when its last pair was stored")
+    fitted_at: Mapped[datetime] = mapped_column(default=utcnow)
 
 
 class FramePoints(Base):

@@ -30,7 +30,16 @@ from backend.models import (
     Session,
     utcnow,
 )
-from backend.states import FrameStatus, JobKind, JobStatus, ReasonCode, Role, SessionStatus, Stage
+from backend.states import (
+    FrameSource,
+    FrameStatus,
+    JobKind,
+    JobStatus,
+    ReasonCode,
+    Role,
+    SessionStatus,
+    Stage,
+)
 
 T = TypeVar("T")
 
@@ -256,14 +265,16 @@ def revolution_done(db: DB, session_id: str, revolution: int) -> int:
 
 
 def reset_frames(db: DB, session_id: str, statuses: Iterable[FrameStatus]) -> None:
-    """Mark frames pending again and drop their stage-1 results."""
-    ids = select(Frame.id).where(Frame.session_id == session_id, Frame.status.in_(list(statuses)))
-    db.execute(delete(FramePoints).where(FramePoints.frame_id.in_(ids)))
-    db.execute(
-        update(Frame)
-        .where(Frame.session_id == session_id, Frame.status.in_(list(statuses)))
-        .values(status=FrameStatus.PENDING, error=None, n_points=None)
+    """Mark frames pending again and drop their stage-1 results; a frame the stream client
+    measured (no images) keeps its own, as it was sent: there is nothing to measure it again from."""
+    which = (
+        Frame.session_id == session_id,
+        Frame.status.in_(list(statuses)),
+        Frame.source == FrameSource.IMAGES,
     )
+    ids = select(Frame.id).where(*which)
+    db.execute(delete(FramePoints).where(FramePoints.frame_id.in_(ids)))
+    db.execute(update(Frame).where(*which).values(status=FrameStatus.PENDING, error=None, n_points=None))
 
 
 def save_frame_result(

@@ -268,3 +268,73 @@ class Health(BaseModel):
     broker: str = Field(description="the broker's kind (filesystem, redis)")
     down: list[str] = Field(default_factory=list, description="which of database, broker cannot be reached")
     detail: str | None = Field(default=None, description="what cannot be reached, in words")
+
+
+class Stage1Out(BaseModel):
+    """What a stream client builds stage 1 from (flapscope.pipeline.Measurer)."""
+
+    campaign_id: str
+    campaign: dict[str, Any] = Field(description="campaign.json as uploaded")
+    calibration: dict[str, Any] = Field(description="the solved calibration.json")
+    scene: dict[str, Any] | None = Field(
+        description="the scene prior kept with the calibration (ScenePrior.to_dict()); null only with "
+        "?scene=optional while none is measured"
+    )
+    image_width: int
+    image_height: int
+
+
+class MeasurementsAccepted(BaseModel):
+    session_id: str
+    accepted: int = Field(description="pairs new to the session")
+    replaced: int = Field(description="pairs that replaced what their slot held")
+    unchanged: int = Field(description="pairs sent again as they were: nothing changed")
+    complete: list[int] = Field(description="revolutions this batch completed: their live fit is queued")
+
+
+class LiveAzimuthOut(BaseModel):
+    blade: int
+    azimuth_index: int
+    psi_deg: float = Field(description="the blade's own azimuth")
+    tip_flap_mm: float = Field(description="the revolution's flap mode at r/R = 1")
+    station_flap_mm: float = Field(description="at the track station (station_r_over_R)")
+    beta_deg: float = Field(description="atan2(station flap, r_s - e)")
+    markers: int
+
+
+class LiveRevolutionOut(BaseModel):
+    """One revolution fitted alone (docs/platform.md, "Live streams"); ``error`` instead of the
+    values when it could not be fitted."""
+
+    revolution: int
+    seq: int = Field(description="grows with every fit: the cursor ?since= compares with")
+    frames: int
+    failed_frames: int = 0
+    completed_at: datetime = Field(description="when the revolution's last pair was stored")
+    fitted_at: datetime
+    fit_latency_s: float = Field(description="fitted_at - completed_at")
+    error: str | None = None
+    station_r_over_R: float | None = None
+    cone_deg: float | None = None
+    tilt_1c_deg: float | None = None
+    tilt_1s_deg: float | None = None
+    tilt_deg: float | None = None
+    tilt_azimuth_deg: float | None = None
+    blades: list[dict[str, float]] = Field(
+        default_factory=list, description="per blade: cone, beta_1c, beta_1s"
+    )
+    azimuths: list[LiveAzimuthOut] = Field(default_factory=list)
+    flap: list[dict[str, float]] = Field(
+        default_factory=list, description="every marker's flap: marker_id, azimuth_index, r_mm, flap_mm"
+    )
+
+
+class LiveOut(BaseModel):
+    session_id: str
+    label: str
+    open: bool
+    status: SessionStatus
+    azimuths_per_rev: int
+    cursor: int = Field(description="the last fit's seq: poll with ?since= it for what is newer")
+    waiting: str | None = Field(description="why no revolution is fitted yet, or null")
+    revolutions: list[LiveRevolutionOut] = Field(description="the last revolutions fitted, oldest first")

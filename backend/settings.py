@@ -60,11 +60,20 @@ class Settings(BaseSettings):
         default=1024 * GiB, gt=0, description="the largest resumable upload"
     )
     max_revolution: int = Field(default=1_000_000, gt=0)
+    # Live streams (POST /api/v1/sessions/{id}/measurements): a batch of measured pairs.
+    max_measurements: int = Field(default=500, gt=0, description="measured pairs one request may carry")
+    max_measurements_bytes: int = Field(default=16 * MiB, gt=0, description="one measurements body")
+    max_crop_bytes: int = Field(default=64 * 1024, gt=0, description="one audit crop, PNG as sent")
+    max_crop_pixels: int = Field(default=128 * 128, gt=0, description="one audit crop's width x height")
+    max_crops_per_frame: int = Field(default=32, gt=0, description="audit crops one pair may carry")
+    live_revolutions: int = Field(default=20, gt=0, description="revolutions GET .../live gives at most")
     # Memory bounded by settings, not by input: an image's header is read before it is decoded,
     # and one with more pixels than this is refused (16 MP: 4096 x 4096; 32 MB decoded at 16 bits).
     max_image_pixels: int = Field(default=16 * 1024 * 1024, gt=0)
     max_image_bytes: int = Field(default=64 * MiB, gt=0, description="one image file, as stored")
-    max_json_bytes: int = Field(default=32 * MiB, gt=0, description="one JSON file or body (session.json ...)")
+    max_json_bytes: int = Field(
+        default=32 * MiB, gt=0, description="one JSON file or body (session.json ...)"
+    )
     max_session_frames: int = Field(default=100_000, gt=0, description="frames one session may have")
     # Upload bodies are written here as they arrive, checked from here, and removed after.
     spool_dir: Path | None = Field(default=None, description="default var/spool")

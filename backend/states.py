@@ -46,6 +46,14 @@ class FrameStatus(StrEnum):
     FAILED = "failed"
 
 
+class FrameSource(StrEnum):
+    """Where a frame's stage 1 ran: the platform's workers on its stored images, or the stream
+    client next to the cameras (POST /api/v1/sessions/{id}/measurements: no images kept)."""
+
+    IMAGES = "images"
+    POINTS = "points"
+
+
 class CalibrationStatus(StrEnum):
     """A campaign's calibration: solved as uploaded or from its images, still to solve, or failed."""
 
@@ -127,6 +135,8 @@ class TaskName(StrEnum):
     START_SESSION = "flapscope.start_session"
     MEASURE_FRAMES = "flapscope.measure_frames"
     FIT_SESSION = "flapscope.fit_session"
+    # One revolution of a streamed session fitted alone, as soon as its last pair is measured.
+    LIVE_FIT = "flapscope.live_fit"
     # A failure that could not be recorded when it happened (the database away): recorded later.
     RECORD_FAILURE = "flapscope.record_failure"
 
@@ -134,6 +144,7 @@ class TaskName(StrEnum):
 __all__ = [
     "CalibrationKind",
     "CalibrationStatus",
+    "FrameSource",
     "FrameStatus",
     "JobKind",
     "JobStatus",

@@ -233,7 +233,10 @@ def image_size(data: bytes, check: PairCheck) -> tuple[tuple[int, int] | None, s
 
 
 def _pair_reason(
-    where: str, left: tuple[tuple[int, int] | None, str | None], right: tuple[tuple[int, int] | None, str | None], check: PairCheck
+    where: str,
+    left: tuple[tuple[int, int] | None, str | None],
+    right: tuple[tuple[int, int] | None, str | None],
+    check: PairCheck,
 ) -> str | None:
     for side, (_size, problem) in (("left", left), ("right", right)):
         if problem is not None:
@@ -289,7 +292,9 @@ def check_pairs(
             for f in futures:
                 f.cancel()
             raise
-    issues = [r for where, left, right in pairs if (r := _pair_reason(where, found[left], found[right], check))]
+    issues = [
+        r for where, left, right in pairs if (r := _pair_reason(where, found[left], found[right], check))
+    ]
     if issues:
         shown = issues[:max_issues]
         more = f" (and {len(issues) - len(shown)} more)" if len(issues) > len(shown) else ""

@@ -21,7 +21,7 @@ from sqlalchemy.exc import DBAPIError, OperationalError
 
 from backend.db import Database, TaskMessage
 from backend.errors import DB_UNAVAILABLE
-from backend.services import processing, reconcile
+from backend.services import live, processing, reconcile
 from backend.services.processing import Context, JobGone
 from backend.settings import get_settings
 from backend.states import TaskName
@@ -144,6 +144,22 @@ def measure_frames(job_id: str, frame_ids: list[str]) -> None:
 def fit_session(job_id: str, final: bool) -> None:
     """Stage 2 of a session: flap, fits and points (provisional while a stream runs)."""
     _run(processing.fit_session, job_id, final)
+
+
+class LiveTask(FlapscopeTask):
+    """A live fit: retried as the others, but its failure is logged, not the session's: the
+    live view misses that revolution, and the final fit over every frame is unaffected."""
+
+    max_retries = 2
+
+    def on_failure(self, exc: BaseException, task_id: str, args: Any, kwargs: Any, einfo: Any) -> None:
+        log.error("live fit %s of job %s failed (reference %s)", args[1:2], args[:1], task_id, exc_info=exc)
+
+
+@app.task(base=LiveTask, name=TaskName.LIVE_FIT.value)
+def live_fit(job_id: str, revolution: int, completed_at: float) -> None:
+    """One revolution of a streamed session fitted alone, for the live view."""
+    _run(live.live_fit, job_id, revolution, completed_at)
 
 
 @app.task(

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from typing import Annotated, Any
+from typing import Annotated, Any, Literal
 
 from fastapi import APIRouter, Path, Query, Request, Response, status
 
@@ -45,9 +45,10 @@ from backend.schemas import (
     ErrorOut,
     SessionCreated,
     SessionPage,
+    Stage1Out,
     StreamOpened,
 )
-from backend.services import ingest, kinds, manage, results, streaming
+from backend.services import ingest, kinds, live, manage, results, streaming
 
 router = APIRouter(prefix="/api/v1/campaigns", tags=["campaigns"])
 
@@ -65,7 +66,9 @@ async def create_campaign(request: Request, platform: PlatformDep, _token: Write
     async with zip_upload(request, platform) as upload, watch_disconnect(request) as cancel:
         created = await in_transaction(
             platform,
-            lambda db: ingest.register_campaign(db, platform.storage, platform.settings, upload.path, cancel=cancel),
+            lambda db: ingest.register_campaign(
+                db, platform.storage, platform.settings, upload.path, cancel=cancel
+            ),
         )
     return CampaignCreated(
         id=created.id,
@@ -144,13 +147,21 @@ async def create_session(
         # Decoded first in a read-only transaction (no write lock), then kept in the write one.
         await in_transaction(
             platform,
-            lambda db: ingest.check_session_upload(db, platform.settings, campaign_id, upload.path, cancel=cancel),
+            lambda db: ingest.check_session_upload(
+                db, platform.settings, campaign_id, upload.path, cancel=cancel
+            ),
             read_only=True,
         )
         created = await in_transaction(
             platform,
             lambda db: ingest.register_session(
-                db, platform.storage, platform.settings, campaign_id, upload.path, images_checked=True, cancel=cancel
+                db,
+                platform.storage,
+                platform.settings,
+                campaign_id,
+                upload.path,
+                images_checked=True,
+                cancel=cancel,
             ),
         )
     return SessionCreated(id=created.id, label=created.label, job_id=created.job_id)
@@ -203,6 +214,34 @@ async def open_stream(
         return StreamOpened(id=session.id, label=session.label)
 
     return await in_transaction(platform, work)
+
+
+@router.get(
+    "/{campaign_id}/stage1",
+    response_model=Stage1Out,
+    responses={
+        **errors(401, 404, 422),
+        409: {
+            "model": ErrorOut,
+            "description": "the calibration is not solved, or (unless ?scene=optional) the scene is not "
+            "measured yet: the client measures it from its first frames and sends it with them",
+        },
+    },
+    summary="What a stream client needs for stage 1: the campaign, its solved calibration, the scene prior",
+)
+def get_stage1(
+    campaign_id: CampaignId,
+    platform: PlatformDep,
+    _token: ReadToken,
+    scene: Annotated[
+        Literal["required", "optional"],
+        Query(description="optional: answer with scene null rather than 409 while none is measured"),
+    ] = "required",
+) -> Any:
+    with platform.database.transaction(read_only=True) as db:
+        if scene == "optional":
+            return live.stage1_parts(db, campaign_id)
+        return live.stage1_context(db, campaign_id)
 
 
 def _json(platform: Platform, campaign_id: str, kind: str) -> Any:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 from typing import Annotated, Any
 
 from fastapi import APIRouter, Path, Query, Request, Response, status
@@ -25,7 +26,7 @@ from backend.api.common import (
     zip_response,
 )
 from backend.deps import Platform, PlatformDep, QueueReady, ReadToken, WriteToken
-from backend.errors import BadUpload, UnsupportedMediaType
+from backend.errors import BadUpload, InvalidContent, UnsupportedMediaType
 from backend.result_schemas import (
     FlapFullRow,
     HubFrameOut,
@@ -40,9 +41,18 @@ from backend.result_schemas import (
     TimeLawsOut,
     TorsionOut,
 )
-from backend.schemas import FlapRow, FrameAccepted, FrameOut, JobRef, SessionOut, SessionPage
-from backend.services import kinds, manage, results, streaming
-from backend.spool import media_type, multipart_in_memory
+from backend.schemas import (
+    FlapRow,
+    FrameAccepted,
+    FrameOut,
+    JobRef,
+    LiveOut,
+    MeasurementsAccepted,
+    SessionOut,
+    SessionPage,
+)
+from backend.services import kinds, live, manage, results, streaming
+from backend.spool import media_type, multipart_in_memory, receive_body
 from backend.states import FrameStatus
 
 router = APIRouter(prefix="/api/v1/sessions", tags=["sessions"])
@@ -146,6 +156,96 @@ async def put_frame(
         replaced=accepted.replaced,
         status=accepted.status,
     )
+
+
+MEASUREMENTS_BODY: dict[str, Any] = {
+    "requestBody": {
+        "required": True,
+        "description": (
+            'a batch of measured pairs (docs/platform.md, "Live streams"): {frames: [{revolution, '
+            "azimuth_index, time_s?, points | error, crops?}], scene?}; at most FLAPSCOPE_MAX_MEASUREMENTS "
+            "pairs and FLAPSCOPE_MAX_MEASUREMENTS_BYTES bytes"
+        ),
+        "content": {"application/json": {"schema": {"type": "object", "additionalProperties": True}}},
+    }
+}
+
+
+@router.post(
+    "/{session_id}/measurements",
+    status_code=status.HTTP_202_ACCEPTED,
+    response_model=MeasurementsAccepted,
+    responses=errors(400, 401, 404, 409, 413, 415, 422, 503),
+    openapi_extra=MEASUREMENTS_BODY,
+    dependencies=[QueueReady],
+    summary="Pairs of a streamed session measured by the stream client (a pair sent again replaces its slot)",
+)
+async def post_measurements(
+    session_id: SessionId, request: Request, platform: PlatformDep, _token: WriteToken
+) -> MeasurementsAccepted:
+    if media_type(request) not in ("application/json", ""):
+        raise UnsupportedMediaType("send the measurements as application/json")
+    chunks: list[bytes] = []
+    await receive_body(
+        request,
+        platform.settings.max_measurements_bytes,
+        "the measurements",
+        "FLAPSCOPE_MAX_MEASUREMENTS_BYTES",
+        chunks.append,
+    )
+    try:
+        body = json.loads(b"".join(chunks))
+    except ValueError as exc:
+        raise InvalidContent(f"the measurements are not valid JSON: {exc}") from exc
+    accepted = await in_transaction(
+        platform,
+        lambda db: live.post_measurements(db, platform.storage, platform.settings, session_id, body),
+    )
+    return MeasurementsAccepted(
+        session_id=accepted.session_id,
+        accepted=accepted.accepted,
+        replaced=accepted.replaced,
+        unchanged=accepted.unchanged,
+        complete=accepted.complete,
+    )
+
+
+@router.get(
+    "/{session_id}/live",
+    response_model=LiveOut,
+    responses={
+        304: {"description": "nothing changed since the ETag sent in If-None-Match"},
+        **errors(401, 404, 409, 422),
+    },
+    summary="The streamed session's last revolutions, each fitted alone: tip flap, cone, tip-path-plane tilt",
+)
+def get_live(
+    session_id: SessionId,
+    request: Request,
+    response: Response,
+    platform: PlatformDep,
+    _token: ReadToken,
+    since: Annotated[
+        int, Query(ge=0, description="only fits newer than this cursor (the last answer's cursor)")
+    ] = 0,
+    revolutions: Annotated[
+        int | None,
+        Query(ge=1, description="at most this many revolutions, the last (default and cap: settings)"),
+    ] = None,
+) -> Any:
+    limit = platform.settings.live_revolutions
+    if revolutions is not None and revolutions > limit:
+        raise InvalidContent(
+            f"revolutions {revolutions}: at most {limit} (FLAPSCOPE_LIVE_REVOLUTIONS) may be asked for"
+        )
+    with platform.database.transaction(read_only=True) as db:
+        tag = live.live_tag(db, session_id)
+        if tag in [t.strip() for t in request.headers.get("if-none-match", "").split(",")]:
+            return Response(status_code=status.HTTP_304_NOT_MODIFIED, headers={"ETag": tag})
+        view = live.live_view(db, session_id, since=since, limit=revolutions or limit)
+    response.headers["ETag"] = tag
+    response.headers["Cache-Control"] = "no-cache"
+    return view
 
 
 @router.post(

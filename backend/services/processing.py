@@ -81,6 +81,18 @@ def _measurer(campaign_spec: dict[str, Any], solved: dict[str, Any], scene: dict
     return _MEASURERS[key]
 
 
+def _rig(solved: dict[str, Any]) -> Any:
+    """The stereo rig of a solved calibration (no scene needed), built once per process."""
+    from flapscope.vision.measure import StereoRig
+
+    key = ("rig", _digest(solved), "")
+    if key not in _MEASURERS:
+        _MEASURERS[key] = StereoRig.from_calibration(parse_calibration(solved, "calibration.json"))
+        while len(_MEASURERS) > 4:
+            _MEASURERS.popitem(last=False)
+    return _MEASURERS[key]
+
+
 def fail_job(ctx: Context, job_id: str, reason: str) -> None:
     """Record that a job failed, with a reason a person can act on; a reference's failure
     fails the measurement sessions waiting on it."""
@@ -375,7 +387,15 @@ def fit_session(ctx: Context, job_id: str, final: bool) -> None:
             )
         fps = [pipeline.FramePoints.from_dict(d) for d in points]
         # The stereo rig corrects the centres' perspective bias, as `flapscope process` does.
-        rig = None if solved is None or scene is None else _measurer(campaign.spec, solved, scene).rig
+        # Frames measured by a stream client may come before any scene is kept: the rig is the
+        # calibration's either way.
+        rig = (
+            None
+            if solved is None
+            else _measurer(campaign.spec, solved, scene).rig
+            if scene is not None
+            else _rig(solved)
+        )
         skipped = [pipeline.SkippedFrame(name, reason) for name, reason in failed]
         result: Any
         if session.role == Role.REFERENCE:

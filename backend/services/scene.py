@@ -33,11 +33,12 @@ def _probe_frames(db: DB, ref: Session) -> list[tuple[str, str, str, str, str]]:
     them: (name, left key, left sha, right key, right sha)."""
     from flapscope.pipeline import probe_frames
 
-    rows = repo.list_frames(db, ref.id)
+    # Frames the stream client measured have no images to measure a scene from.
+    rows = [f for f in repo.list_frames(db, ref.id) if f.left_key is not None and f.right_key is not None]
     specs = [FrameSpec(f.revolution, f.azimuth_index, f.left_path, f.right_path, f.time_s) for f in rows]
     chosen = {(f.revolution, f.azimuth_index) for f in probe_frames(specs, ref.azimuths_per_rev)}
     return [
-        (f.left_path, f.left_key, f.left_sha256, f.right_key, f.right_sha256)
+        (f.left_path, str(f.left_key), f.left_sha256, str(f.right_key), f.right_sha256)
         for f in rows
         if (f.revolution, f.azimuth_index) in chosen
     ]

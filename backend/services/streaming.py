@@ -26,6 +26,7 @@ from backend.services.textcheck import check_json_text, check_session_text
 from backend.settings import Settings
 from backend.states import (
     CalibrationStatus,
+    FrameSource,
     FrameStatus,
     JobKind,
     JobStatus,
@@ -209,11 +210,14 @@ def put_frame(
         frame = Frame(id=new_id(), session_id=session.id, revolution=revolution, azimuth_index=azimuth_index)
         db.add(frame)
     else:
-        for old in {frame.left_key, frame.right_key} - set(keys.values()):
+        # A pair measured by the stream client before has no images, perhaps crops: dropped too.
+        dropped = {k for k in (frame.left_key, frame.right_key) if k} | {c["key"] for c in frame.crops or []}
+        for old in dropped - set(keys.values()):
             on_commit(db, functools.partial(storage.delete, old))
     frame.left_path = keys["left"].rsplit("/", 1)[1]
     frame.right_path = keys["right"].rsplit("/", 1)[1]
     frame.left_key, frame.right_key = keys["left"], keys["right"]
+    frame.source, frame.crops = FrameSource.IMAGES, None
     frame.left_sha256, frame.right_sha256 = shas["left"], shas["right"]
     frame.status = FrameStatus.PENDING
     frame.error = None

@@ -31,6 +31,7 @@ TABLES = {
     "frame_points",
     "frames",
     "jobs",
+    "live_revolutions",
     "sessions",
 }
 

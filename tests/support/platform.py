@@ -90,7 +90,7 @@ def drain(api: Api, *, limit: int = 1000) -> list[str]:
     Returns the names run. Tasks queued by tasks are run too; the order is first in, first
     out, as one worker would take them from the queue.
     """
-    from backend.services import processing
+    from backend.services import live, processing
 
     ctx = processing.Context(api.platform.database, api.platform.storage, api.platform.settings)
     steps = {
@@ -98,6 +98,7 @@ def drain(api: Api, *, limit: int = 1000) -> list[str]:
         TaskName.START_SESSION: processing.start_session,
         TaskName.MEASURE_FRAMES: processing.measure_frames,
         TaskName.FIT_SESSION: processing.fit_session,
+        TaskName.LIVE_FIT: live.live_fit,
     }
     ran: list[str] = []
     while api.recorder.sent and len(ran) < limit:
