@@ -429,7 +429,7 @@ def stream(
     """Measure every pair of ``pairs`` in ``workers`` processes and post them to the session;
     close it at the end unless ``close`` is False. The report's rate counts from the first pair
     measured to the last accepted."""
-    from flapscope.pipeline import PROBE_FRAMES
+    from flapscope.pipeline.frames import PROBE_FRAMES
 
     report = StreamReport(session_id)
     _status, stage1 = client.call("GET", f"/api/v1/campaigns/{campaign_id}/stage1?scene=optional")

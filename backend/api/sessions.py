@@ -26,7 +26,7 @@ from backend.api.common import (
     zip_response,
 )
 from backend.deps import Platform, PlatformDep, QueueReady, ReadToken, WriteToken
-from backend.errors import BadUpload, InvalidContent, UnsupportedMediaType
+from backend.errors import BadUpload, InvalidContent, NotFound, UnsupportedMediaType
 from backend.result_schemas import (
     FlapFullRow,
     HubFrameOut,
@@ -208,6 +208,48 @@ async def post_measurements(
         unchanged=accepted.unchanged,
         complete=accepted.complete,
     )
+
+
+@router.get(
+    "/{session_id}/frames/{revolution}/{azimuth_index}/crops",
+    response_model=list[dict[str, Any]],
+    responses=errors(401, 404),
+    summary="The audit crops kept of one measured pair: side, x, y, width, height, sha256",
+)
+def list_crops(
+    session_id: SessionId,
+    revolution: Annotated[int, Path(ge=0, description="revolution number, from 0")],
+    azimuth_index: Annotated[int, Path(ge=0, description="azimuth index")],
+    platform: PlatformDep,
+    _token: ReadToken,
+) -> Any:
+    with platform.database.transaction(read_only=True) as db:
+        crops = live.crops_of(db, session_id, revolution, azimuth_index)
+    return [{k: v for k, v in c.items() if k != "key"} for c in crops]
+
+
+@router.get(
+    "/{session_id}/frames/{revolution}/{azimuth_index}/crops/{index}",
+    responses={200: {"content": {"image/png": {}}, "description": "the crop, PNG"}, **errors(401, 404)},
+    response_class=Response,
+    summary="One audit crop of a measured pair, PNG as sent",
+)
+def get_crop(
+    session_id: SessionId,
+    revolution: Annotated[int, Path(ge=0, description="revolution number, from 0")],
+    azimuth_index: Annotated[int, Path(ge=0, description="azimuth index")],
+    index: Annotated[int, Path(ge=0, description="the crop's place in the list, from 0")],
+    platform: PlatformDep,
+    _token: ReadToken,
+) -> Response:
+    with platform.database.transaction(read_only=True) as db:
+        crops = live.crops_of(db, session_id, revolution, azimuth_index)
+    if index >= len(crops):
+        raise NotFound(
+            f"the pair at revolution {revolution}, azimuth {azimuth_index} has {len(crops)} crop(s); no crop {index}"
+        )
+    crop = crops[index]
+    return Response(platform.storage.get(crop["key"], sha=crop["sha256"]), media_type="image/png")
 
 
 @router.get(
