@@ -220,6 +220,10 @@ def _init(stage1: dict[str, Any], synthetic: Synthetic | None, crops: bool) -> N
         _W["rig"] = SyntheticRig.from_preset(synthetic.preset, seed=synthetic.seed)
         _W["state"] = _W["rig"].state(synthetic.state)
         _W["distinct"] = synthetic.distinct
+        # Frames in memory: every distinct frame rendered before the first is measured.
+        for rev in range(synthetic.distinct):
+            for az in range(synthetic.azimuths_per_rev):
+                _images(Pair(rev, az, None))
 
 
 def _images(p: Pair) -> tuple[Any, Any]:
@@ -293,7 +297,9 @@ class StreamReport:
     complete: list[int] = field(default_factory=list)
     closed_job: str | None = None
     scene_measured_here: bool = False
-    # Per completed revolution: seconds from its last pair's measurement to its batch's acceptance.
+    # Per completed revolution: when its last pair was measured (time.monotonic()), and the
+    # seconds from then to its batch's acceptance by the server.
+    last_pair_at: dict[int, float] = field(default_factory=dict)
     posted_after_s: dict[int, float] = field(default_factory=dict)
 
     @property
@@ -481,6 +487,7 @@ def stream(
             got.add(it["azimuth_index"])
             if len(got) == n_az:
                 complete.append(it["revolution"])
+                report.last_pair_at[it["revolution"]] = time.monotonic()
             pending.append(it)
         if complete or len(pending) >= batch:
             flush(complete)

@@ -1,0 +1,189 @@
+"""Live at the rig's rate (issue 14, item 5): `flapscope stream`'s sustained pairs a second and
+the latency from a revolution's last pair to its live fit being served, against a real API
+(PostgreSQL, a private Redis) and a real Celery worker.
+
+The campaign is a preset's rig (``paper`` by default, 2048 x 2048 frames: the rate the issue
+asks for, 225 pairs/s on two cores) with its reference session rendered and uploaded (two
+revolutions, measured and fitted by the worker, which measures the scene from it). Then, in
+this run:
+
+1. baseline: stage 1 alone with the frames in memory, in the same pool of ``WORKERS``
+   processes the stream uses, nothing posted (what the machine can measure);
+2. the stream: the same frames (``distinct`` 1: one rendered revolution replayed as
+   ``REVOLUTIONS`` revolutions) measured and posted, each revolution's live fit queued when its
+   last pair is in; a poller reads GET .../live (?since= and If-None-Match, every 20 ms) and
+   notes when each revolution is first served.
+
+Printed: both rates and their ratio, and the latency's median, 95th percentile and maximum
+(issue 14's target: within 1 s). FLAPSCOPE_BENCH_STREAM_PRESET, _REVOLUTIONS and _WORKERS
+change the preset (``small``: 1024 x 1024), the revolutions streamed (default 40) and the
+processes (default 2). The machine may be shared: the load average is printed.
+"""
+
+from __future__ import annotations
+
+import json
+import multiprocessing
+import os
+import sys
+import tempfile
+import threading
+import time
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+from typing import Any
+
+import httpx
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
+
+from support.flap_tables import zip_rendered
+from support.stack import Stack, platform_env
+
+from backend.stream_client import Synthetic, _chunks, _init, measure_pairs, stream
+from backend.upload_client import Client
+from bench._platform import postgres_database, private_redis
+from bench._rates import load
+from flapscope.synth.campaign import write_campaign
+from flapscope.synth.measured import session_of
+from flapscope.synth.rig import SyntheticRig
+
+PRESET = os.environ.get("FLAPSCOPE_BENCH_STREAM_PRESET", "paper")
+REVOLUTIONS = int(os.environ.get("FLAPSCOPE_BENCH_STREAM_REVOLUTIONS", "40"))
+WORKERS = int(os.environ.get("FLAPSCOPE_BENCH_STREAM_WORKERS", "2"))
+STATE = "750rpm-col4-down"
+TARGET_RATE = 225.0
+TARGET_LATENCY_S = 1.0
+
+
+def _campaign(root: Path) -> SyntheticRig:
+    full = SyntheticRig.from_preset(PRESET, seed=0)
+    only_ref = SyntheticRig(
+        full.rig, full.rotor, full.flap, (full.reference,), seed=0, name=full.name, options=full.options
+    )
+    write_campaign(root, preset=PRESET, revolutions=2, seed=0, workers=WORKERS, rig=only_ref)
+    spec = json.loads((root / "campaign.json").read_text())
+    spec["calibration"] = "calibration.json"
+    (root / "campaign.json").write_text(json.dumps(spec))
+    return full
+
+
+def _baseline(stage1: dict[str, Any], synthetic: Synthetic) -> float:
+    """Pairs a second of stage 1 alone: the stream's pool, frames in memory, nothing posted."""
+    chunks = list(_chunks(synthetic.pairs(), 4))
+    n = sum(len(c) for c in chunks)
+    ctx = multiprocessing.get_context("spawn")
+    with ProcessPoolExecutor(
+        WORKERS, mp_context=ctx, initializer=_init, initargs=(stage1, synthetic, False)
+    ) as pool:
+        list(pool.map(len, [[]] * WORKERS))
+        t0 = time.monotonic()
+        got = sum(len(r) for r in pool.map(measure_pairs, chunks))
+        dt = time.monotonic() - t0
+    assert got == n
+    return n / dt
+
+
+class Poller(threading.Thread):
+    """Reads the live view as a browser would, noting when each revolution is first served."""
+
+    def __init__(self, stack: Stack, session_id: str) -> None:
+        super().__init__(daemon=True)
+        self.stack, self.session_id = stack, session_id
+        self.seen: dict[int, float] = {}
+        self.polls = self.not_modified = 0
+        self.stop = threading.Event()
+
+    def run(self) -> None:
+        cursor, tag = 0, ""
+        with httpx.Client(base_url=self.stack.base_url, timeout=30.0) as c:
+            while not self.stop.is_set():
+                headers = {**self.stack.auth, **({"If-None-Match": tag} if tag else {})}
+                r = c.get(
+                    f"/api/v1/sessions/{self.session_id}/live", params={"since": cursor}, headers=headers
+                )
+                now = time.monotonic()
+                self.polls += 1
+                if r.status_code == 304:
+                    self.not_modified += 1
+                elif r.status_code == 200:
+                    view = r.json()
+                    tag, cursor = r.headers.get("ETag", ""), view["cursor"]
+                    for rev in view["revolutions"]:
+                        self.seen.setdefault(rev["revolution"], now)
+                time.sleep(0.02)
+
+
+def main() -> None:
+    from flapscope.formats import write_json
+
+    with tempfile.TemporaryDirectory() as tmp, postgres_database() as pg, private_redis(Path(tmp)) as redis:
+        home = Path(tmp) / "home"
+        home.mkdir()
+        t0 = time.perf_counter()
+        rig = _campaign(Path(tmp) / "campaign")
+        print(f"{PRESET} preset: reference rendered in {time.perf_counter() - t0:.1f} s", flush=True)
+        stack = Stack(home, platform_env(home, database_url=pg, broker_url=redis)).start(concurrency=1)
+        try:
+            with stack.client() as c:
+                r = c.post(
+                    "/api/v1/campaigns",
+                    content=zip_rendered(Path(tmp) / "campaign"),
+                    headers={"Content-Type": "application/zip", **stack.auth},
+                )
+                assert r.status_code == 201, r.text
+                created = r.json()
+            stack.wait_jobs([s["job_id"] for s in created["sessions"]])
+            client = Client(stack.base_url, stack.token, backoff_s=0.2)
+            _, stage1 = client.call("GET", f"/api/v1/campaigns/{created['id']}/stage1")
+            synthetic = Synthetic.parse(
+                f"preset={PRESET},seed=0,state={STATE},revolutions={REVOLUTIONS},distinct=1"
+            )
+            base = _baseline(stage1, synthetic)
+            print(
+                f"baseline: stage 1 alone, frames in memory, {WORKERS} processes: {base:.1f} pairs/s",
+                flush=True,
+            )
+            spec = session_of(rig, rig.state(STATE)).to_dict()
+            sj = Path(tmp) / "session.json"
+            write_json(sj, spec)
+            _, opened = client.json(
+                "POST", f"/api/v1/campaigns/{created['id']}/streams", {**spec, "frames": []}
+            )
+            poller = Poller(stack, opened["id"])
+            poller.start()
+            report = stream(
+                synthetic.pairs(), client, opened["id"], created["id"], synthetic=synthetic, workers=WORKERS
+            )
+            deadline = time.monotonic() + 30
+            while len(poller.seen) < REVOLUTIONS and time.monotonic() < deadline:
+                time.sleep(0.05)
+            poller.stop.set()
+            poller.join()
+            stack.wait_jobs([report.closed_job or ""])
+            lat = np.array([poller.seen[r] - report.last_pair_at[r] for r in sorted(poller.seen)])
+            posted = np.array(list(report.posted_after_s.values()))
+            print(
+                f"stream: {report.pairs} pairs in {report.seconds:.2f} s: {report.rate:.1f} pairs/s sustained "
+                f"({report.rate / base:.2f} of the baseline; target {TARGET_RATE:.0f}), {report.batches} batches, "
+                f"{report.resent} resent, {report.failed} not measurable",
+                flush=True,
+            )
+            print(
+                f"latency, a revolution's last pair measured to its fit served ({len(lat)} of {REVOLUTIONS} "
+                f"revolutions): median {np.median(lat):.3f} s, p95 {np.percentile(lat, 95):.3f} s, max "
+                f"{lat.max():.3f} s (target {TARGET_LATENCY_S:.0f} s); of which posted (accepted) after median "
+                f"{np.median(posted):.3f} s",
+                flush=True,
+            )
+            print(
+                f"polls: {poller.polls}, {poller.not_modified} answered 304 Not Modified; load {load()}",
+                flush=True,
+            )
+        finally:
+            stack.stop()
+
+
+if __name__ == "__main__":
+    main()
