@@ -11,6 +11,7 @@ import { renderCounts, renderCsvLinks, renderFlapTable, renderQuality } from "./
 import { RotorView } from "./rotor-view.js";
 import { LawView, ModesView } from "./session-views.js";
 import { TorsionView, hasTorsionStations, normTorsion } from "./session-torsion.js";
+import { LiveView } from "./session-live.js";
 
 const POLL_MS = 2000;
 const sessionId = pathId();
@@ -21,6 +22,7 @@ const modesView = new ModesView();
 const lawView = new LawView();
 const torsionView = new TorsionView();
 const rotorView = new RotorView();
+const liveView = new LiveView(sessionId);
 
 function running(session) {
   return session.status === "pending" || session.status === "processing";
@@ -283,6 +285,7 @@ async function update() {
   }
   state.session = session;
   renderState(session, state.campaign);
+  if (session.streaming && session.role === "measurement") liveView.follow();
   const sig = await signature(session);
   if (sig !== state.signature) {
     state.signature = sig;
