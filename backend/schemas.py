@@ -289,7 +289,10 @@ class MeasurementsAccepted(BaseModel):
     accepted: int = Field(description="pairs new to the session")
     replaced: int = Field(description="pairs that replaced what their slot held")
     unchanged: int = Field(description="pairs sent again as they were: nothing changed")
-    complete: list[int] = Field(description="revolutions this batch completed: their live fit is queued")
+    complete: list[int] = Field(
+        description="revolutions this batch completed, or closed by a pair of a later revolution while a "
+        "pair of theirs is missing: their live fit is queued"
+    )
 
 
 class LiveAzimuthOut(BaseModel):
@@ -310,6 +313,7 @@ class LiveRevolutionOut(BaseModel):
     seq: int = Field(description="grows with every fit: the cursor ?since= compares with")
     frames: int
     failed_frames: int = 0
+    missing_frames: int = Field(default=0, description="pairs of the revolution never received")
     completed_at: datetime = Field(description="when the revolution's last pair was stored")
     fitted_at: datetime
     fit_latency_s: float = Field(description="fitted_at - completed_at")

@@ -480,7 +480,10 @@ def stream(
         if t0 is None:
             t0 = time.monotonic()
         complete = []
+        moved_on = False  # a pair of a later revolution: the rig moved on, so send what waits
         for it in items:
+            if pending and it["revolution"] > max(seen, default=-1):
+                moved_on = True
             report.pairs += 1
             report.failed += "error" in it
             got = seen.setdefault(it["revolution"], set())
@@ -489,7 +492,7 @@ def stream(
                 complete.append(it["revolution"])
                 report.last_pair_at[it["revolution"]] = time.monotonic()
             pending.append(it)
-        if complete or len(pending) >= batch:
+        if complete or moved_on or len(pending) >= batch:
             flush(complete)
         if poster.error is not None:
             raise poster.error

@@ -195,8 +195,8 @@ async def post_measurements(
     )
     try:
         body = json.loads(b"".join(chunks))
-    except ValueError as exc:
-        raise InvalidContent(f"the measurements are not valid JSON: {exc}") from exc
+    except (ValueError, RecursionError) as exc:
+        raise InvalidContent(f"the measurements are not valid JSON: {exc}") from None
     accepted = await in_transaction(
         platform,
         lambda db: live.post_measurements(db, platform.storage, platform.settings, session_id, body),
@@ -213,7 +213,7 @@ async def post_measurements(
 @router.get(
     "/{session_id}/frames/{revolution}/{azimuth_index}/crops",
     response_model=list[dict[str, Any]],
-    responses=errors(401, 404),
+    responses=errors(401, 404, 422),
     summary="The audit crops kept of one measured pair: side, x, y, width, height, sha256",
 )
 def list_crops(
@@ -230,7 +230,7 @@ def list_crops(
 
 @router.get(
     "/{session_id}/frames/{revolution}/{azimuth_index}/crops/{index}",
-    responses={200: {"content": {"image/png": {}}, "description": "the crop, PNG"}, **errors(401, 404)},
+    responses={200: {"content": {"image/png": {}}, "description": "the crop, PNG"}, **errors(401, 404, 422)},
     response_class=Response,
     summary="One audit crop of a measured pair, PNG as sent",
 )

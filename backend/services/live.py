@@ -34,6 +34,7 @@ from backend.errors import Conflict, InvalidContent, NotFound
 from backend.models import Frame, FramePoints, LiveRevolution, new_id, utcnow
 from backend.services.jobs import Context, JobGone
 from backend.services.streaming import _open_stream_session
+from backend.services.textcheck import check_json_text
 from backend.settings import Settings
 from backend.states import (
     CalibrationStatus,
@@ -276,6 +277,10 @@ def post_measurements(
     this batch completes. Every bad item is a 422 naming it, and nothing of the batch is kept."""
     if not isinstance(body, dict):
         raise InvalidContent("the body must be an object {frames: [...], scene?}")
+    try:
+        check_json_text(body, "the measurements")  # no NUL, no lone surrogate: the database stores them
+    except RecursionError:
+        raise InvalidContent("the measurements are nested too deep to be measurements") from None
     unknown = sorted(set(body) - {"frames", "scene"})
     if unknown:
         raise InvalidContent(
@@ -375,14 +380,32 @@ def post_measurements(
         db.execute(delete(FramePoints).where(FramePoints.frame_id.in_(changed)))
     if rows:
         db.execute(insert(FramePoints), rows)
-    complete = []
+    complete = [
+        r for r in sorted(touched) if repo.revolution_done(db, session.id, r) >= session.azimuths_per_rev
+    ]
+    # A pair of a later revolution closes the one before it when a pair of that one is missing
+    # (the acquisition dropped it): it is fitted with what it has, once (a late pair fits it again).
+    for rev in sorted(touched):
+        before = rev - 1
+        if before < 0 or before in complete or before in touched:
+            continue
+        has = db.scalar(
+            select(func.count()).where(Frame.session_id == session.id, Frame.revolution == before)
+        )
+        fitted = db.scalar(
+            select(func.count()).where(
+                LiveRevolution.session_id == session.id, LiveRevolution.revolution == before
+            )
+        )
+        short = repo.revolution_done(db, session.id, before) < session.azimuths_per_rev  # else queued already
+        if has and short and not fitted:
+            complete.append(before)
     job = repo.latest_job(db, session.id)
     now = time.time()
-    for rev in sorted(touched):
-        if repo.revolution_done(db, session.id, rev) >= session.azimuths_per_rev:
-            complete.append(rev)
-            if job is not None:
-                enqueue_after_commit(db, TaskName.LIVE_FIT, job.id, rev, now)
+    if job is not None:
+        for rev in sorted(complete):
+            enqueue_after_commit(db, TaskName.LIVE_FIT, job.id, rev, now)
+    complete.sort()
     return MeasurementsAccepted(session.id, len(items) - replaced - unchanged, replaced, unchanged, complete)
 
 
@@ -421,7 +444,9 @@ def live_fit(ctx: Context, job_id: str, revolution: int, completed_at: float) ->
         calibration = repo.get_calibration(db, job.campaign_id)
         if session is None or campaign is None or calibration is None:
             raise JobGone(f"the session of job {job_id} no longer exists")
-        if session.role != Role.MEASUREMENT or job.status != JobStatus.RUNNING or calibration.solved is None:
+        # A closed session's job may have finished its final fit before this revolution's live fit.
+        finished = job.status not in (JobStatus.RUNNING, JobStatus.SUCCEEDED)
+        if session.role != Role.MEASUREMENT or finished or calibration.solved is None:
             return
         ref = repo.reference_session(db, campaign.id)
         ref_fit = (
@@ -450,7 +475,7 @@ def live_fit(ctx: Context, job_id: str, revolution: int, completed_at: float) ->
             )
         )
         campaign_spec, solved, ref_id, ref_data = campaign.spec, calibration.solved, ref_fit.id, ref_fit.data
-        session_id = session.id
+        session_id, azimuths = session.id, session.azimuths_per_rev
     cdig, sdig = _digest(campaign_spec), _digest(solved)
     campaign_obj = _cached(("campaign", cdig), lambda: parse_campaign(campaign_spec, "campaign.json"))
     rig = _cached(
@@ -470,6 +495,7 @@ def live_fit(ctx: Context, job_id: str, revolution: int, completed_at: float) ->
             "error": str(exc),
         }
     data["failed_frames"] = int(failed or 0)
+    data["missing_frames"] = max(0, azimuths - len(points) - int(failed or 0))
     data["reference_fit"] = ref_id
     with ctx.database.transaction() as db:
         if repo.get_session(db, session_id, lock=True) is None:

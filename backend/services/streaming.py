@@ -11,15 +11,17 @@ final fit once every pair is measured.
 from __future__ import annotations
 
 import functools
+import time
 from dataclasses import dataclass
 from typing import Any
 
+from sqlalchemy import select
 from sqlalchemy.orm import Session as DB
 
 from backend import repository as repo
 from backend.db import enqueue_after_commit, on_commit, on_rollback
 from backend.errors import Conflict, InvalidContent, NotFound
-from backend.models import Frame, Job, Session, new_id, utcnow
+from backend.models import Frame, Job, LiveRevolution, Session, new_id, utcnow
 from backend.services import reference
 from backend.services.ingest import _format_error, _session_row, campaign_calibration, check_new_session
 from backend.services.textcheck import check_json_text, check_session_text
@@ -244,6 +246,20 @@ def close_stream(db: DB, session_id: str) -> Job:
         raise Conflict(f"session {session.label!r} has no frames yet; PUT some before closing it")
     job = repo.get_job(db, job.id, lock=True) or job
     session.open = False
+    # The revolutions the live view has not fitted (the last one, a pair short): fitted now.
+    fitted = select(LiveRevolution.revolution).where(LiveRevolution.session_id == session.id)
+    unfitted = db.scalars(
+        select(Frame.revolution)
+        .where(
+            Frame.session_id == session.id,
+            Frame.source == FrameSource.POINTS,
+            Frame.revolution.not_in(fitted),
+        )
+        .distinct()
+    ).all()
+    now = time.time()
+    for rev in sorted(unfitted):
+        enqueue_after_commit(db, TaskName.LIVE_FIT, job.id, int(rev), now)
     if job.stage == Stage.WAITING_REFERENCE_FRAMES:
         return job  # its frames wait for the reference's scene; then it starts, and finishes, as an upload
     job.stage = Stage.MEASURING

@@ -311,3 +311,59 @@ def test_bad_measurements_are_refused_naming_the_item(pg_stack: Stack, open_stre
         assert view["revolutions"] == [] and view["open"] is True
         r = _live(pg_stack, sid, revolutions=10_000)
         assert r.status_code == 422 and "FLAPSCOPE_LIVE_REVOLUTIONS" in r.json()["detail"]
+
+
+def test_a_folder_being_written_is_streamed_pair_by_pair(
+    pg_stack: Stack, campaign: Campaign, tmp_path: Path
+) -> None:
+    """The folder source: the reference's own frames copied in one by one (right image first, the
+    left one written in two halves) while `stream` runs in one process, END written last;
+    streamed as a measurement session they fly where the reference does: flap 0 within noise.
+    The rendered reference lacks a pair (the campaign's dropped frames): every revolution is
+    fitted live all the same, the missing pair counted."""
+    import shutil
+
+    from backend.stream_client import folder_pairs, stream
+    from backend.upload_client import Client
+
+    src = campaign.root / "sessions" / campaign.rig.reference.label
+    dst = tmp_path / "acquisition"
+    (dst / "left").mkdir(parents=True)
+    (dst / "right").mkdir()
+    names = sorted(p.name for p in (src / "left").iterdir())
+
+    def write() -> None:
+        for name in names:
+            shutil.copy(src / "right" / name, dst / "right" / name)
+            data = (src / "left" / name).read_bytes()
+            with (dst / "left" / name).open("wb") as fh:
+                fh.write(data[: len(data) // 2])
+                fh.flush()
+                time.sleep(0.02)
+                fh.write(data[len(data) // 2 :])
+        (dst / "END").write_text("")
+
+    import threading
+
+    writer = threading.Thread(target=write)
+    spec = session_of(campaign.rig, campaign.rig.state(STATE)).to_dict()
+    spec["label"] = "folder-stream"
+    with pg_stack.client() as c:
+        r = c.post(f"/api/v1/campaigns/{campaign.id}/streams", json=spec, headers=pg_stack.auth)
+        assert r.status_code == 201, r.text
+        sid = r.json()["id"]
+    writer.start()
+    client = Client(pg_stack.base_url, pg_stack.token, backoff_s=0.2)
+    report = stream(folder_pairs(dst, idle_s=30.0, settle_s=0.1), client, sid, campaign.id, workers=1)
+    writer.join()
+    assert (report.pairs, report.failed) == (len(names), 0)
+    # The campaign drops a pair now and then (synth drop_rate): its revolution is fitted with
+    # what it has once a later revolution's pair arrives, or when the session is closed.
+    pg_stack.wait_jobs([report.closed_job or ""])
+    view = _poll(pg_stack, sid, REF_REVS)
+    n_az = campaign.rig.rotor.azimuths_per_rev
+    assert sum(r["missing_frames"] for r in view["revolutions"]) == REF_REVS * n_az - len(names)
+    for live in view["revolutions"]:
+        assert live.get("error") is None, live
+        flap = [a["station_flap_mm"] for a in live["azimuths"]]
+        assert max(map(abs, flap)) < STATION_MM, flap
