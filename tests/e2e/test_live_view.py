@@ -2,8 +2,9 @@
 the e2e campaign's 750rpm-col4-up frames from their folder (the acquisition layout, every file
 complete) and posts them to a new open stream while its page is open; without a reload the
 page draws each revolution fitted alone as the API serves it (the tip-flap traces are the
-API's tip flap of the first marked blade, the cone trace its cones), then says the stream is
-closed once it is."""
+API's tip flap of the first marked blade, the cone trace its cones). Closed, the last
+revolution (a pair short: the campaign drops a pair now and then) is fitted and drawn too,
+and the page says the stream is closed."""
 
 from __future__ import annotations
 
@@ -41,17 +42,30 @@ def test_the_live_view_draws_each_revolution_as_it_is_fitted(page: Any, platform
     report = stream(pairs, client, sid, platform.campaign_id, workers=1, close=False)
     assert report.pairs == len(spec["frames"]) and report.failed == 0
 
-    try:
-        page.page.wait_for_function(
-            "(n) => Number(document.getElementById('live-section').dataset.revolutions) >= n",
-            arg=revolutions,
-            timeout=120_000,
-        )
-    except Exception as exc:
-        view = platform.get(f"/api/v1/sessions/{sid}/live")
-        status = page.page.text_content("#live-status")
-        raise AssertionError(f"{status!r}; the API: {json.dumps(view)[:3000]}\n{platform.stack.tails()}") from exc
+    def wait_revolutions(n: int) -> None:
+        try:
+            page.page.wait_for_function(
+                "(n) => Number(document.getElementById('live-section').dataset.revolutions) >= n",
+                arg=n,
+                timeout=120_000,
+            )
+        except Exception as exc:
+            view = platform.get(f"/api/v1/sessions/{sid}/live")
+            status = page.page.text_content("#live-status")
+            raise AssertionError(f"{status!r}; the API: {json.dumps(view)[:2000]}") from exc
+
+    # While it streams: the first revolution drawn (the last may wait for the close, a pair short).
+    wait_revolutions(1)
     page.wait_plotted("live-tip-plot")
+    assert "closed" not in page.page.text_content("#live-status")
+    r = httpx.post(
+        f"{platform.base_url}/api/v1/sessions/{sid}/close", headers=platform.stack.auth, timeout=60.0
+    )
+    assert r.status_code == 202
+    wait_revolutions(revolutions)
+    page.page.wait_for_function(
+        "() => document.getElementById('live-status').textContent.includes('closed')", timeout=60_000
+    )
     view = platform.get(f"/api/v1/sessions/{sid}/live")
     assert [r["revolution"] for r in view["revolutions"]] == list(range(revolutions))
     for r in view["revolutions"]:
@@ -65,12 +79,4 @@ def test_the_live_view_draws_each_revolution_as_it_is_fitted(page: Any, platform
     )
     assert f"Revolution {revolutions - 1}: cone" in page.page.text_content("#live-status")
     page.screenshot("session-live-view")
-
-    r = httpx.post(
-        f"{platform.base_url}/api/v1/sessions/{sid}/close", headers=platform.stack.auth, timeout=60.0
-    )
-    assert r.status_code == 202
-    page.page.wait_for_function(
-        "() => document.getElementById('live-status').textContent.includes('closed')", timeout=30_000
-    )
     assert page.errors == []
