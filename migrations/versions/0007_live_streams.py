@@ -65,7 +65,10 @@ def upgrade() -> None:
         sa.Column("revolution", sa.Integer(), nullable=False),
         sa.Column("data", sa.JSON(), nullable=False, comment="LiveRevolution.to_dict()"),
         sa.Column(
-            "completed_at", sa.DateTime(timezone=True), nullable=False, comment="when its last pair was stored"
+            "completed_at",
+            sa.DateTime(timezone=True),
+            nullable=False,
+            comment="when its last pair was stored",
         ),
         sa.Column("fitted_at", sa.DateTime(timezone=True), nullable=False),
         sa.ForeignKeyConstraint(
