@@ -146,6 +146,56 @@ class LiveRevolution:
         )
 
 
+_SHAPES = {
+    "uv_left": (2,),
+    "uv_right": (2,),
+    "xyz_rig_mm": (3,),
+    "residual_px": (),
+    "cov_mm2": (3, 3),
+    "sigma_px": (2,),
+}
+
+
+def parse_points(data: Any, *, revolution: int, azimuth_index: int, where: str) -> FramePoints:
+    """A frame's stage-1 result as a stream client sends it (``FramePoints.to_dict()`` without
+    the slot: the keys of :meth:`FrameMeasurement.to_dict`), checked: every array of the same
+    number of points, of its shape, finite. ValueError naming ``where`` and the field."""
+    if not isinstance(data, Mapping):
+        raise ValueError(f"{where}: points: must be an object (FramePoints.to_dict() of the pair)")
+    missing = [k for k in _SHAPES if k not in data]
+    if missing:
+        raise ValueError(f"{where}: points: lacks {', '.join(repr(k) for k in missing)}")
+    xyz = data["xyz_rig_mm"]
+    if not isinstance(xyz, list):
+        raise ValueError(f"{where}: points.xyz_rig_mm: must be a list of [x, y, z] (mm)")
+    n = len(xyz)
+    optional = {k: _SHAPES["cov_mm2"] for k in ("cov_calib_mm2",) if data.get(k) is not None}
+    for key, shape in {**_SHAPES, **optional}.items():
+        try:
+            a = np.asarray(data[key], dtype=np.float64)
+        except (TypeError, ValueError):
+            raise ValueError(f"{where}: points.{key}: must be numbers") from None
+        if a.shape != (n, *shape):
+            want = " x ".join(str(d) for d in (n, *shape))
+            raise ValueError(
+                f"{where}: points.{key}: has shape {' x '.join(map(str, a.shape)) or 'scalar'}, not {want} "
+                f"({n} point(s) in xyz_rig_mm)"
+            )
+        if not np.isfinite(a).all():
+            raise ValueError(f"{where}: points.{key}: has a value that is not a finite number")
+    group = data.get("group")
+    if group is not None and (
+        not isinstance(group, list) or len(group) != n or not all(isinstance(g, int) for g in group)
+    ):
+        raise ValueError(f"{where}: points.group: must be {n} integer(s), one a point")
+    rejected = data.get("rejected", {})
+    if not isinstance(rejected, Mapping) or not all(
+        isinstance(v, int) and not isinstance(v, bool) and v >= 0 for v in rejected.values()
+    ):
+        raise ValueError(f"{where}: points.rejected: must map a reason to a count (an integer >= 0)")
+    return FramePoints.from_dict({**data, "revolution": revolution, "azimuth_index": azimuth_index})
+
+
 def _opt(v: Any) -> float | None:
     return None if v is None else float(v)
 
@@ -274,4 +324,4 @@ def live_revolution(
     )
 
 
-__all__ = ["LIVE_FORMAT", "LiveAzimuth", "LiveRevolution", "live_revolution"]
+__all__ = ["LIVE_FORMAT", "LiveAzimuth", "LiveRevolution", "live_revolution", "parse_points"]

@@ -60,13 +60,16 @@ export class LiveView {
 
     const shown = fitted.slice(-SHOWN);
     const tip = shown.map((r, i) => {
-      const az = [...r.azimuths].sort((a, b) => a.psi_deg - b.psi_deg);
+      // The first marked blade, at its own azimuths (each blade is in the cone and tilt plot).
+      const blade = Math.min(...r.azimuths.map((a) => a.blade));
+      const az = r.azimuths.filter((a) => a.blade === blade).sort((a, b) => a.psi_deg - b.psi_deg);
       const newestTrace = i === shown.length - 1;
       return {
         x: az.map((a) => ((a.psi_deg % 360) + 360) % 360),
         y: az.map((a) => a.tip_flap_mm),
         mode: "lines+markers",
         name: `revolution ${r.revolution}`,
+        meta: `revolution ${r.revolution}`,
         line: { color: COLOURS[r.revolution % COLOURS.length], width: newestTrace ? 3 : 1.5 },
         opacity: newestTrace ? 1 : 0.55,
         hovertemplate: "azimuth %{x:.1f} deg<br>tip flap %{y:.2f} mm<extra>" + `revolution ${r.revolution}</extra>`,
@@ -79,7 +82,7 @@ export class LiveView {
 
     const x = fitted.map((r) => r.revolution);
     await draw("live-tpp-plot", [
-      { x, y: fitted.map((r) => r.cone_deg), mode: "lines+markers", name: "cone", line: { color: COLOURS[0] } },
+      { x, y: fitted.map((r) => r.cone_deg), mode: "lines+markers", name: "cone", meta: "cone", line: { color: COLOURS[0] } },
       { x, y: fitted.map((r) => r.tilt_1c_deg), mode: "lines+markers", name: "tilt 1c", line: { color: COLOURS[1] } },
       { x, y: fitted.map((r) => r.tilt_1s_deg), mode: "lines+markers", name: "tilt 1s", line: { color: COLOURS[2] } },
     ], {
