@@ -257,6 +257,21 @@ def _crop_list(left: Any, right: Any, points: dict[str, Any]) -> list[dict[str, 
     return out
 
 
+def _ready(_: int) -> int:
+    """A worker's pid once its initializer has run (the pause keeps one worker from answering all)."""
+    time.sleep(0.05)
+    return os.getpid()
+
+
+def warm_up(pool: ProcessPoolExecutor, workers: int, *, timeout_s: float = 600.0) -> None:
+    """Return once every one of the pool's ``workers`` processes is built (its Measurer, its
+    synthetic frames rendered), so that a rate counts stage 1 only."""
+    pids: set[int] = set()
+    deadline = time.monotonic() + timeout_s
+    while len(pids) < workers and time.monotonic() < deadline:
+        pids.update(pool.map(_ready, range(2 * workers)))
+
+
 def measure_pairs(pairs: list[Pair]) -> list[dict[str, Any]]:
     """Stage 1 of a chunk of pairs in a worker: each one's item for the measurements route."""
     from flapscope.formats.images import ImageError
@@ -376,11 +391,13 @@ class Poster(threading.Thread):
 # The stream ------------------------------------------------------------------------------
 
 
-def _chunks(pairs: Iterator[Pair], size: int) -> Iterator[list[Pair]]:
+def _chunks(pairs: Iterator[Pair], size: int, azimuths: int) -> Iterator[list[Pair]]:
+    """Chunks of ``size`` pairs for the workers, each revolution's last azimuth ending one (so
+    that a revolution is complete, and sent, as soon as its last pair is measured)."""
     chunk: list[Pair] = []
     for p in pairs:
         chunk.append(p)
-        if len(chunk) >= size or p.azimuth_index == 0:
+        if len(chunk) >= size or p.azimuth_index == azimuths - 1:
             yield chunk
             chunk = []
     if chunk:
@@ -507,14 +524,14 @@ def stream(
     try:
         if workers <= 1:
             _init(*init)
-            for chunk in _chunks(all_pairs(), chunk_size):
+            for chunk in _chunks(all_pairs(), chunk_size, n_az):
                 take(measure_pairs(chunk))
         else:
             ctx = multiprocessing.get_context("spawn")
             with ProcessPoolExecutor(workers, mp_context=ctx, initializer=_init, initargs=init) as pool:
-                list(pool.map(len, [[]] * workers))  # every worker built before the clock starts
+                warm_up(pool, workers)  # every worker built before the clock starts
                 futures: list[Any] = []
-                for chunk in _chunks(all_pairs(), chunk_size):
+                for chunk in _chunks(all_pairs(), chunk_size, n_az):
                     futures.append(pool.submit(measure_pairs, chunk))
                     while futures and (futures[0].done() or len(futures) > 4 * workers):
                         take(futures.pop(0).result())

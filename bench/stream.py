@@ -11,7 +11,7 @@ this run:
    processes the stream uses, nothing posted (what the machine can measure);
 2. the stream: the same frames (``distinct`` 1: one rendered revolution replayed as
    ``REVOLUTIONS`` revolutions) measured and posted, each revolution's live fit queued when its
-   last pair is in; a poller reads GET .../live (?since= and If-None-Match, every 20 ms) and
+   last pair is in; a poller reads GET .../live (?since= and If-None-Match, every 0.1 s) and
    notes when each revolution is first served.
 
 Printed: both rates and their ratio, and the latency's median, 95th percentile and maximum
@@ -41,7 +41,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 from support.flap_tables import zip_rendered
 from support.stack import Stack, platform_env
 
-from backend.stream_client import Synthetic, _chunks, _init, measure_pairs, stream
+from backend.stream_client import Synthetic, _chunks, _init, measure_pairs, stream, warm_up
 from backend.upload_client import Client
 from bench._platform import postgres_database, private_redis
 from bench._rates import load
@@ -54,6 +54,7 @@ REVOLUTIONS = int(os.environ.get("FLAPSCOPE_BENCH_STREAM_REVOLUTIONS", "40"))
 WORKERS = int(os.environ.get("FLAPSCOPE_BENCH_STREAM_WORKERS", "2"))
 STATE = "750rpm-col4-down"
 TARGET_RATE = 225.0
+POLL_S = 0.1  # the poller's pause: latencies are to within it (a browser's page polls every 0.5 s)
 TARGET_LATENCY_S = 1.0
 
 
@@ -71,13 +72,13 @@ def _campaign(root: Path) -> SyntheticRig:
 
 def _baseline(stage1: dict[str, Any], synthetic: Synthetic) -> float:
     """Pairs a second of stage 1 alone: the stream's pool, frames in memory, nothing posted."""
-    chunks = list(_chunks(synthetic.pairs(), 4))
+    chunks = list(_chunks(synthetic.pairs(), 4, synthetic.azimuths_per_rev))
     n = sum(len(c) for c in chunks)
     ctx = multiprocessing.get_context("spawn")
     with ProcessPoolExecutor(
         WORKERS, mp_context=ctx, initializer=_init, initargs=(stage1, synthetic, False)
     ) as pool:
-        list(pool.map(len, [[]] * WORKERS))
+        warm_up(pool, WORKERS)
         t0 = time.monotonic()
         got = sum(len(r) for r in pool.map(measure_pairs, chunks))
         dt = time.monotonic() - t0
@@ -112,7 +113,7 @@ class Poller(threading.Thread):
                     tag, cursor = r.headers.get("ETag", ""), view["cursor"]
                     for rev in view["revolutions"]:
                         self.seen.setdefault(rev["revolution"], now)
-                time.sleep(0.02)
+                time.sleep(POLL_S)
 
 
 def main() -> None:
