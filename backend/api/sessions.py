@@ -158,6 +158,8 @@ async def put_frame(
     )
 
 
+INT32_MAX = 2**31 - 1  # the database's integers: a larger number is a 422, not a query that fails
+
 MEASUREMENTS_BODY: dict[str, Any] = {
     "requestBody": {
         "required": True,
@@ -218,8 +220,8 @@ async def post_measurements(
 )
 def list_crops(
     session_id: SessionId,
-    revolution: Annotated[int, Path(ge=0, description="revolution number, from 0")],
-    azimuth_index: Annotated[int, Path(ge=0, description="azimuth index")],
+    revolution: Annotated[int, Path(ge=0, le=INT32_MAX, description="revolution number, from 0")],
+    azimuth_index: Annotated[int, Path(ge=0, le=INT32_MAX, description="azimuth index")],
     platform: PlatformDep,
     _token: ReadToken,
 ) -> Any:
@@ -236,9 +238,9 @@ def list_crops(
 )
 def get_crop(
     session_id: SessionId,
-    revolution: Annotated[int, Path(ge=0, description="revolution number, from 0")],
-    azimuth_index: Annotated[int, Path(ge=0, description="azimuth index")],
-    index: Annotated[int, Path(ge=0, description="the crop's place in the list, from 0")],
+    revolution: Annotated[int, Path(ge=0, le=INT32_MAX, description="revolution number, from 0")],
+    azimuth_index: Annotated[int, Path(ge=0, le=INT32_MAX, description="azimuth index")],
+    index: Annotated[int, Path(ge=0, le=INT32_MAX, description="the crop's place in the list, from 0")],
     platform: PlatformDep,
     _token: ReadToken,
 ) -> Response:
@@ -268,7 +270,8 @@ def get_live(
     platform: PlatformDep,
     _token: ReadToken,
     since: Annotated[
-        int, Query(ge=0, description="only fits newer than this cursor (the last answer's cursor)")
+        int,
+        Query(ge=0, le=INT32_MAX, description="only fits newer than this cursor (the last answer's cursor)"),
     ] = 0,
     revolutions: Annotated[
         int | None,
