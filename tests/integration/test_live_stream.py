@@ -18,7 +18,8 @@ mean of the reference's rendered frames):
 - the final fit's tip-path-plane cone within 0.01 deg of the truth over the three revolutions
   (test_rotor_truth's bound), and the live cones' mean within 0.01 deg of it.
 
-Refusals on the same stack: a bad item is a 422 naming it (and nothing of its batch is kept),
+The folder source (a folder written pair by pair, a pair dropped by the campaign) and a link
+cut mid-batch (every pair kept once) on the same stack. Refusals there too: a bad item is a 422 naming it (and nothing of its batch is kept),
 too many pairs a 422 naming the limit, a closed session a 409, a batch sent again changes
 nothing.
 """
@@ -367,3 +368,53 @@ def test_a_folder_being_written_is_streamed_pair_by_pair(
         assert live.get("error") is None, live
         flap = [a["station_flap_mm"] for a in live["azimuths"]]
         assert max(map(abs, flap)) < STATION_MM, flap
+
+
+def test_a_dropped_link_loses_and_duplicates_no_pair(pg_stack: Stack, campaign: Campaign) -> None:
+    """The link to the API is cut in the middle of a batch (every connection reset, nothing
+    listening) and comes back a second later: the batch is sent again, the same bytes, until it
+    is accepted; the session holds every pair once, each revolution fitted live."""
+    import threading
+    from urllib.parse import urlparse
+
+    from support.tcp_proxy import TcpProxy
+
+    from backend.stream_client import Synthetic, stream
+    from backend.upload_client import Client
+
+    api = urlparse(pg_stack.base_url)
+    proxy = TcpProxy((api.hostname or "127.0.0.1", int(api.port or 80))).start(cut_after=150_000)
+
+    def restore() -> None:
+        proxy.was_cut.wait(120)
+        time.sleep(1.0)
+        proxy.start()
+
+    spec = session_of(campaign.rig, campaign.rig.state(STATE)).to_dict()
+    spec["label"] = "dropped-link"
+    with pg_stack.client() as c:
+        r = c.post(f"/api/v1/campaigns/{campaign.id}/streams", json=spec, headers=pg_stack.auth)
+        assert r.status_code == 201, r.text
+        sid = r.json()["id"]
+    synthetic = Synthetic.parse(f"preset=small,seed=0,state={STATE},revolutions={REVS}")
+    fixer = threading.Thread(target=restore)
+    fixer.start()
+    try:
+        client = Client(proxy.url, pg_stack.token, backoff_s=0.2)
+        report = stream(
+            synthetic.pairs(), client, sid, campaign.id, synthetic=synthetic, workers=1, close=False
+        )
+    finally:
+        fixer.join()
+        proxy.stop()
+    assert proxy.was_cut.is_set()
+    assert report.resent >= 1, report
+    assert (report.pairs, report.failed) == (REVS * 18, 0)
+    with pg_stack.client() as c:
+        frames = c.get(f"/api/v1/sessions/{sid}/frames", headers=pg_stack.auth).json()
+    assert sorted((f["revolution"], f["azimuth_index"]) for f in frames) == [
+        (r, a) for r in range(REVS) for a in range(18)
+    ]
+    view = _poll(pg_stack, sid, REVS)
+    assert [r["revolution"] for r in view["revolutions"]] == list(range(REVS))
+    assert all(r.get("error") is None and r["missing_frames"] == 0 for r in view["revolutions"])
