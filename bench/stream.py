@@ -18,6 +18,11 @@ Printed: both rates and their ratio, and the latency's median, 95th percentile a
 (issue 14's target: within 1 s). FLAPSCOPE_BENCH_STREAM_PRESET, _REVOLUTIONS and _WORKERS
 change the preset (``small``: 1024 x 1024), the revolutions streamed (default 40) and the
 processes (default 2). The machine may be shared: the load average is printed.
+
+Measured here (paper preset, 2 cores shared with another full test suite, load 7): stage 1
+alone 98.9 pairs/s; the stream 62.0 pairs/s sustained (0.63 of it: the API, PostgreSQL, Redis
+and the worker's live fits share the same two cores); latency median 0.61 s, p95 1.20 s,
+max 1.38 s, of which the batch's acceptance 0.15 s (median).
 """
 
 from __future__ import annotations
