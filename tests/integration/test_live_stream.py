@@ -418,3 +418,71 @@ def test_a_dropped_link_loses_and_duplicates_no_pair(pg_stack: Stack, campaign: 
     view = _poll(pg_stack, sid, REVS)
     assert [r["revolution"] for r in view["revolutions"]] == list(range(REVS))
     assert all(r.get("error") is None and r["missing_frames"] == 0 for r in view["revolutions"])
+
+
+def test_a_campaign_without_a_scene_gets_the_clients(
+    pg_stack: Stack, campaign: Campaign, tmp_path: Path
+) -> None:
+    """A campaign uploaded with no session has no scene: stage1 is a 409 saying so, the stream
+    client measures it from its first pairs and sends it with its first batch, the server keeps
+    it; a reference session streamed so is fitted as an uploaded one is (its hub frame)."""
+    import io
+    import zipfile
+
+    buf = io.BytesIO()
+    with zipfile.ZipFile(buf, "w") as zf:
+        spec = json.loads((campaign.root / "campaign.json").read_text())
+        spec["name"] = "no-scene"
+        zf.writestr("campaign.json", json.dumps(spec))
+        zf.write(campaign.root / "calibration.json", "calibration.json")
+    with pg_stack.client() as c:
+        r = c.post(
+            "/api/v1/campaigns",
+            content=buf.getvalue(),
+            headers={"Content-Type": "application/zip", **pg_stack.auth},
+        )
+        assert r.status_code == 201, r.text
+        cid = r.json()["id"]
+        r = c.get(f"/api/v1/campaigns/{cid}/stage1", headers=pg_stack.auth)
+        assert r.status_code == 409 and "scene" in r.json()["detail"], r.text
+    ref = campaign.rig.reference
+    sj = tmp_path / "session.json"
+    sj.write_text(json.dumps({**session_of(campaign.rig, ref).to_dict(), "campaign": "no-scene"}))
+    r = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "flapscope.cli",
+            "stream",
+            f"synthetic:preset=small,seed=0,state={ref.label},revolutions=1",
+            "--server",
+            pg_stack.base_url,
+            "--token",
+            pg_stack.token,
+            "--campaign",
+            cid,
+            "--session-json",
+            str(sj),
+            "--workers",
+            "1",
+            "--json",
+            "--quiet",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+    assert r.returncode == 0, r.stderr
+    report = json.loads(r.stdout.strip().splitlines()[-1])
+    assert report["scene_measured_here"] is True and report["pairs"] == 18
+    pg_stack.wait_jobs([report["closed_job"]])
+    with pg_stack.client() as c:
+        stage1 = c.get(f"/api/v1/campaigns/{cid}/stage1", headers=pg_stack.auth)
+        assert stage1.status_code == 200 and stage1.json()["scene"], stage1.text
+        s = c.get(f"/api/v1/sessions/{report['session_id']}", headers=pg_stack.auth).json()
+        assert s["status"] == "succeeded", s
+        hub = c.get(f"/api/v1/sessions/{report['session_id']}/hub_residuals", headers=pg_stack.auth)
+        assert hub.status_code == 200, hub.text
+        live = c.get(f"/api/v1/sessions/{report['session_id']}/live", headers=pg_stack.auth).json()
+        assert live["revolutions"] == [] and "reference" in live["waiting"]
+        c.delete(f"/api/v1/campaigns/{cid}", headers=pg_stack.auth)
