@@ -24,8 +24,12 @@ lint: venv
 	$(BIN)/ruff check flapscope backend workers tests bench migrations
 	$(BIN)/mypy flapscope
 
+# The suite in TEST_WORKERS processes (pytest-xdist; tests/conftest.py groups the ones that share
+# a platform or a rendered campaign); TEST_WORKERS=0 runs it in this one.
+TEST_WORKERS ?= 2
+
 test: lint
-	$(BIN)/python -m pytest
+	$(BIN)/python -m pytest -n $(TEST_WORKERS) --dist loadgroup
 
 bench: venv
 	$(BIN)/python -m bench
