@@ -9,6 +9,7 @@ and the page says the stream is closed."""
 from __future__ import annotations
 
 import json
+import time
 from typing import Any
 
 import httpx
@@ -80,3 +81,10 @@ def test_the_live_view_draws_each_revolution_as_it_is_fitted(page: Any, platform
     assert f"Revolution {revolutions - 1}: cone" in page.page.text_content("#live-status")
     page.screenshot("session-live-view")
     assert page.errors == []
+    # Closed, the session is processed whole as an uploaded one is: it ends succeeded (and the
+    # campaign's other pages, tested next, see no session of it still processing).
+    deadline = time.monotonic() + 180.0
+    while (status := platform.get(f"/api/v1/sessions/{sid}")["status"]) not in ("succeeded", "failed"):
+        assert time.monotonic() < deadline, f"the closed stream is still {status!r} after 180 s"
+        time.sleep(0.5)
+    assert status == "succeeded"
