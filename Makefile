@@ -24,12 +24,16 @@ lint: venv
 	$(BIN)/ruff check flapscope backend workers tests bench migrations
 	$(BIN)/mypy flapscope
 
-# The suite in TEST_WORKERS processes (pytest-xdist; tests/conftest.py groups the ones that share
-# a platform or a rendered campaign); TEST_WORKERS=0 runs it in this one.
-TEST_WORKERS ?= 2
+# The suite in this one process by default. TEST_WORKERS=2 spreads it over two (pytest-xdist;
+# tests/conftest.py groups the tests that share a platform or a rendered campaign), but on two
+# cores it is no faster: the tests run their own API, workers and pools, and each process
+# renders its own session fixtures (measured: 1314 s on two against 1415 s on one, and the
+# two-process run reported 906 of its 1028 tests, so it is not the default until that is
+# understood).
+TEST_WORKERS ?= 0
 
 test: lint
-	$(BIN)/python -m pytest -n $(TEST_WORKERS) --dist loadgroup
+	$(BIN)/python -m pytest $(if $(filter 0,$(TEST_WORKERS)),,-n $(TEST_WORKERS) --dist loadgroup)
 
 bench: venv
 	$(BIN)/python -m bench
