@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import gc
 import sys
 from typing import TYPE_CHECKING, Any
 
@@ -39,6 +40,10 @@ def _serve(args: argparse.Namespace) -> int:
             timeout_graceful_shutdown=5,
         )
     )
+    # What start-up made (modules, the app, the settings) lives as long as the server: out of
+    # the collector's sight, a full collection under load scans only what requests made.
+    gc.collect()
+    gc.freeze()
     server.run()
     return 0
 

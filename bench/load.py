@@ -16,6 +16,11 @@ Each round runs while one session of the campaign is being processed (its upload
 started just before the round and timed). FLAPSCOPE_BENCH_READERS (default 50) and
 FLAPSCOPE_BENCH_LOAD_S (default 20, seconds a round) change the load. Issue 11's target: p99
 under 200 ms for every route with 50 readers, on this 2-core machine, while a session processes.
+
+Measured here, quiet, FLAPSCOPE_BENCH_LOAD_S=10 (two runs): baseline 98-103 requests/s, p99
+0.9-1.2 s on the API's routes; plain 1342-1495/s, p99 76-151 ms on every route; revalidated
+1335-1613/s, p99 43-125 ms; target met. Before `flapscope serve` froze start-up's objects out
+of the collector (gc.freeze), plain and revalidated missed it on two routes (p99 202-233 ms).
 """
 
 from __future__ import annotations

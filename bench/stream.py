@@ -19,10 +19,13 @@ Printed: both rates and their ratio, and the latency's median, 95th percentile a
 change the preset (``small``: 1024 x 1024), the revolutions streamed (default 40) and the
 processes (default 2). The machine may be shared: the load average is printed.
 
-Measured here (paper preset, 2 cores shared with another full test suite, load 7): stage 1
-alone 98.9 pairs/s; the stream 62.0 pairs/s sustained (0.63 of it: the API, PostgreSQL, Redis
-and the worker's live fits share the same two cores); latency median 0.61 s, p95 1.20 s,
-max 1.38 s, of which the batch's acceptance 0.15 s (median).
+Measured here (paper preset, 40 revolutions), the machine quiet (load 1.1): stage 1 alone
+222.6 pairs/s (the rig's 225 on two cores, frames in memory); the stream 97.7 pairs/s
+sustained (0.44 of it: the API, PostgreSQL, Redis and the worker's live fits share the same two
+cores, where at a rig they run on another machine); latency median 1.36 s, p95 1.80 s, max
+1.84 s (the fits queue behind a stream of one revolution every 0.18 s), of which the batch's
+acceptance 0.10 s (median). Under another full test suite (load 7): stage 1 alone 98.9
+pairs/s, the stream 62.0, latency median 0.61 s, p95 1.20 s.
 """
 
 from __future__ import annotations
