@@ -56,20 +56,25 @@ class _Leader:
     done: asyncio.Future[_Answer | None] = field(default_factory=lambda: asyncio.get_running_loop().create_future())
 
 
-def _etag(headers: list[tuple[bytes, bytes]], body: bytes) -> tuple[list[tuple[bytes, bytes]], bytes]:
-    for k, v in headers:
-        if k.lower() == b"etag":
-            return headers, v
-    tag = b'W/"' + hashlib.blake2b(body, digest_size=12).hexdigest().encode() + b'"'
-    return [*headers, (b"etag", tag)], tag
+def _tagged(headers: list[tuple[bytes, bytes]], body: bytes) -> list[tuple[bytes, bytes]]:
+    """The headers with an ETag (the route's own, else a hash of the body) and Cache-Control
+    (the route's own, else ``no-cache``)."""
+    names = {k.lower() for k, _ in headers}
+    out = list(headers)
+    if b"etag" not in names:
+        out.append((b"etag", b'W/"' + hashlib.blake2b(body, digest_size=12).hexdigest().encode() + b'"'))
+    if b"cache-control" not in names:
+        out.append((b"cache-control", b"no-cache"))
+    return out
 
 
-def _matches(if_none_match: bytes, tag: bytes) -> bool:
+def etag_matches(if_none_match: bytes | str, tag: bytes | str) -> bool:
     """RFC 9110's weak comparison: ``*`` or any listed tag with the same opaque part."""
-    if if_none_match.strip() == b"*":
+    inm = if_none_match.encode() if isinstance(if_none_match, str) else if_none_match
+    want = (tag.encode() if isinstance(tag, str) else tag).removeprefix(b"W/")
+    if inm.strip() == b"*":
         return True
-    want = tag.removeprefix(b"W/")
-    return any(t.strip().removeprefix(b"W/") == want for t in if_none_match.split(b","))
+    return any(t.strip().removeprefix(b"W/") == want for t in inm.split(b","))
 
 
 class ReadShareMiddleware:
@@ -147,8 +152,7 @@ class ReadShareMiddleware:
             if not streaming and start is not None:
                 answer = _Answer(int(start["status"]), list(start.get("headers", [])), b"".join(chunks))
                 if answer.status == 200:
-                    answer.headers, _ = _etag(answer.headers, answer.body)
-                    answer.headers.append((b"cache-control", b"no-cache"))
+                    answer.headers = _tagged(answer.headers, answer.body)
         finally:
             self._release(key, leader, answer if answer is not None and answer.status == 200 else None)
         if answer is not None:
@@ -164,7 +168,7 @@ class ReadShareMiddleware:
 async def _send(send: Send, answer: _Answer, if_none_match: bytes | None) -> None:
     if answer.status == 200 and if_none_match is not None:
         tag = next((v for k, v in answer.headers if k.lower() == b"etag"), None)
-        if tag is not None and _matches(if_none_match, tag):
+        if tag is not None and etag_matches(if_none_match, tag):
             kept = [(k, v) for k, v in answer.headers if k.lower() in (b"etag", b"cache-control", b"vary")]
             await send({"type": "http.response.start", "status": 304, "headers": kept})
             await send({"type": "http.response.body", "body": b""})

@@ -51,7 +51,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from backend.upload_client import Client, UploadFailed
+from backend.upload_client import Client, UploadFailed, token_of
 
 if TYPE_CHECKING:
     SubParsers = argparse._SubParsersAction[argparse.ArgumentParser]
@@ -563,12 +563,8 @@ def open_session(client: Client, campaign_id: str, session_json: Path) -> str:
 
 
 def _run(args: argparse.Namespace) -> int:
-    token = args.token or os.environ.get("FLAPSCOPE_TOKEN", "")
+    token = token_of(args)
     if not token:
-        print(
-            "error: no token: pass --token or set FLAPSCOPE_TOKEN (flapscope token create NAME)",
-            file=sys.stderr,
-        )
         return 2
     if bool(args.session) == bool(args.campaign):
         print("error: pass either --session ID or --campaign ID with --session-json FILE", file=sys.stderr)

@@ -223,13 +223,20 @@ def upload_campaign(
     return {"id": campaign["id"], "name": campaign["name"], "sessions": done}
 
 
-def _run(args: argparse.Namespace) -> int:
-    token = args.token or os.environ.get("FLAPSCOPE_TOKEN", "")
+def token_of(args: argparse.Namespace) -> str:
+    """The command's API token: --token, else $FLAPSCOPE_TOKEN; "" (said on stderr) if neither."""
+    token: str = args.token or os.environ.get("FLAPSCOPE_TOKEN", "")
     if not token:
         print(
             "error: no token: pass --token or set FLAPSCOPE_TOKEN (flapscope token create NAME)",
             file=sys.stderr,
         )
+    return token
+
+
+def _run(args: argparse.Namespace) -> int:
+    token = token_of(args)
+    if not token:
         return 2
     root = Path(args.campaign_dir)
     if not (root / "campaign.json").is_file():

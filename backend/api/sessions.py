@@ -27,6 +27,7 @@ from backend.api.common import (
 )
 from backend.deps import Platform, PlatformDep, QueueReady, ReadToken, WriteToken
 from backend.errors import BadUpload, InvalidContent, NotFound, UnsupportedMediaType
+from backend.readshare import etag_matches
 from backend.result_schemas import (
     FlapFullRow,
     HubFrameOut,
@@ -285,7 +286,7 @@ def get_live(
         )
     with platform.database.transaction(read_only=True) as db:
         tag = live.live_tag(db, session_id)
-        if tag in [t.strip() for t in request.headers.get("if-none-match", "").split(",")]:
+        if etag_matches(request.headers.get("if-none-match", ""), tag):
             return Response(status_code=status.HTTP_304_NOT_MODIFIED, headers={"ETag": tag})
         view = live.live_view(db, session_id, since=since, limit=revolutions or limit)
     response.headers["ETag"] = tag
