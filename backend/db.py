@@ -108,7 +108,12 @@ class Database:
         """A session in one transaction: committed on success, rolled back on any error.
 
         ``read_only`` transactions must not write: on SQLite they begin deferred, taking no
-        write lock (a write in one could fail at once if another writer came first).
+        write lock (a write in one could fail at once if another writer came first). Every
+        statement of one reads the same snapshot of the database: SQLite's transaction does,
+        and on PostgreSQL it runs at REPEATABLE READ (its default, READ COMMITTED, gives each
+        statement its own: an ETag and the body it tags, or a page's rows and their count,
+        could disagree when a write commits between them). A read-only transaction is never
+        refused for it (only writes meet serialization failures).
 
         After a commit, the tasks queued with :func:`enqueue_after_commit` are sent and the
         :func:`on_commit` callbacks run; after a rollback, the :func:`on_rollback` callbacks
@@ -117,7 +122,10 @@ class Database:
         s = self.factory()
         try:
             if read_only:
-                s.connection(execution_options={READ_ONLY: True})
+                options: dict[str, Any] = {READ_ONLY: True}
+                if self.engine.dialect.name == "postgresql":
+                    options["isolation_level"] = "REPEATABLE READ"
+                s.connection(execution_options=options)
             yield s
             s.commit()
         except BaseException:

@@ -53,7 +53,9 @@ class _Answer:
 @dataclass
 class _Leader:
     generation: int
-    done: asyncio.Future[_Answer | None] = field(default_factory=lambda: asyncio.get_running_loop().create_future())
+    done: asyncio.Future[_Answer | None] = field(
+        default_factory=lambda: asyncio.get_running_loop().create_future()
+    )
 
 
 def _tagged(headers: list[tuple[bytes, bytes]], body: bytes) -> list[tuple[bytes, bytes]]:

@@ -354,6 +354,19 @@ def get_fit(db: DB, session_id: str, kind: str) -> Fit | None:
     return db.scalars(select(Fit).where(Fit.session_id == session_id, Fit.kind == kind)).first()
 
 
+def fit_id(db: DB, session_id: str, kind: str) -> str | None:
+    """The id of a session's fit of ``kind`` (its JSON not read), or None."""
+    return db.scalars(select(Fit.id).where(Fit.session_id == session_id, Fit.kind == kind)).first()
+
+
+def fit_data(db: DB, fit_id: str) -> Any:
+    """The JSON of fit ``fit_id`` (a KeyError when it is gone)."""
+    data = db.scalars(select(Fit.data).where(Fit.id == fit_id)).first()
+    if data is None:
+        raise KeyError(fit_id)
+    return data
+
+
 def fits_of_kind(db: DB, session_ids: Sequence[str], kind: str) -> dict[str, Fit]:
     stmt = select(Fit).where(Fit.session_id.in_(list(session_ids)), Fit.kind == kind)
     return {f.session_id: f for f in db.scalars(stmt)}

@@ -61,7 +61,9 @@ def _campaign() -> tuple[Path, list[str]]:
     spec["calibration"] = "calibration.json"
     (CAMPAIGN / "campaign.json").write_text(json.dumps(spec, indent=2) + "\n")
     labels = sorted(p.name for p in (CAMPAIGN / "sessions").iterdir())
-    roles = {lb: json.loads((CAMPAIGN / "sessions" / lb / "session.json").read_text())["role"] for lb in labels}
+    roles = {
+        lb: json.loads((CAMPAIGN / "sessions" / lb / "session.json").read_text())["role"] for lb in labels
+    }
     return CAMPAIGN, sorted(labels, key=lambda lb: (roles[lb] != "reference", lb))
 
 
@@ -127,9 +129,7 @@ async def _round(base_url: str, token: str, routes: list[Route], seconds: float,
     u = urlsplit(base_url)
     host, port = u.hostname or "127.0.0.1", int(u.port or 80)
     until = time.monotonic() + seconds
-    await asyncio.gather(
-        *(_reader(host, port, token, routes, k, until, conditional) for k in range(READERS))
-    )
+    await asyncio.gather(*(_reader(host, port, token, routes, k, until, conditional) for k in range(READERS)))
 
 
 def _cpu_s() -> float:
@@ -139,7 +139,9 @@ def _cpu_s() -> float:
 
 def _report(title: str, routes: list[Route], seconds: float, cpu_s: float) -> bool:
     total = sum(len(r.latencies) for r in routes)
-    print(f"  {title}: {total} requests in {seconds:.0f} s ({total / seconds:.0f}/s), readers' CPU {cpu_s:.1f} s")
+    print(
+        f"  {title}: {total} requests in {seconds:.0f} s ({total / seconds:.0f}/s), readers' CPU {cpu_s:.1f} s"
+    )
     ok = True
     for r in routes:
         p50, p95, p99 = (_percentile(r.latencies, q) for q in (0.5, 0.95, 0.99))
@@ -210,7 +212,9 @@ def _wait(p: _platform.Platform, job_ids: list[str], timeout_s: float = 900.0) -
 
 def main() -> None:
     root, labels = _campaign()
-    print(f"reads under load: {READERS} readers, {ROUND_S:.0f} s a round; {os.cpu_count()} cores; load {_rates.load()}")
+    print(
+        f"reads under load: {READERS} readers, {ROUND_S:.0f} s a round; {os.cpu_count()} cores; load {_rates.load()}"
+    )
     with tempfile.TemporaryDirectory(dir=root.parent) as tmp:
         home = Path(tmp)
         with _platform.postgres_database() as db, _platform.private_redis(home / "redis") as broker:
@@ -246,7 +250,9 @@ def main() -> None:
                     )
             finally:
                 p.stop()
-    print(f"issue 11's target (p99 < {TARGET_P99_MS:.0f} ms on every route, {READERS} readers): {'met' if ok else 'NOT met'}")
+    print(
+        f"issue 11's target (p99 < {TARGET_P99_MS:.0f} ms on every route, {READERS} readers): {'met' if ok else 'NOT met'}"
+    )
 
 
 def _baseline_api(p: _platform.Platform) -> str:

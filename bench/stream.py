@@ -49,7 +49,16 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 from support.flap_tables import zip_rendered
 from support.stack import Stack, platform_env
 
-from backend.stream_client import Synthetic, _chunks, _init, measure_pairs, stream, warm_up
+from backend.stream_client import (
+    Poster,
+    StreamReport,
+    Synthetic,
+    _chunks,
+    _init,
+    measure_pairs,
+    stream,
+    warm_up,
+)
 from backend.upload_client import Client
 from bench._platform import postgres_database, private_redis
 from bench._rates import load
@@ -78,8 +87,9 @@ def _campaign(root: Path) -> SyntheticRig:
     return full
 
 
-def _baseline(stage1: dict[str, Any], synthetic: Synthetic) -> float:
-    """Pairs a second of stage 1 alone: the stream's pool, frames in memory, nothing posted."""
+def _baseline(stage1: dict[str, Any], synthetic: Synthetic) -> tuple[float, list[dict[str, Any]]]:
+    """Pairs a second of stage 1 alone: the stream's pool, frames in memory, nothing posted;
+    and the items it measured (the replay's)."""
     chunks = list(_chunks(synthetic.pairs(), 4, synthetic.azimuths_per_rev))
     n = sum(len(c) for c in chunks)
     ctx = multiprocessing.get_context("spawn")
@@ -88,10 +98,74 @@ def _baseline(stage1: dict[str, Any], synthetic: Synthetic) -> float:
     ) as pool:
         warm_up(pool, WORKERS)
         t0 = time.monotonic()
-        got = sum(len(r) for r in pool.map(measure_pairs, chunks))
+        items = [it for r in pool.map(measure_pairs, chunks) for it in r]
         dt = time.monotonic() - t0
-    assert got == n
-    return n / dt
+    assert len(items) == n
+    return n / dt, items
+
+
+def _busy_s() -> float:
+    """CPU seconds this machine has been busy (every process, /proc/stat: all but idle and iowait)."""
+    with open("/proc/stat") as fh:
+        fields = [int(v) for v in fh.readline().split()[1:8]]
+    return (sum(fields) - fields[3] - fields[4]) / os.sysconf("SC_CLK_TCK")
+
+
+def _replay(
+    client: Client, session_id: str, items: list[dict[str, Any]], rate: float | None, azimuths: int
+) -> StreamReport:
+    """Stage 1 done elsewhere: the baseline's items posted as `flapscope stream` posts them (a
+    revolution's pairs in one batch as its last pair is in), one revolution every
+    ``azimuths / rate`` seconds (``rate`` None: as fast as the server takes them)."""
+    report = StreamReport(session_id)
+    poster = Poster(client, session_id, report, give_up_s=120.0)
+    poster.start()
+    revs: dict[int, list[dict[str, Any]]] = {}
+    for it in items:
+        revs.setdefault(int(it["revolution"]), []).append(it)
+    t0 = time.monotonic()
+    for k, rev in enumerate(sorted(revs)):
+        if rate is not None:
+            time.sleep(max(0.0, t0 + (k + 1) * azimuths / rate - time.monotonic()))
+        now = time.monotonic()
+        report.last_pair_at[rev] = now
+        body = json.dumps({"frames": revs[rev]}, separators=(",", ":")).encode()
+        poster.batches.put((body, now, [rev]))
+        if poster.error is not None:
+            raise poster.error
+    poster.batches.put(None)
+    poster.join()
+    if poster.error is not None:
+        raise poster.error
+    report.pairs = len(items)
+    report.seconds = time.monotonic() - t0
+    return report
+
+
+def _open_stream(client: Client, campaign_id: str, spec: dict[str, Any], label: str) -> str:
+    _, opened = client.json(
+        "POST", f"/api/v1/campaigns/{campaign_id}/streams", {**spec, "label": label, "frames": []}
+    )
+    return str(opened["id"])
+
+
+def _latency(poller: Poller, report: StreamReport) -> np.ndarray[Any, Any]:
+    deadline = time.monotonic() + 30
+    while len(poller.seen) < REVOLUTIONS and time.monotonic() < deadline:
+        time.sleep(0.05)
+    poller.stop.set()
+    poller.join()
+    return np.array([poller.seen[r] - report.last_pair_at[r] for r in sorted(poller.seen)])
+
+
+def _print_latency(lat: np.ndarray[Any, Any], report: StreamReport, what: str) -> None:
+    posted = np.array(list(report.posted_after_s.values()))
+    print(
+        f"  latency, {what} to its fit served ({len(lat)} of {REVOLUTIONS} revolutions): median "
+        f"{np.median(lat):.3f} s, p95 {np.percentile(lat, 95):.3f} s, max {lat.max():.3f} s (target "
+        f"{TARGET_LATENCY_S:.0f} s); of which posted (accepted) after median {np.median(posted):.3f} s",
+        flush=True,
+    )
 
 
 class Poller(threading.Thread):
@@ -125,7 +199,6 @@ class Poller(threading.Thread):
 
 
 def main() -> None:
-    from flapscope.formats import write_json
 
     with tempfile.TemporaryDirectory() as tmp, postgres_database() as pg, private_redis(Path(tmp)) as redis:
         home = Path(tmp) / "home"
@@ -149,47 +222,54 @@ def main() -> None:
             synthetic = Synthetic.parse(
                 f"preset={PRESET},seed=0,state={STATE},revolutions={REVOLUTIONS},distinct=1"
             )
-            base = _baseline(stage1, synthetic)
+            base, items = _baseline(stage1, synthetic)
             print(
                 f"baseline: stage 1 alone, frames in memory, {WORKERS} processes: {base:.1f} pairs/s",
                 flush=True,
             )
             spec = session_of(rig, rig.state(STATE)).to_dict()
-            sj = Path(tmp) / "session.json"
-            write_json(sj, spec)
-            _, opened = client.json(
-                "POST", f"/api/v1/campaigns/{created['id']}/streams", {**spec, "frames": []}
-            )
-            poller = Poller(stack, opened["id"])
+            label = str(spec["label"])
+            n_az = synthetic.azimuths_per_rev
+            sid = _open_stream(client, created["id"], spec, label)
+            poller = Poller(stack, sid)
             poller.start()
+            busy0 = _busy_s()
             report = stream(
-                synthetic.pairs(), client, opened["id"], created["id"], synthetic=synthetic, workers=WORKERS
+                synthetic.pairs(), client, sid, created["id"], synthetic=synthetic, workers=WORKERS
             )
-            deadline = time.monotonic() + 30
-            while len(poller.seen) < REVOLUTIONS and time.monotonic() < deadline:
-                time.sleep(0.05)
-            poller.stop.set()
-            poller.join()
+            busy = _busy_s() - busy0
+            lat = _latency(poller, report)
             stack.wait_jobs([report.closed_job or ""])
-            lat = np.array([poller.seen[r] - report.last_pair_at[r] for r in sorted(poller.seen)])
-            posted = np.array(list(report.posted_after_s.values()))
             print(
                 f"stream: {report.pairs} pairs in {report.seconds:.2f} s: {report.rate:.1f} pairs/s sustained "
                 f"({report.rate / base:.2f} of the baseline; target {TARGET_RATE:.0f}), {report.batches} batches, "
-                f"{report.resent} resent, {report.failed} not measurable",
+                f"{report.resent} resent, {report.failed} not measurable; machine CPU "
+                f"{busy * 1e3 / report.pairs:.1f} ms a pair",
                 flush=True,
             )
-            print(
-                f"latency, a revolution's last pair measured to its fit served ({len(lat)} of {REVOLUTIONS} "
-                f"revolutions): median {np.median(lat):.3f} s, p95 {np.percentile(lat, 95):.3f} s, max "
-                f"{lat.max():.3f} s (target {TARGET_LATENCY_S:.0f} s); of which posted (accepted) after median "
-                f"{np.median(posted):.3f} s",
-                flush=True,
-            )
-            print(
-                f"polls: {poller.polls}, {poller.not_modified} answered 304 Not Modified; load {load()}",
-                flush=True,
-            )
+            _print_latency(lat, report, "a revolution's last pair measured")
+            print(f"  polls: {poller.polls}, {poller.not_modified} answered 304 Not Modified", flush=True)
+            # The server's side alone: stage 1 done on another machine (at a rig, next to the
+            # cameras), its items replayed from the baseline, at the rig's rate then flat out.
+            for name, rate in (("at the rig's rate", TARGET_RATE), ("flat out", None)):
+                sid = _open_stream(client, created["id"], spec, f"{label}-replay-{'rig' if rate else 'max'}")
+                poller = Poller(stack, sid)
+                poller.start()
+                busy0 = _busy_s()
+                rep = _replay(client, sid, items, rate, n_az)
+                busy = _busy_s() - busy0
+                lat = _latency(poller, rep)
+                _, job = client.call("POST", f"/api/v1/sessions/{sid}/close")
+                stack.wait_jobs([job["job_id"]])
+                print(
+                    f"server alone, stage 1's items posted {name}: {rep.pairs} pairs in {rep.seconds:.2f} s, "
+                    f"{rep.rate:.1f} pairs/s accepted (target {TARGET_RATE:.0f}); machine CPU "
+                    f"{busy * 1e3 / rep.pairs:.1f} ms a pair (API, worker, PostgreSQL, Redis, this replay "
+                    f"and poller), that is {2e3 / (busy * 1e3 / rep.pairs):.0f} pairs/s on two cores",
+                    flush=True,
+                )
+                _print_latency(lat, rep, "a revolution's batch sent")
+            print(f"load {load()}", flush=True)
         finally:
             stack.stop()
 

@@ -87,7 +87,9 @@ def _upload(stack: Stack, root: Path, size: int, how: str) -> tuple[int, float, 
     t0 = time.perf_counter()
     with httpx.Client(base_url=stack.base_url, timeout=3600.0) as c:
         if how == "raw":
-            r = c.post("/api/v1/campaigns", content=body(), headers={"Content-Type": "application/zip", **stack.auth})
+            r = c.post(
+                "/api/v1/campaigns", content=body(), headers={"Content-Type": "application/zip", **stack.auth}
+            )
         else:
             boundary = "flapscope-bench-boundary"
             head = (
@@ -117,7 +119,9 @@ def main() -> None:
     size = int(gb * 1e9)
     with tempfile.TemporaryDirectory(prefix="flapscope-bench-upload-") as tmp:
         home = Path(tmp)
-        env = platform_env(home, max_upload_bytes=str(int(size * 1.1) + 2**20), max_uncompressed_bytes=str(4 * size))
+        env = platform_env(
+            home, max_upload_bytes=str(int(size * 1.1) + 2**20), max_uncompressed_bytes=str(4 * size)
+        )
         stack = Stack(home, env)
         stack.start(worker=False)
         try:

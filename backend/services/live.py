@@ -449,13 +449,17 @@ def live_fit(ctx: Context, job_id: str, revolution: int, completed_at: float) ->
         if session.role != Role.MEASUREMENT or finished or calibration.solved is None:
             return
         ref = repo.reference_session(db, campaign.id)
-        ref_fit = (
-            repo.get_fit(db, ref.id, "result")
+        ref_id = (
+            repo.fit_id(db, ref.id, "result")
             if ref is not None and ref.status == SessionStatus.SUCCEEDED
             else None
         )
-        if ref_fit is None:
+        if ref_id is None:
             return  # the live view says it waits for the reference
+        # The reference's result (large) is read when it is not in the cache, not every revolution.
+        cdig = _digest(campaign.spec)
+        ref_key = ("reference", ref_id, cdig)
+        ref_data = None if ref_key in _CACHE else repo.fit_data(db, ref_id)
         stmt = (
             select(FramePoints.data)
             .join(Frame, Frame.id == FramePoints.frame_id)
@@ -474,14 +478,15 @@ def live_fit(ctx: Context, job_id: str, revolution: int, completed_at: float) ->
                 Frame.status == FrameStatus.FAILED,
             )
         )
-        campaign_spec, solved, ref_id, ref_data = campaign.spec, calibration.solved, ref_fit.id, ref_fit.data
+        campaign_spec, solved = campaign.spec, calibration.solved
         session_id, azimuths = session.id, session.azimuths_per_rev
-    cdig, sdig = _digest(campaign_spec), _digest(solved)
+    # First, while the key read in the transaction is still in the cache (nothing put since).
+    reference = _cached(ref_key, lambda: ReferenceResult.from_dict(ref_data))
     campaign_obj = _cached(("campaign", cdig), lambda: parse_campaign(campaign_spec, "campaign.json"))
     rig = _cached(
-        ("rig", sdig), lambda: StereoRig.from_calibration(parse_calibration(solved, "calibration.json"))
+        ("rig", _digest(solved)),
+        lambda: StereoRig.from_calibration(parse_calibration(solved, "calibration.json")),
     )
-    reference = _cached(("reference", ref_id, cdig), lambda: ReferenceResult.from_dict(ref_data))
     try:
         if not points:
             raise ProcessingError(f"revolution {revolution}: no pair of it could be measured")

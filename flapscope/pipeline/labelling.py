@@ -21,7 +21,7 @@ from flapscope.rotor.hub import rotation_sign
 from flapscope.rotor.points import PointTable
 from flapscope.vision.calibration_uncertainty import CalibrationBasis, point_sensitivity
 from flapscope.vision.ids import assign_ids
-from flapscope.vision.measure import StereoRig, refine_with_bias
+from flapscope.vision.measure import FrameMeasurement, StereoRig, refine_many_with_bias
 
 Array = np.ndarray[Any, np.dtype[np.float64]]
 
@@ -93,10 +93,7 @@ def label_frames(
     cal: list[Array | None] = []
     unproven: Counter[str] = Counter()
     empty = 0
-    for fp in frames:
-        m = fp.measurement
-        if bias and rig is not None and len(m):
-            m = refine_with_bias(m, axis_dir, diameter, rig)
+    for fp, m in zip(frames, _refined(frames, axis_dir, diameter, bias=bias, rig=rig), strict=True):
         try:
             a = assign_ids(m.xyz_rig_mm, axis_point, axis_dir, campaign.markers, blade=blade, chord_sign=sign)
         except ValueError:
@@ -141,6 +138,17 @@ def label_frames(
         jac=jac if basis is not None else None,
         calib_name=None if basis is None else basis.name,
     )
+
+
+def _refined(
+    frames: Sequence[FramePoints], axis_dir: Array, diameter: float, *, bias: bool, rig: StereoRig | None
+) -> list[FrameMeasurement]:
+    """The frames' measurements, their centres' perspective bias corrected (``bias`` with a
+    rig) against the axis as the markers' normal: all frames in one batch."""
+    measured = [fp.measurement for fp in frames]
+    if not bias or rig is None:
+        return measured
+    return refine_many_with_bias(measured, axis_dir, diameter, rig)
 
 
 def _labelled(
@@ -197,12 +205,7 @@ def _label_blades(
 ) -> Labelled:
     """:func:`label_frames` for several marked blades: blade lines named, then ids per blade."""
     diameter = float(np.mean([m.diameter_mm for m in campaign.markers]))
-    measured = []
-    for fp in frames:
-        m = fp.measurement
-        if bias and rig is not None and len(m):
-            m = refine_with_bias(m, axis_dir, diameter, rig)
-        measured.append(m)
+    measured = _refined(frames, axis_dir, diameter, bias=bias, rig=rig)
     namer = BladeNamer(campaign, axis_point, axis_dir, x_axis=x_axis)
     named, naming = namer.name([(fp.azimuth_index, m) for fp, m in zip(frames, measured, strict=True)])
     ids_of = {b: {m.id for m in campaign.markers if m.blade == b} for b in campaign.marked_blades}

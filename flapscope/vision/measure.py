@@ -10,6 +10,7 @@ usable marker pair raises :class:`FrameError` with the reason.
 from __future__ import annotations
 
 from collections import Counter
+from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
 from typing import Any, Literal
 
@@ -300,14 +301,39 @@ def refine_with_bias(
     close to the shaft axis); ``diameter_mm`` (N,) or scalar. The first triangulation
     serves as the disks' 3D centres (the bias changes by ~1e-5 px per mm of position).
     """
-    n = len(measurement)
-    if n == 0:
-        return measurement
-    nrm = np.broadcast_to(np.asarray(normal_rig, dtype=np.float64), (n, 3))
-    xyz = measurement.xyz_rig_mm
-    uv_l = correct_bias(measurement.uv_left, rig.left, xyz, nrm, diameter_mm)
-    uv_r = correct_bias(measurement.uv_right, rig.right, xyz, nrm, diameter_mm)
-    xyz2, res, cov = triangulate_pairs(uv_l, uv_r, measurement.sigma_px, rig, method)
+    return refine_many_with_bias([measurement], normal_rig, diameter_mm, rig, method=method)[0]
+
+
+def refine_many_with_bias(
+    measurements: Sequence[FrameMeasurement],
+    normal_rig: FloatArray,
+    diameter_mm: FloatArray | float,
+    rig: StereoRig,
+    *,
+    method: Literal["points", "q"] = "points",
+) -> list[FrameMeasurement]:
+    """:func:`refine_with_bias` of many frames at once, each frame's result the same as alone.
+
+    Every point is corrected and triangulated on its own, so the frames' points go through
+    the camera model together: a few calls over all of them instead of a few a frame (a
+    revolution's live fit was mostly that overhead). ``normal_rig`` (3,) for every point or
+    (N, 3) one a point of all the frames; ``diameter_mm`` a scalar or (N,) likewise.
+    """
+    sizes = [len(m) for m in measurements]
+    total = sum(sizes)
+    if total == 0:
+        return list(measurements)
+    cat = [m for m in measurements if len(m)]
+    uv_l0 = np.concatenate([m.uv_left for m in cat])
+    uv_r0 = np.concatenate([m.uv_right for m in cat])
+    xyz0 = np.concatenate([m.xyz_rig_mm for m in cat])
+    res0 = np.concatenate([m.residual_px for m in cat])
+    cov0 = np.concatenate([m.cov_mm2 for m in cat])
+    sigma = np.concatenate([m.sigma_px for m in cat])
+    nrm = np.broadcast_to(np.asarray(normal_rig, dtype=np.float64), (total, 3))
+    uv_l = correct_bias(uv_l0, rig.left, xyz0, nrm, diameter_mm)
+    uv_r = correct_bias(uv_r0, rig.right, xyz0, nrm, diameter_mm)
+    xyz2, res, cov = triangulate_pairs(uv_l, uv_r, sigma, rig, method)
     # Keep the first point where the correction cannot be trusted (a disk seen edge-on has
     # no area to take a centroid of, so its bias is undefined) or made things worse.
     ok = (
@@ -315,22 +341,33 @@ def refine_with_bias(
         & np.isfinite(uv_r).all(axis=1)
         & np.isfinite(xyz2).all(axis=1)
         & np.isfinite(cov).all(axis=(1, 2))
-        & (res <= np.maximum(measurement.residual_px, 1e-12) * 1.5 + 0.05)
+        & (res <= np.maximum(res0, 1e-12) * 1.5 + 0.05)
     )
     if not ok.all():
-        uv_l = np.where(ok[:, None], uv_l, measurement.uv_left)
-        uv_r = np.where(ok[:, None], uv_r, measurement.uv_right)
-        xyz2 = np.where(ok[:, None], xyz2, measurement.xyz_rig_mm)
-        res = np.where(ok, res, measurement.residual_px)
-        cov = np.where(ok[:, None, None], cov, measurement.cov_mm2)
-    return FrameMeasurement(
-        uv_l,
-        uv_r,
-        xyz2,
-        res,
-        cov,
-        measurement.sigma_px,
-        dict(measurement.rejected),
-        measurement.cov_calib_mm2,
-        measurement.group,
-    )
+        uv_l = np.where(ok[:, None], uv_l, uv_l0)
+        uv_r = np.where(ok[:, None], uv_r, uv_r0)
+        xyz2 = np.where(ok[:, None], xyz2, xyz0)
+        res = np.where(ok, res, res0)
+        cov = np.where(ok[:, None, None], cov, cov0)
+    out: list[FrameMeasurement] = []
+    start = 0
+    for m, n in zip(measurements, sizes, strict=True):
+        if n == 0:
+            out.append(m)
+            continue
+        sl = slice(start, start + n)
+        start += n
+        out.append(
+            FrameMeasurement(
+                uv_l[sl],
+                uv_r[sl],
+                xyz2[sl],
+                res[sl],
+                cov[sl],
+                m.sigma_px,
+                dict(m.rejected),
+                m.cov_calib_mm2,
+                m.group,
+            )
+        )
+    return out

@@ -43,7 +43,9 @@ def redis_url() -> Iterator[str]:
     """A Redis database number of its own for this run (each parallel worker its own), emptied
     after it."""
     worker = os.environ.get("PYTEST_XDIST_WORKER", "")  # gw0, gw1, ... under pytest-xdist
-    number = 8 + int(worker[2:]) if worker.startswith("gw") and worker[2:].isdigit() else random.randint(12, 15)
+    number = (
+        8 + int(worker[2:]) if worker.startswith("gw") and worker[2:].isdigit() else random.randint(12, 15)
+    )
     url = f"redis://127.0.0.1:6379/{number}"
     client = redis.Redis.from_url(url)
     client.ping()

@@ -135,7 +135,7 @@ def test_a_stream_opened_with_text_the_database_cannot_keep_is_a_422(
 @pytest.mark.parametrize(
     ("route", "names"), [("/api/v1/uploads", "body"), ("/api/v1/campaigns/{cid}/streams", "session.json")]
 )
-@pytest.mark.parametrize("body", [b"\xff\xfe", b"{\"kind\": \"campaign\"", b""])
+@pytest.mark.parametrize("body", [b"\xff\xfe", b'{"kind": "campaign"', b""])
 def test_a_json_body_that_is_not_json_text_is_a_documented_422(
     pg_api: Api, tmp_path: Path, route: str, names: str, body: bytes
 ) -> None:

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from flapscope.synth import SyntheticRig
-from flapscope.vision.bias import centre_bias, correct_bias, polygon_centroids
+from flapscope.vision.bias import centre_bias, correct_bias, polygon_centroids, projected_disk_centroids
 from flapscope.vision.disks import Camera
 from flapscope.vision.markers import detect_markers
 
@@ -27,11 +27,31 @@ def test_polygon_centroid_of_a_square() -> None:
 
 
 def test_no_bias_for_a_disk_parallel_to_the_image_plane() -> None:
-    """Without distortion a fronto-parallel circle images to a circle centred on its centre's image."""
+    """Without distortion a fronto-parallel circle images to a circle centred on its centre's image
+    (to rounding: 1e-8 px, the extrapolation's (4 c_n - c_n/2) / 3 adding up the two polygons')."""
     cam = Camera(K, np.zeros(5), np.eye(3), np.zeros(3))
     centres = np.array([[0.0, 0.0, 5000.0], [2000.0, -1500.0, 5000.0]])
     b = centre_bias(cam, centres, np.array([0.0, 0.0, -1.0]), 44.0)
-    assert np.abs(b).max() < 1e-9
+    assert np.abs(b).max() < 1e-8
+
+
+@pytest.mark.parametrize("preset", ["paper", "small"])
+def test_the_extrapolated_32_point_rim_is_the_dense_rims_centroid(preset: str) -> None:
+    """The default rim (32 points, Richardson-extrapolated from the 32- and 16-gons) against a
+    4096-point rim on every marker of two frames of each preset's rig: within 2e-6 px
+    (measured 1.0e-6 paper, 0.7e-6 small; the 32-gon alone errs by 7e-5, the 128-gon by 5e-6),
+    a hundred-thousandth of the 0.02 px we aim for. Odd or tiny n are refused."""
+    rig = SyntheticRig.from_preset(preset, seed=0)
+    worst = 0.0
+    for az in (0, 9):
+        tr = rig.frame_truth(rig.states[3], 0, az)
+        for cam in _cams(rig).values():
+            got = projected_disk_centroids(cam, tr.centre_rig_mm, tr.normal_rig, tr.diameter_mm)
+            dense = projected_disk_centroids(cam, tr.centre_rig_mm, tr.normal_rig, tr.diameter_mm, n=4096)
+            worst = max(worst, float(np.abs(got - dense).max()))
+    assert worst < 2e-6, f"{preset}: 32-point rim {worst:.2e} px off the dense rim"
+    with pytest.raises(ValueError, match="even number"):
+        projected_disk_centroids(_cams(rig)["left"], tr.centre_rig_mm, tr.normal_rig, 44.0, n=31)
 
 
 def test_bias_of_a_tilted_disk_grows_with_size_squared() -> None:

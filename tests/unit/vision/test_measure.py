@@ -15,6 +15,7 @@ from flapscope.vision.measure import (
     StereoRig,
     expected_marker_px,
     measure_pair,
+    refine_many_with_bias,
     refine_with_bias,
 )
 
@@ -54,6 +55,35 @@ def test_points_against_truth(setup, method: str) -> None:  # type: ignore[no-un
         # The propagated covariance explains the error to a factor of 3.
         pred = float(np.sqrt(np.mean(np.trace(fixed.cov_mm2, axis1=1, axis2=2))))
         assert 1 / 3 < rms_b / pred < 3, f"{msg}; predicted {pred:.3f} mm"
+
+
+def test_frames_refined_together_are_each_as_refined_alone(setup) -> None:  # type: ignore[no-untyped-def]
+    """The batch of a revolution's frames (labelling's) gives every frame what it gives alone:
+    each point is corrected and triangulated on its own (to 1e-9 mm and px: the same sums in
+    another order at most), an empty frame stays empty, and nothing of a frame is mixed up."""
+    _, sr, frames = setup
+    fms = [measure_pair(fr.left, fr.right, sr) for fr in frames]
+    empty = FrameMeasurement(
+        np.zeros((0, 2)),
+        np.zeros((0, 2)),
+        np.zeros((0, 3)),
+        np.zeros(0),
+        np.zeros((0, 3, 3)),
+        np.zeros((0, 2)),
+        {"left:small": 2},
+    )
+    normal = np.array([0.0, 0.0, 1.0])
+    batch = refine_many_with_bias([fms[0], empty, fms[1]], normal, 44.0, sr)
+    assert batch[1] is empty
+    for alone, together in zip(
+        (refine_with_bias(fm, normal, 44.0, sr) for fm in fms), (batch[0], batch[2]), strict=True
+    ):
+        for name in ("uv_left", "uv_right", "xyz_rig_mm", "residual_px", "cov_mm2", "sigma_px"):
+            assert np.allclose(getattr(together, name), getattr(alone, name), rtol=0, atol=1e-9), name
+        assert together.rejected == alone.rejected
+    # And the correction did something: the centres moved by the bias (hundredths of a pixel).
+    moved = np.abs(batch[0].uv_left - fms[0].uv_left).max()
+    assert 1e-3 < moved < 0.2, moved
 
 
 def test_methods_agree(setup) -> None:  # type: ignore[no-untyped-def]
