@@ -325,7 +325,8 @@ def fit_harmonics(
         )
     n_par = 2 * k_n + 1
     keep = np.ones(p_all.size, dtype=np.bool_)
-    for _ in range(6 if reject_k_sigma is not None else 1):
+    rounds = 6 if reject_k_sigma is not None else 1
+    for round_ in range(rounds):
         p, h = p_all[keep], h_all[keep]
         distinct = np.unique(np.round(np.mod(p, 360.0), 9)).size
         if distinct < n_par or p.size < n_par + min_dof:
@@ -348,7 +349,9 @@ def fit_harmonics(
         res_all = h_all - _design(p_all, k_n) @ coef
         scale = 1.4826 * float(np.median(np.abs(res_all[keep] - np.median(res_all[keep]))))
         new_keep = np.abs(res_all) <= reject_k_sigma * scale if scale > 0.0 else keep
-        if np.array_equal(new_keep, keep):
+        # The last round keeps its own samples: the law, its residuals and its budget must be
+        # of the same samples (a rejection that has not settled stops at the last fit made).
+        if np.array_equal(new_keep, keep) or round_ == rounds - 1:
             break
         keep = new_keep
     resid = h - x @ coef

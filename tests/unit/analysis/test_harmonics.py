@@ -174,3 +174,23 @@ def test_failures_are_typed() -> None:
     assert series.revolutions.tolist() == [0, 2] and series.dropped_revolutions == (1,)
     with pytest.raises(FitError, match="incomplete_series"):
         marker_series(gap.select(gap.revolution == 1), 3, azimuths_per_rev=M)
+
+
+def test_a_rejection_that_does_not_settle_keeps_its_last_fits_samples() -> None:
+    """Cauchy-tailed samples over three revolutions, 4-sigma rejection with a budget: in these
+    four draws (found by search) the rejection still moves after its last round; the law, its
+    residuals and its revolution columns must be of the same samples (the budget's cluster
+    factor was given one more or fewer: an IndexError in `flapscope process` on the paper
+    campaign at 3 revolutions). Every fit counts each sample once, used or rejected, and its
+    budget holds a finite 95 % interval."""
+    m, n_rev = 18, 3
+    psi = np.tile(np.arange(m) * 20.0, n_rev)
+    col = np.repeat(np.arange(n_rev), m)
+    for seed in (260, 299, 521, 539):
+        h = np.random.default_rng(seed).standard_t(1, psi.size) * 0.1
+        fit = fit_harmonics(
+            psi, h, azimuths_per_rev=m, reject_k_sigma=4.0, revolution_column=col, n_revolutions=n_rev
+        )
+        assert fit.n_samples + fit.n_rejected == psi.size, seed
+        assert fit.n_rejected > 0 and fit.errors is not None, seed
+        assert fit.offset_u95_mm is not None and np.isfinite(fit.offset_u95_mm), seed
