@@ -14,7 +14,13 @@ this run:
    last pair is in; a poller reads GET .../live (?since= and If-None-Match, every 0.1 s) and
    notes when each revolution is first served.
 
-Printed: both rates and their ratio, and the latency's median, 95th percentile and maximum
+3. the server's side alone, as at a rig where the stream runs on its own machine next to the
+   cameras: the baseline's measured items posted as the stream posts them (a revolution in a
+   batch), first at the rig's rate (a revolution every 18 / 225 s), then flat out, each into a
+   session of its own, with the machine's busy CPU a pair (/proc/stat: the API, PostgreSQL,
+   Redis, the worker, and this replay and poller).
+
+Printed: the rates and their ratio, and the latency's median, 95th percentile and maximum
 (issue 14's target: within 1 s). FLAPSCOPE_BENCH_STREAM_PRESET, _REVOLUTIONS and _WORKERS
 change the preset (``small``: 1024 x 1024), the revolutions streamed (default 40) and the
 processes (default 2). The machine may be shared: the load average is printed.
@@ -233,18 +239,15 @@ def main() -> None:
             sid = _open_stream(client, created["id"], spec, label)
             poller = Poller(stack, sid)
             poller.start()
-            busy0 = _busy_s()
             report = stream(
                 synthetic.pairs(), client, sid, created["id"], synthetic=synthetic, workers=WORKERS
             )
-            busy = _busy_s() - busy0
             lat = _latency(poller, report)
             stack.wait_jobs([report.closed_job or ""])
             print(
                 f"stream: {report.pairs} pairs in {report.seconds:.2f} s: {report.rate:.1f} pairs/s sustained "
                 f"({report.rate / base:.2f} of the baseline; target {TARGET_RATE:.0f}), {report.batches} batches, "
-                f"{report.resent} resent, {report.failed} not measurable; machine CPU "
-                f"{busy * 1e3 / report.pairs:.1f} ms a pair",
+                f"{report.resent} resent, {report.failed} not measurable",
                 flush=True,
             )
             _print_latency(lat, report, "a revolution's last pair measured")

@@ -242,16 +242,26 @@ def bootstrap_mode(
     means, n_kept = _clipped_means(
         values, draws[:, :, None] * present[None, :, :], k_sigma=k_sigma, max_iter=max_iter
     )
+    # The unweighted fit is linear in the flaps, and whether it can be made at all depends on
+    # the radii only: the replicates that kept the same markers share one operator (most keep
+    # them all), checked by fit_mode on the first of them.
+    have = n_kept > 0.0
+    patterns, which = np.unique(have, axis=0, return_inverse=True)
     coefs = []
-    for b in range(n_boot):
-        have = n_kept[b] > 0.0
+    for k, pattern in enumerate(patterns):
+        rows = np.flatnonzero(which.ravel() == k)
         try:
-            fit = fit_mode(
-                x[have], means[b, have], hinge_r_over_R=hinge_r_over_R, order=order, min_dof=min_dof
+            fit_mode(
+                x[pattern],
+                means[rows[0], pattern],
+                hinge_r_over_R=hinge_r_over_R,
+                order=order,
+                min_dof=min_dof,
             )
         except ModeFitFailure:
             continue
-        coefs.append(fit.coefficients)
+        op = mode_operator(x[pattern], hinge_r_over_R=hinge_r_over_R, order=order)
+        coefs.extend(means[np.ix_(rows, np.flatnonzero(pattern))] @ op.T)
     if len(coefs) < max(2, n_boot // 2):
         raise ModeFitFailure(
             "too_few_points", f"only {len(coefs)} of {n_boot} bootstrap replicates could be fitted"

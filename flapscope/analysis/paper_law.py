@@ -184,7 +184,19 @@ def fit_free_sines(
         b, w, ph = p[0::3], p[1::3], p[2::3]
         return np.asarray(np.sin(np.outer(n, w) + ph) @ b - y, dtype=np.float64)
 
-    res = least_squares(residuals, p0_arr, method="lm", xtol=1e-12, ftol=1e-12, max_nfev=200 * p0_arr.size)
+    def jacobian(p: NDArray[np.float64]) -> NDArray[np.float64]:
+        # d/db sin(w n + ph) = sin(.), d/dw = b n cos(.), d/dph = b cos(.): exact, where
+        # differences cost 3 residuals a parameter and are good to 1e-8.
+        b, w, ph = p[0::3], p[1::3], p[2::3]
+        arg = np.outer(n, w) + ph
+        c = np.cos(arg) * b
+        jac = np.empty((n.size, p.size))
+        jac[:, 0::3], jac[:, 1::3], jac[:, 2::3] = np.sin(arg), c * n[:, None], c
+        return jac
+
+    res = least_squares(
+        residuals, p0_arr, jac=jacobian, method="lm", xtol=1e-12, ftol=1e-12, max_nfev=200 * p0_arr.size
+    )
     if not res.success or not np.all(np.isfinite(res.x)):
         raise FitError("no_convergence", f"the free-sine fit did not converge: {res.message}")
     terms = []

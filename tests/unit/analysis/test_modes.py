@@ -130,6 +130,47 @@ def test_bootstrap_over_revolutions_measures_the_estimators_scatter() -> None:
     assert np.array_equal(a, b)
 
 
+def test_bootstrap_is_each_replicate_fitted_alone() -> None:
+    """The bootstrap fits its replicates in groups that kept the same markers (one linear
+    operator a group): the same standard deviations as fitting each replicate alone with
+    fit_mode (to 1e-9 relative: the operator's normal form against the augmented solve), with
+    six markers, two of them in the first revolution only and one missing from the first two
+    (several groups), so that the replicates without the first revolution keep 4 markers and
+    cannot fit an order-4 mode: skipped, as alone."""
+    from flapscope.analysis.modes import _clipped_means
+
+    rng = np.random.default_rng(5)
+    s = _one_azimuth(rng, 6)
+    drop = (
+        (s.marker_id > 6)
+        | ((s.marker_id >= 5) & (s.revolution > 0))
+        | ((s.marker_id == 3) & (s.revolution < 2))
+    )
+    keep = ~drop
+    s = FlapSamples(s.revolution[keep], s.azimuth_index[keep], s.marker_id[keep], s.r_mm[keep],
+                    s.flap_mm[keep], s.used[keep])  # fmt: skip
+    got, n_ok = bootstrap_mode(s, tip_radius_mm=TIP_MM, hinge_r_over_R=X_H, n_boot=300, seed=4)
+    # Alone: the same draws (default_rng(seed), one multinomial a replicate), each fitted by itself.
+    revs, r_idx = np.unique(s.revolution, return_inverse=True)
+    mids, m_idx = np.unique(s.marker_id, return_inverse=True)
+    values = np.zeros((revs.size, mids.size))
+    present = np.zeros((revs.size, mids.size))
+    values[r_idx, m_idx] = s.flap_mm
+    present[r_idx, m_idx] = 1.0
+    x = np.array([s.r_mm[m_idx == j].mean() for j in range(mids.size)]) / TIP_MM
+    draws = np.random.default_rng(4).multinomial(revs.size, np.full(revs.size, 1 / revs.size), size=300)
+    means, n_kept = _clipped_means(values, draws[:, :, None] * present[None], k_sigma=2.0, max_iter=1)
+    alone = []
+    for b in range(300):
+        have = n_kept[b] > 0
+        try:
+            alone.append(fit_mode(x[have], means[b, have], hinge_r_over_R=X_H).coefficients)
+        except ModeFitFailure:
+            continue
+    assert 150 <= n_ok == len(alone) < 300  # some replicates lost too many markers to fit
+    assert np.allclose(got, np.std(alone, axis=0, ddof=1), rtol=1e-9, atol=0)
+
+
 def test_fit_modes_over_a_session() -> None:
     res = flap_session(lambda r, p, k: _h(r / TIP_MM) * (1 + 0.05 * np.cos(np.radians(p))), revolutions=8,
                        seed=4, sigma_mm=0.5)  # fmt: skip
