@@ -25,13 +25,15 @@ Printed: the rates and their ratio, and the latency's median, 95th percentile an
 change the preset (``small``: 1024 x 1024), the revolutions streamed (default 40) and the
 processes (default 2). The machine may be shared: the load average is printed.
 
-Measured here (paper preset, 40 revolutions), the machine quiet (load 1.1): stage 1 alone
-222.6 pairs/s (the rig's 225 on two cores, frames in memory); the stream 97.7 pairs/s
-sustained (0.44 of it: the API, PostgreSQL, Redis and the worker's live fits share the same two
-cores, where at a rig they run on another machine); latency median 1.36 s, p95 1.80 s, max
-1.84 s (the fits queue behind a stream of one revolution every 0.18 s), of which the batch's
-acceptance 0.10 s (median). Under another full test suite (load 7): stage 1 alone 98.9
-pairs/s, the stream 62.0, latency median 0.61 s, p95 1.20 s.
+Measured here (paper preset, 40 revolutions, load 1.5-2.3, two runs): stage 1 alone 241-262
+pairs/s (the rig's 225 on two cores, frames in memory; 211-287 over six runs); the stream 111-113
+pairs/s sustained, the API, PostgreSQL, Redis and the worker's live fits sharing the same two
+cores (at a rig they are on another machine); latency median 0.36-0.41 s, p95 0.48-0.59 s,
+max 0.63 s. The server alone, the items replayed at the rig's rate: every revolution accepted
+(215-221 pairs/s against the pacing's 221 over its 3.26 s), latency median 0.23-0.56 s, p95
+0.31-0.82 s, 7.2-8.3 ms of machine CPU a pair; flat out it takes 252-308 pairs/s, the fits
+then queueing (latency 1.7-1.9 s median). Before the live fit's bias correction was batched
+(87 -> 35 ms a revolution) the stream's latency was median 1.08-1.36 s, p95 1.53-1.80 s.
 """
 
 from __future__ import annotations
