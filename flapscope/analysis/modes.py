@@ -247,7 +247,7 @@ def bootstrap_mode(
     # them all), checked by fit_mode on the first of them.
     have = n_kept > 0.0
     patterns, which = np.unique(have, axis=0, return_inverse=True)
-    coefs = []
+    coefs: list[NDArray[np.float64]] = []
     for k, pattern in enumerate(patterns):
         rows = np.flatnonzero(which.ravel() == k)
         try:
