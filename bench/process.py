@@ -100,6 +100,8 @@ def main() -> None:
             _row(fmt, workers, dec, proc, _rates.load())
             if fmt == "TIFF":
                 tiff_runs[workers] = proc
+    # Before the costs below, which hold two sessions' decoded frames in this process.
+    peak = _rates.peak_mib()
     costs = _rates.costs(tiff, revolutions=(revs, FULL_REVOLUTIONS))
     print(
         f"\none core, TIFF: decode {costs.decode_ms:.1f} ms a pair (read, decode, every pixel once),"
@@ -107,7 +109,9 @@ def main() -> None:
         f" ({1e3 / costs.measure_ms:.0f} pairs/s)"
     )
     _extrapolate(tiff_runs, tiff, sessions, revs, costs)
-    print(f"peak resident memory of a process: {_rates.peak_mib():.0f} MiB")
+    print(
+        f"peak resident memory of a process during the runs above: {peak:.0f} MiB (the bench's own, or a worker's)"
+    )
     if os.environ.get("FLAPSCOPE_BENCH_PLATFORM", "1") != "0":
         from bench import _platform
 
