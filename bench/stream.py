@@ -157,13 +157,25 @@ def _open_stream(client: Client, campaign_id: str, spec: dict[str, Any], label: 
     return str(opened["id"])
 
 
-def _latency(poller: Poller, report: StreamReport) -> np.ndarray[Any, Any]:
+def _watched(
+    stack: Stack, client: Client, campaign_id: str, spec: dict[str, Any], label: str, run: Any
+) -> tuple[StreamReport, np.ndarray[Any, Any], Poller, float]:
+    """Open a stream session ``label``, ``run(session_id)`` it while a poller reads its live
+    view; the report, each revolution's latency (its last pair to its fit first served), the
+    poller, and the machine's busy CPU seconds during the run."""
+    sid = _open_stream(client, campaign_id, spec, label)
+    poller = Poller(stack, sid)
+    poller.start()
+    busy0 = _busy_s()
+    report: StreamReport = run(sid)
+    busy = _busy_s() - busy0
     deadline = time.monotonic() + 30
     while len(poller.seen) < REVOLUTIONS and time.monotonic() < deadline:
         time.sleep(0.05)
     poller.stop.set()
     poller.join()
-    return np.array([poller.seen[r] - report.last_pair_at[r] for r in sorted(poller.seen)])
+    lat = np.array([poller.seen[r] - report.last_pair_at[r] for r in sorted(poller.seen)])
+    return report, lat, poller, busy
 
 
 def _print_latency(lat: np.ndarray[Any, Any], report: StreamReport, what: str) -> None:
@@ -238,13 +250,16 @@ def main() -> None:
             spec = session_of(rig, rig.state(STATE)).to_dict()
             label = str(spec["label"])
             n_az = synthetic.azimuths_per_rev
-            sid = _open_stream(client, created["id"], spec, label)
-            poller = Poller(stack, sid)
-            poller.start()
-            report = stream(
-                synthetic.pairs(), client, sid, created["id"], synthetic=synthetic, workers=WORKERS
+            report, lat, poller, _ = _watched(
+                stack,
+                client,
+                created["id"],
+                spec,
+                label,
+                lambda sid: stream(
+                    synthetic.pairs(), client, sid, created["id"], synthetic=synthetic, workers=WORKERS
+                ),
             )
-            lat = _latency(poller, report)
             stack.wait_jobs([report.closed_job or ""])
             print(
                 f"stream: {report.pairs} pairs in {report.seconds:.2f} s: {report.rate:.1f} pairs/s sustained "
@@ -256,21 +271,24 @@ def main() -> None:
             print(f"  polls: {poller.polls}, {poller.not_modified} answered 304 Not Modified", flush=True)
             # The server's side alone: stage 1 done on another machine (at a rig, next to the
             # cameras), its items replayed from the baseline, at the rig's rate then flat out.
+            cores = os.cpu_count() or 1
             for name, rate in (("at the rig's rate", TARGET_RATE), ("flat out", None)):
-                sid = _open_stream(client, created["id"], spec, f"{label}-replay-{'rig' if rate else 'max'}")
-                poller = Poller(stack, sid)
-                poller.start()
-                busy0 = _busy_s()
-                rep = _replay(client, sid, items, rate, n_az)
-                busy = _busy_s() - busy0
-                lat = _latency(poller, rep)
-                _, job = client.call("POST", f"/api/v1/sessions/{sid}/close")
+                rep, lat, _, busy = _watched(
+                    stack,
+                    client,
+                    created["id"],
+                    spec,
+                    f"{label}-replay-{'rig' if rate else 'max'}",
+                    lambda sid, rate=rate: _replay(client, sid, items, rate, n_az),
+                )
+                _, job = client.call("POST", f"/api/v1/sessions/{rep.session_id}/close")
                 stack.wait_jobs([job["job_id"]])
+                ms = busy * 1e3 / rep.pairs
                 print(
                     f"server alone, stage 1's items posted {name}: {rep.pairs} pairs in {rep.seconds:.2f} s, "
-                    f"{rep.rate:.1f} pairs/s accepted (target {TARGET_RATE:.0f}); machine CPU "
-                    f"{busy * 1e3 / rep.pairs:.1f} ms a pair (API, worker, PostgreSQL, Redis, this replay "
-                    f"and poller), that is {2e3 / (busy * 1e3 / rep.pairs):.0f} pairs/s on two cores",
+                    f"{rep.rate:.1f} pairs/s accepted (target {TARGET_RATE:.0f}); machine CPU {ms:.1f} ms a "
+                    f"pair (API, worker, PostgreSQL, Redis, this replay and poller), that is "
+                    f"{cores * 1e3 / ms:.0f} pairs/s on {cores} cores",
                     flush=True,
                 )
                 _print_latency(lat, rep, "a revolution's batch sent")

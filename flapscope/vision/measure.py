@@ -358,16 +358,7 @@ def refine_many_with_bias(
         sl = slice(start, start + n)
         start += n
         out.append(
-            FrameMeasurement(
-                uv_l[sl],
-                uv_r[sl],
-                xyz2[sl],
-                res[sl],
-                cov[sl],
-                m.sigma_px,
-                dict(m.rejected),
-                m.cov_calib_mm2,
-                m.group,
-            )
-        )
+            replace(m, uv_left=uv_l[sl], uv_right=uv_r[sl], xyz_rig_mm=xyz2[sl], residual_px=res[sl],
+                    cov_mm2=cov[sl], rejected=dict(m.rejected))
+        )  # fmt: skip
     return out

@@ -6,8 +6,9 @@ import numpy as np
 import pytest
 
 from flapscope.synth import SyntheticRig
+from flapscope.synth.zoo import rig_names, zoo_rig
 from flapscope.vision.bias import centre_bias, correct_bias, polygon_centroids, projected_disk_centroids
-from flapscope.vision.disks import Camera
+from flapscope.vision.disks import Camera, disk_boundaries
 from flapscope.vision.markers import detect_markers
 
 K = np.array([[2200.0, 0.0, 1023.5], [0.0, 2200.0, 1023.5], [0.0, 0.0, 1.0]])
@@ -52,6 +53,26 @@ def test_the_extrapolated_32_point_rim_is_the_dense_rims_centroid(preset: str) -
     assert worst < 2e-6, f"{preset}: 32-point rim {worst:.2e} px off the dense rim"
     with pytest.raises(ValueError, match="even number"):
         projected_disk_centroids(_cams(rig)["left"], tr.centre_rig_mm, tr.normal_rig, 44.0, n=31)
+
+
+@pytest.mark.parametrize("name", rig_names())
+def test_the_extrapolated_rim_holds_on_every_rig_of_the_zoo(name: str) -> None:
+    """The same check on every zoo rig at full size (oblique views, rigs from above, crossed and
+    swapped cameras): within 5e-6 px of a 4096-point rim (measured 0.25e-6 parallel to 3.3e-6
+    oblique), and never worse than the 128-gon without extrapolation that it replaced."""
+    rig = zoo_rig(name, "paper")
+    worst = old = 0.0
+    for az in (0, 5, 9, 13):
+        tr = rig.frame_truth(rig.states[min(3, len(rig.states) - 1)], 0, az)
+        for cam in _cams(rig).values():
+            args = (cam, tr.centre_rig_mm, tr.normal_rig, tr.diameter_mm)
+            dense = projected_disk_centroids(*args, n=4096)
+            worst = max(worst, float(np.abs(projected_disk_centroids(*args) - dense).max()))
+            rims = disk_boundaries(tr.centre_rig_mm, tr.normal_rig, tr.diameter_mm, n=128)
+            plain = polygon_centroids(cam.project(rims.reshape(-1, 3)).reshape(-1, 128, 2))
+            old = max(old, float(np.abs(plain - dense).max()))
+    assert worst < 5e-6, f"{name}: 32-point rim {worst:.2e} px off the dense rim"
+    assert worst <= old, f"{name}: {worst:.2e} px, the plain 128-gon {old:.2e} px"
 
 
 def test_bias_of_a_tilted_disk_grows_with_size_squared() -> None:
